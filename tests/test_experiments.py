@@ -15,7 +15,13 @@ import numpy as np
 import pytest
 
 from extender.design import closed_loop_stable, sampled_loop_spectral_radius
-from extender.experiments import force_error, human_profile, run_experiment
+from extender.experiments import (
+    force_error,
+    human_profile,
+    linear_error,
+    run_experiment,
+    static_error,
+)
 from extender.simulate import SimResult, demo_controller
 
 
@@ -66,3 +72,38 @@ def test_spring_experiment_with_the_demo_controller(tmp_path):
     assert r.peak_f_e > r.peak_f_h  # the spring is engaged (forces amplified)
     with pytest.raises(ValueError, match="name"):
         run_experiment(ctrl, "rope")
+
+
+@pytest.mark.parametrize(("name", "k_env", "one_sided", "omega"), [
+    ("spring", 4000.0, False, 0.5), ("spring", 4000.0, False, 2.0), ("wire", 20000.0, True, 0.5),
+])  # fmt: skip
+def test_linear_error_predicts_the_frictionless_simulation(tmp_path, name, k_env, one_sided, omega):
+    """The 1 kHz simulation without friction, gravity and noise against the closed form.
+
+    Tolerance 5e-3 absolute: what is left is the 1 kHz Tustin discretisation of K, the
+    sensor/estimator filters and the plant integrator (observed ≤ 1.5e-3 at 2 rad/s).
+    """
+    s = control.tf("s")
+    K = 0.03 * (s + 5) / s * 100 / (s + 100)  # the demo PI, written below from the same tf
+    ctrl = demo_controller(tmp_path / "pi.json")
+    period = 2 * math.pi / omega
+    r = run_experiment(
+        ctrl, name, omega=omega, duration=6 * period, settle=3 * period,
+        friction=False, gravity=False, noise_std=0.0,
+    )  # fmt: skip
+    assert r.stable
+    predicted = linear_error(K, omega, k_env, one_sided=one_sided)
+    assert r.error == pytest.approx(predicted, abs=5e-3)
+    assert 0.05 < predicted < 0.9  # a regime where the comparison means something
+
+
+def test_static_error_is_the_low_frequency_limit():
+    # A lag controller with finite DC gain: K(0) = -0.9 V/N.
+    s = control.tf("s")
+    K = -0.9 * 1 / (s + 1)
+    assert linear_error(K, 1e-4, 1e6) == pytest.approx(static_error(-0.9), rel=1e-3)
+    assert static_error(0.0) == pytest.approx(0.9)  # no controller: 1 − α
+    # < 10 % needs |1 + α E K(0)| ≥ 10 (1 − α) = 9.
+    assert static_error(8.0 / 11.8) == pytest.approx(0.1)
+    with pytest.raises(ValueError, match="k_env"):
+        linear_error(K, 1.0, 0.0)

@@ -28,7 +28,7 @@ import control
 import numpy as np
 
 from .models import ExtenderProblem
-from .simulate import SimResult, simulate
+from .simulate import TABLE1_LINK, SimResult, simulate
 
 __all__ = [
     "EXPERIMENTS",
@@ -36,6 +36,8 @@ __all__ = [
     "RobustnessResult",
     "force_error",
     "human_profile",
+    "linear_error",
+    "static_error",
     "MARGINAL_POLE",
     "linear_max_real_pole",
     "robustness",
@@ -92,6 +94,118 @@ def force_error(result: SimResult, alpha: float, settle: float = 2.0) -> float:
     if not peak > 0:
         return math.inf
     return float(np.max(np.abs(fh - alpha * result.f_e_hat[keep])) / peak)
+
+
+def static_error(K0: complex, alpha: float = 0.1, E: float = 118.0) -> float:
+    """The force error at rest, (1 − α)/|1 + α E K(0)| (dimensionless).
+
+    From the link's torque balance (Eq. 2 without friction and gravity) at rest,
+    E u + f_h − f_e = 0, with u = K(0) (f_h − α f_e): the error ratio
+    (f_h − α f_e)/f_h equals (1 − α)/(1 + α E K(0)). With no controller it is 1 − α
+    (the human carries the whole environment force), and < 10 % needs
+    |1 + α E K(0)| ≥ 10 (1 − α): K(0) ≥ 0.68 V/N or K(0) ≤ −0.85 V/N at the paper's
+    α = 0.1 and E = 118 N/V. This is the low-frequency limit of :func:`linear_error`.
+
+    Parameters
+    ----------
+    K0 : complex
+        Controller gain at DC (or at a low frequency), V/N, from y = Fs f_h − α f̂_e to u.
+    alpha : float
+        Force feedback ratio (dimensionless).
+    E : float
+        Actuator gain at the grip, N/V (Table 1).
+
+    Examples
+    --------
+    >>> round(static_error(0.0), 3)          # no controller: the human carries 90 %
+    0.9
+    >>> round(static_error(8 / 11.8), 3)     # |1 + α E K(0)| = 9: exactly 10 %
+    0.1
+    """
+    den = abs(1.0 + alpha * E * complex(K0))
+    return (1.0 - alpha) / den if den > 0 else math.inf
+
+
+def linear_error(
+    K: control.StateSpace | control.TransferFunction,
+    omega: float,
+    k_env: float,
+    *,
+    one_sided: bool = False,
+    problem: ExtenderProblem | None = None,
+    link: Sequence[float] = TABLE1_LINK,
+    human_params: tuple[float, float, float] | None = None,
+) -> float:
+    """:func:`force_error` of a sinusoidal intention, predicted from the linear loop.
+
+    The steady state of the link (Eq. 2 without friction and gravity: J s² x + D s x =
+    E u + f_h − f_e), a spring f_e = k_env x, the human f_h = u_n − H(s) x (Eq. 1), the
+    controller u = K (Fs f_h − α Ef f_e) with an exact estimator (f̂_e = Ef f_e). With
+    Z = J s² + D s and ρ = f_h/f_e = (Z/k_env + 1 + α E K Ef)/(1 + E K Fs), the error
+    relative to the sensor reading is R(jω) = 1 − α Ef/(Fs ρ). A two-sided intention
+    gives |R(jω)|; a one-sided one (1 − cos ωt, the wire) mixes R(0) and R(jω) and is
+    evaluated over a period. What the 1 kHz simulation adds on top of this is friction,
+    gravity, quantisation, noise and the estimator's dead zones (Eqs. 6-8).
+
+    Parameters
+    ----------
+    K : control.StateSpace or control.TransferFunction
+        Continuous controller, V/N.
+    omega : float
+        Frequency of the intention, rad/s.
+    k_env : float
+        Environment stiffness, N/m (> 0).
+    one_sided : bool
+        Intention 1 − cos(ωt) instead of sin(ωt).
+    problem : ExtenderProblem, optional
+        α, Fs, Ef and the nominal human (default: the paper's).
+    link : (J, D, Mg, C, E, F_s^max)
+        The simulated link (default: Table 1); only J (N m s²/rad), D (N m s/rad) and
+        E (N/V) enter.
+    human_params : (Hm, Hd, Hk), optional
+        Human mass (kg), damping (N s/m), stiffness (N/m); default: the problem's.
+
+    Returns
+    -------
+    float
+        Predicted max |Fs f_h − α f̂_e| / max |Fs f_h| (dimensionless).
+
+    Examples
+    --------
+    >>> s = control.tf("s")
+    >>> K = 0.03 * (s + 5) / s * 100 / (s + 100)   # the demo PI
+    >>> round(linear_error(K, 0.5, 4000.0), 3)
+    0.24
+    """
+    problem = problem or ExtenderProblem()
+    if not (math.isfinite(omega) and omega > 0):
+        raise ValueError(f"omega = {omega!r}: expected a finite frequency > 0 rad/s")
+    if not (math.isfinite(k_env) and k_env > 0):
+        raise ValueError(f"k_env = {k_env!r}: expected a finite stiffness > 0 N/m")
+    J, D, E = float(link[0]), float(link[1]), float(link[4])
+    Hm, Hd, Hk = human_params or (problem.Hm, problem.Hd, problem.Hk)
+    al = problem.alpha
+    Fs, Ef = problem.tf("Fs"), problem.tf("Ef")
+
+    def at(w: float) -> tuple[complex, complex]:
+        s = 1j * w
+        k = complex(np.squeeze(K(s))) if w > 0 else complex(np.squeeze(K(1e-9j)))
+        fs, ef = complex(np.squeeze(Fs(s))), complex(np.squeeze(Ef(s)))
+        rho = ((J * s * s + D * s) / k_env + 1 + al * E * k * ef) / (1 + E * k * fs)
+        h = Hm * s * s + Hd * s + Hk * s / (s + problem.Hk_corner)
+        # Per unit intention: sensor reading Fs f_h and error R · Fs f_h.
+        fh_s = fs / (1 + h / (rho * k_env))
+        return fh_s, (1 - al * ef / (fs * rho)) * fh_s
+
+    fh1, e1 = at(omega)
+    if not one_sided:
+        return float(abs(e1) / abs(fh1))
+    fh0, e0 = at(0.0)
+    # u_n = 1 − cos ωt: each signal is c0 − Re(c1 e^{jωt}); take the peaks over a period.
+    ph = np.exp(1j * np.linspace(0.0, 2 * np.pi, 721))
+    fh_t = np.real(fh0 - fh1 * ph)
+    e_t = np.real(e0 - e1 * ph)
+    return float(np.max(np.abs(e_t)) / np.max(np.abs(fh_t)))
 
 
 def estimation_error(result: SimResult, settle: float = 2.0) -> float:

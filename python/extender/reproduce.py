@@ -104,6 +104,8 @@ def _say(msg: str) -> None:
 #: actuator), and the same with d as the human's intentional force (see
 #: ExtenderProblem.generalized_plant for why both are run).
 DESIGNS = {"design": "actuator", "design_human": "human"}
+#: Frequency of the human's intention in the experiments, rad/s (inside W_pf's band).
+INTENTION_OMEGA = 2.0
 
 
 def _design_stage(
@@ -173,16 +175,20 @@ def _ident_stage(out: Path, cfg: ReproduceConfig) -> dict[str, Any]:
 
 
 def _experiment_stage(
-    out: Path, cfg: ReproduceConfig, controller: Any, suffix: str = ""
+    out: Path,
+    cfg: ReproduceConfig,
+    controller: Any,
+    suffix: str = "",
+    K: control.StateSpace | None = None,
 ) -> dict[str, Any]:
     from . import plots_experiments as pe
-    from .experiments import run_experiment
+    from .experiments import EXPERIMENTS, linear_error, run_experiment, static_error
 
     res: dict[str, Any] = {}
     figs = {"spring": (19, 20), "wire": (21, 22)}
     for name in ("spring", "wire"):
         _say(f"experiment{suffix}: {name}, alpha = 0.1, {cfg.duration:g} s at 1 kHz")
-        r = run_experiment(controller, name, duration=cfg.duration)
+        r = run_experiment(controller, name, duration=cfg.duration, omega=INTENTION_OMEGA)
         a, b = figs[name]
         pe.plot_human_vs_estimated(r, out / f"fig{a}_human_vs_estimated_{name}{suffix}.png", fig=a)
         pe.plot_estimated_vs_true(r, out / f"fig{b}_estimated_vs_true_{name}{suffix}.png", fig=b)
@@ -194,6 +200,17 @@ def _experiment_stage(
             "peak_f_e": r.peak_f_e,
             "events": r.sim.events,
         }
+        if K is not None:
+            # What the linear loop alone predicts (no friction, gravity, dead zones):
+            # the gap to the simulation is what the nonlinear link adds.
+            spec = EXPERIMENTS[name]
+            res[name]["linear_error"] = linear_error(
+                K, INTENTION_OMEGA, spec["stiffness"], one_sided=spec["one_sided"]
+            )
+    if K is not None:
+        k0 = complex(np.squeeze(K(1e-9j)))
+        res["K0"] = k0.real
+        res["static_error"] = static_error(k0)
     return res
 
 
@@ -298,13 +315,18 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
         rows.append(
             _row(f"[{label}] order of the full controller", "53", str(d["order_full"]), None, cmd)
         )
-        checks[f"reduced_stable{tag}"] = bool(d["stable_reduced"])
+        # Stable means what runs: the continuous loop and the 1 kHz sampled loop (ZOH
+        # plant, Tustin controller); a fast controller pole can pass one and fail the other.
+        rho = float(d.get("sampled_rho_reduced", math.nan))
+        checks[f"reduced_stable{tag}"] = bool(d["stable_reduced"]) and rho < 1
         checks[f"mu_reduced_below_1{tag}"] = red["upper_peak"] < 1
         rows.append(
             _row(
-                f"[{label}] {d['order_reduced']}th-order balanced truncation: stable, μ < 1",
+                f"[{label}] {d['order_reduced']}th-order balanced truncation: stable "
+                "(continuous and sampled at 1 kHz), μ < 1",
                 "stable, μ < 1 (Fig. 17)",
-                f"{'stable' if d['stable_reduced'] else 'UNSTABLE'}, upper "
+                f"{'stable' if d['stable_reduced'] else 'UNSTABLE'} continuous, sampled-loop "
+                f"spectral radius {rho:.6f} ({'stable' if rho < 1 else 'UNSTABLE'}), upper "
                 f"{red['upper_peak']:.4f}, lower {red['lower_peak']:.4f}",
                 checks[f"reduced_stable{tag}"] and checks[f"mu_reduced_below_1{tag}"],
                 f"extender analyze out/{key}/controller_reduced.json",
@@ -329,11 +351,16 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
         for name, env in (("spring", "spring ≈ 4,000 N/m"), ("wire", "wire ≈ 20,000 N/m")):
             e = summary["experiments" + tag][name]
             checks[f"{name}_error_below_10pct{tag}"] = bool(e["stable"] and e["error"] < 0.1)
+            lin = (
+                f" (linear loop alone: {100 * e['linear_error']:.1f} %)"
+                if "linear_error" in e
+                else ""
+            )
             rows.append(
                 _row(
                     f"[{label}] {env}, α = 0.1: max\\|f_h − α f̂_e\\| / max\\|f_h\\| < 10 %, stable",
                     "< 10 % (Figs. 19, 21)",
-                    f"{100 * e['error']:.1f} %, {'stable' if e['stable'] else 'UNSTABLE'}",
+                    f"{100 * e['error']:.1f} %{lin}, {'stable' if e['stable'] else 'UNSTABLE'}",
                     checks[f"{name}_error_below_10pct{tag}"],
                     "extender reproduce --out out",
                 )
@@ -373,6 +400,17 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
             "makes d the human's intentional force of Fig. 1, which is what the experiments",
             "exercise.",
             "",
+            "Why the error claim fails (closed form, `extender.experiments.static_error`):",
+            "at rest the link's torque balance (Eq. 2) gives the error ratio",
+            "(1 − α)/|1 + α E K(0)|, so < 10 % needs |1 + α E K(0)| ≥ 9, i.e.",
+            "K(0) ≥ 0.68 V/N (or ≤ −0.85 V/N). Our reduced controllers:",
+            *_static_lines(summary),
+            "The 'linear loop alone' figures are `extender.experiments.linear_error` (the",
+            "linear link, human and spring with an exact estimator, tested against the",
+            "frictionless simulation); the rest of the simulated error is friction and the",
+            "estimator's dead zones, bounded by α F_s^max / max |f_h| (Eqs. 7-8) =",
+            f"{_friction_floor():.1f} % with the 20 N intention.",
+            "",
             *rows,
             "",
             "Table 1 (simulated chirp with the paper's values as truth):",
@@ -382,6 +420,28 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
         ]
     )
     return text, checks
+
+
+def _static_lines(summary: dict[str, Any]) -> list[str]:
+    labels = {"design": "d on the actuator", "design_human": "d = human"}
+    lines = []
+    for key, disturbance in DESIGNS.items():
+        e = summary.get("experiments" + ("" if key == "design" else "_" + disturbance), {})
+        if "K0" in e:
+            lines.append(
+                f"- {labels[key]}: K(0) = {e['K0']:+.3f} V/N, error at rest "
+                f"{100 * e['static_error']:.1f} %"
+            )
+    return lines + [""]
+
+
+def _friction_floor() -> float:
+    """α F_s^max / peak intention, in %: the estimator's static-friction error (Eq. 7)."""
+    from .experiments import EXPERIMENTS
+    from .simulate import TABLE1_LINK
+
+    alpha = float(ExtenderProblem().alpha)
+    return 100 * alpha * TABLE1_LINK[5] / float(EXPERIMENTS["spring"]["amplitude"])
 
 
 def reproduce(
@@ -421,7 +481,7 @@ def reproduce(
         path = out / key / "controller_reduced.json"
         ctrl = load_controller(path)
         K = control.ss(*ctrl.continuous) if ctrl.continuous is not None else None
-        summary["experiments" + suffix] = _experiment_stage(out, config, ctrl, suffix)
+        summary["experiments" + suffix] = _experiment_stage(out, config, ctrl, suffix, K)
         summary["robustness" + suffix] = _robustness_stage(
             out, config, ctrl, K, progress, suffix, disturbance
         )
