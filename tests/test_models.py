@@ -176,3 +176,17 @@ def test_weights_are_the_papers():
     w = ExtenderProblem().weights()
     for name, fn in (("Wf", wf), ("Wpf", wpf), ("Fs", fs), ("Ef", ef)):
         np.testing.assert_allclose([complex(w[name](s)) for s in S[::10]], fn(S[::10]), rtol=1e-12)
+
+
+def test_tradeoff_example_differs_from_the_paper_only_in_wpf():
+    """examples/tradeoff_wpf_0p5.toml: the paper's problem with W_pf's corner at 0.5 rad/s."""
+    from dataclasses import asdict
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "tradeoff_wpf_0p5.toml"
+    ex, paper = asdict(ExtenderProblem.from_toml(path)), asdict(ExtenderProblem())
+    assert {k for k in paper if ex[k] != paper[k]} == {"Wpf_num", "Wpf_den"}
+    w = ExtenderProblem.from_toml(path).tf("Wpf")
+    # Same 10 % at DC as Eq. 12; a 2nd-order Butterworth corner: |W_pf(j0.5)| = 10/√2.
+    assert abs(complex(w(0))) == pytest.approx(10.0, rel=1e-12)
+    assert abs(complex(w(0.5j))) == pytest.approx(10 / math.sqrt(2), rel=1e-3)

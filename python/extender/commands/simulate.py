@@ -45,6 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def run(args: argparse.Namespace) -> int:
     """Run ``extender simulate``; prints a one-line summary."""
+    from ..experiments import force_error
     from ..simulate import simulate
 
     r = simulate(
@@ -55,9 +56,13 @@ def run(args: argparse.Namespace) -> int:
     err = r.f_h - args.alpha * r.f_e
     rms = float(np.sqrt(np.mean(err**2)))
     peak = float(np.abs(r.f_h).max())
+    settle = min(2.0, 0.5 * args.duration)
+    # the paper's metric (extender.experiments.force_error): what the claims table reports
+    metric = force_error(r, args.alpha, settle=settle)
     print(
         f"{len(r.t)} samples in {r.wall_s * 1e3:.1f} ms; |f_h| max {peak:.2f} N; "
-        f"rms(f_h - alpha f_e) {rms:.3f} N; fault {r.latched or 'none'}; "
+        f"rms(f_h - alpha f_e) {rms:.3f} N; max|Fs f_h - alpha f_e_hat| / max|Fs f_h| "
+        f"after {settle:g} s {100 * metric:.1f} %; fault {r.latched or 'none'}; "
         f"saturated {r.events['saturated']} slew-limited {r.events['slew_limited']}"
     )
     if args.out is not None:
