@@ -2,8 +2,12 @@
 
 Baseline (same run, same matrices): the Fan–Tits–Doyle bound
     min β  s.t.  Mᴴ D M + j(G M − Mᴴ G) − β² D ⪯ 0,  D ⪰ I,  D, G block-structured
-solved in cvxpy with Clarabel by bisection on β² (a feasibility SDP per step, DPP-compiled
-once per structure and re-solved with new parameters), to 1e-4 relative.
+solved in cvxpy with Clarabel by bisection on β² (a feasibility SDP per step, one cvxpy
+problem per structure re-solved with new parameters), to 1e-4 relative. Written this way
+the problem is not DPP (Mᴴ D M multiplies parameters and a variable), so cvxpy
+re-canonicalises it at every solve, which is most of its time. For the 8×8 case the bench
+also times the same bound in the DPP Schur-complement form (compiled once), the stronger
+baseline, and prints both ratios.
 
 Cases: one 8×8 mixed structure (repeated real, real, complex scalars, a full block), and
 a sweep of a 20-state system with the paper-sized structure (3 real 1×1, 2 complex 1×1, a
@@ -27,9 +31,18 @@ from extender.robust.mu import freqresp, parse_blk
 
 
 class LmiBound:
-    """The mixed-μ upper bound as an SDP family in cvxpy (parameters: Re/Im of M, β²)."""
+    """The mixed-μ upper bound as an SDP family in cvxpy (parameters: Re/Im of M, β²).
 
-    def __init__(self, blk: list[list[int]]):
+    ``schur=False``: the LMI as written, Mᴴ D M + j(G M − Mᴴ G) − β² D ⪯ 0. Mᴴ D M is a
+    product of parameters and a variable, which is not DPP: cvxpy re-canonicalises the
+    problem at every solve (~95 % of the time per solve here, Clarabel itself ~5 %).
+    ``schur=True``: the same condition by a Schur complement (D ≻ 0),
+    [[β² D − j(G M − Mᴴ G), Mᴴ D], [D M, D]] ⪰ 0, which is DPP: compiled once, then each
+    solve only substitutes parameters. Both give the same bound; the second is the
+    stronger baseline.
+    """
+
+    def __init__(self, blk: list[list[int]], schur: bool = False):
         s = parse_blk(blk)
         if any(k == "full" and r != c for k, r, c in zip(s.kind, s.rows, s.cols, strict=True)):
             raise ValueError("the LMI baseline here handles square blocks only")
@@ -74,8 +87,13 @@ class LmiBound:
             ]
         )
         M = self.Mr + 1j * self.Mi
-        L = M.H @ D @ M + 1j * (G @ M - M.H @ G) - self.b2 * D
-        cons.append((L + L.H) / 2 << 0)
+        if schur:
+            X = self.b2 * D - 1j * (G @ M - M.H @ G)
+            S = cp.bmat([[X, M.H @ D], [D @ M, D]])
+            cons.append((S + S.H) / 2 >> 0)
+        else:
+            L = M.H @ D @ M + 1j * (G @ M - M.H @ G) - self.b2 * D
+            cons.append((L + L.H) / 2 << 0)
         self.prob = cp.Problem(cp.Minimize(0), cons)
         self.s = s
 
@@ -120,26 +138,43 @@ class LmiBound:
 def bench_matrix() -> None:
     blk = [[-2, 0], [-1, 0], [-1, 0], [1, 0], [2, 2], [1, 1]]
     rng = np.random.default_rng(0)
+    Ms = [rng.standard_normal((8, 8)) + 1j * rng.standard_normal((8, 8)) for _ in range(5)]
+    warm = rng.standard_normal((8, 8)) + 1j * rng.standard_normal((8, 8))
     lmi = LmiBound(blk)
-    t_ours, t_lmi, worst = 0.0, 0.0, 0.0
-    for trial in range(5):
-        M = rng.standard_normal((8, 8)) + 1j * rng.standard_normal((8, 8))
-        t0 = time.perf_counter()
-        b = mussv(M, blk)
-        t_ours += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        ref = lmi.bound(M)
-        t_lmi += time.perf_counter() - t0
+    lmi_dpp = LmiBound(blk, schur=True)
+    mussv(warm, blk)  # warm-up (first-call costs)
+    lmi_dpp.bound(warm, rtol=1e-2)  # warm-up: the DPP problem compiles once, here
+    # each method timed in its own loop over the same matrices: interleaved with cvxpy's
+    # multi-threaded BLAS calls, mussv's small LAPACK calls were up to 2x slower (threads
+    # left spinning on this 2-core machine), which measures the neighbour, not mussv
+    passes = 3
+    t0 = time.perf_counter()
+    for _ in range(passes):
+        bs = [mussv(M, blk) for M in Ms]
+    t_ours = (time.perf_counter() - t0) / passes
+    t0 = time.perf_counter()
+    refs = [lmi.bound(M) for M in Ms]
+    t_lmi = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    refs_dpp = [lmi_dpp.bound(M) for M in Ms]
+    t_dpp = time.perf_counter() - t0
+    rels = []
+    for trial, (b, ref, ref_dpp) in enumerate(zip(bs, refs, refs_dpp, strict=True)):
         rel = (b.upper - ref) / ref
-        worst = max(worst, rel)
+        rels.append(rel)
         print(
             f"  8x8 #{trial}: mussv upper {b.upper:.6f} lower {b.lower:.6f} | "
-            f"LMI {ref:.6f} | rel diff {rel:+.2e}"
+            f"LMI {ref:.6f} (Schur/DPP {ref_dpp:.6f}) | rel diff {rel:+.2e}"
         )
     print(
-        f"8x8 mixed {blk}: mussv {t_ours / 5 * 1e3:.2f} ms/matrix, "
+        f"8x8 mixed {blk}: mussv {t_ours / 5 * 1e3:.2f} ms/matrix (mean of {passes} passes), "
         f"LMI {t_lmi / 5 * 1e3:.1f} ms/matrix, "
-        f"speed-up {t_lmi / t_ours:.0f}x, worst rel diff {worst:+.2e} (LMI bisection tol 1e-4)"
+        f"speed-up {t_lmi / t_ours:.0f}x, rel diff (mussv - LMI)/LMI max {max(rels):+.2e} "
+        f"min {min(rels):+.2e} (LMI bisection tol 1e-4)"
+    )
+    print(
+        f"  against the DPP (Schur-complement, compiled once) LMI: "
+        f"{t_dpp / 5 * 1e3:.1f} ms/matrix, speed-up {t_dpp / t_ours:.0f}x"
     )
 
 
@@ -151,9 +186,11 @@ def bench_sweep(blk: list[list[int]]) -> None:
     sys = control.ss(sys.A, sys.B, sys.C / hinfnorm(sys)[0], sys.D / hinfnorm(sys)[0])
     om = np.logspace(-2, 3, 200)
     mu_sweep(sys, blk, om[:5])  # warm-up (imports, caches)
+    runs = 3  # mean of three runs: one 0.2 s run swings ±30 % with the machine's load
     t0 = time.perf_counter()
-    sw = mu_sweep(sys, blk, om)
-    t_sw = time.perf_counter() - t0
+    for _ in range(runs):
+        sw = mu_sweep(sys, blk, om)
+    t_sw = (time.perf_counter() - t0) / runs
     idx = np.arange(0, om.size, 5)
     Ms = freqresp(sys, om[idx])
     lmi = LmiBound(blk)
@@ -169,7 +206,7 @@ def bench_sweep(blk: list[list[int]]) -> None:
     per_lmi = t_lmi / idx.size
     print(f"sweep 20 states, {om.size} ω, blk {blk}:")
     print(
-        f"  mu_sweep {t_sw:.3f} s total = {per_ours * 1e3:.3f} ms/ω; "
+        f"  mu_sweep {t_sw:.3f} s total (mean of {runs} runs) = {per_ours * 1e3:.3f} ms/ω; "
         f"peak upper {sw.peak_upper:.5f} "
         f"lower {sw.peak_lower:.5f} at {sw.omega_peak:.4g} rad/s"
     )

@@ -86,6 +86,27 @@ def test_random_first_order_recovered(z, gap, sign, logk):
     assert fit.converged and fit.order == 1
 
 
+def test_init_refits_at_its_order_under_new_weights():
+    """init= re-fits from a given fit at its order: with the exact order-2 fit of noise-free
+    data as the start it stays at the same corners (to 1e-6 relative), and with a
+    perturbed order-2 start (corners 30 % off) one local refinement recovers them to
+    1e-4, under weights it was not fitted with (order fixed, no search)."""
+    zeros, poles = [0.05, 40.0], [3.0, 2e3]
+    d = _mag(0.7, zeros, poles)
+    exact = fit_dscale(W, d, tol=1e-4)
+    assert exact.order == 2
+    wts = 1.0 + np.linspace(0, 5, W.size)
+    again = fit_dscale(W, d, weights=wts, tol=1e-4, init=exact)
+    assert again.order == 2
+    np.testing.assert_allclose(np.sort(-again.zeros), zeros, rtol=1e-6)
+    off = fit_dscale(W, _mag(0.5, [0.065, 28.0], [3.9, 1.4e3]), tol=1e-4)
+    assert off.order == 2
+    rec = fit_dscale(W, d, weights=wts, tol=1e-4, init=off)
+    np.testing.assert_allclose(np.sort(-rec.zeros), zeros, rtol=1e-4)
+    np.testing.assert_allclose(np.sort(-rec.poles), poles, rtol=1e-4)
+    assert rec.converged
+
+
 @pytest.mark.parametrize(
     ("args", "kwargs", "match"),
     [

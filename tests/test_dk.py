@@ -61,9 +61,14 @@ def test_mu_decreases_and_respects_gamma(run3):
     assert min(x.mu_upper_peak for x in h) < 0.8 * h[0].mu_upper_peak
     assert run3.mu_upper_peak == min(x.mu_upper_peak for x in h)
     assert run3.best == int(np.argmin([x.mu_upper_peak for x in h]))
-    for x in h:
+    # the K-step's low-edge weight w(s) = (s + 0.9 ω_c)/(s + ω_c), ω_c = ω_min/10, in
+    # closed form: γ bounds |w(jω)| μ(ω) at every ω (w is a scalar, so μ(w M) = |w| μ(M))
+    wc = OMEGA[0] / 10
+    w_mag = np.sqrt((OMEGA**2 + (0.9 * wc) ** 2) / (OMEGA**2 + wc**2))
+    for x, up in zip(h, run3.upper, strict=True):
         assert x.mu_lower_peak <= x.mu_upper_peak * (1 + 1e-9)
-        assert x.mu_upper_peak <= x.gamma * (1 + 2e-3)  # gamma_tol = 1e-3, plus μ's rtol
+        # gamma_tol = 1e-3, plus μ's rtol
+        assert np.max(w_mag * up) <= x.gamma * (1 + 2e-3)
     # iteration 0 is plain H∞: μ with D = I is σ̄ of the closed loop, so μ <= ||CL||∞
     assert h[0].fit_orders[-1] == 0
     # the best K stabilises the plant, and its closed loop's H∞ norm bounds μ
@@ -171,12 +176,61 @@ def test_scale_plant_repeated_and_full_blocks():
         ({"omega": [1.0, -2.0, 3.0]}, "omega"),
         ({"omega": [1.0, 2.0]}, "omega"),
         ({"omega": [1.0, np.nan, 3.0]}, "omega"),
+        ({"band_weight": 0.0}, "band_weight"),
+        ({"band_weight": 1.5}, "band_weight"),
+        ({"band_weight": True}, "band_weight"),
     ],
 )
 def test_bad_inputs_raise(small, kwargs, match):
     args = {"iterations": 1, "omega": OMEGA, "progress": False, **kwargs}
     with pytest.raises(ValueError, match=match):
         musyn(small, BLK, 1, 1, **args)
+
+
+def test_band_weight_off_is_plain_dk(small):
+    """band_weight=None synthesises on the D-scaled plant itself: iteration 0's γ is then
+    the H∞ optimum of P (python-control's hinfsyn on the same plant, to the 1e-3 γ
+    tolerance of both searches plus 1e-3 for control's own bisection)."""
+    from threadpoolctl import threadpool_limits
+
+    r = musyn(small, BLK, 1, 1, iterations=0, omega=OMEGA, progress=False, band_weight=None)
+    with threadpool_limits(limits=1, user_api="blas"):  # OpenBLAS spin-waits: see robust.dk
+        _, _, gam, _ = control.hinfsyn(small, 1, 1)
+    assert r.history[0].gamma == pytest.approx(gam, rel=3e-3)
+    assert r.history[0].controller_order == small.nstates
+
+
+def test_band_weight_switches_on_when_low_edge_binds(run3, small):
+    """The K-step plant is P (n states) plus block 1's D fit on its z and w (2 × order)
+    plus, once some earlier iteration's μ at ω_min came within 1 % of its peak, the
+    weight's state on each of the 2 outputs z. Counted from the controller orders (SB10AD
+    returns controllers of the plant's order), which the weight logic does not set."""
+    h = run3.history
+    weighted = False
+    for k in range(1, len(h)):
+        up = run3.upper[k - 1]
+        weighted = weighted or bool(up[0] >= 0.99 * up.max())
+        fit_order = h[k - 1].fit_orders[0]
+        assert h[k].controller_order == small.nstates + 2 * fit_order + 2 * weighted
+    assert weighted  # this problem's μ peaks at the grid's low edge by iteration 2
+
+
+@pytest.mark.slow
+def test_two_measurement_design_below_one():
+    """Issue 4's target: the two-measurement design has μ < 1 on [0.05, 1e5] rad/s, checked
+    on a 400-point grid (twice the design grid's density) by an independent re-analysis
+    of the unscaled analysis loop (slow: ~40 s on 2 cores). Measured 0.9888."""
+    from extender.design import analyze_controller
+    from extender.models import ExtenderProblem
+
+    omega = np.logspace(np.log10(0.05), 5, 200)
+    P, blk, nmeas, ncon = ExtenderProblem().generalized_plant(measurement="two")
+    r = musyn(P, blk, nmeas, ncon, iterations=4, omega=omega, progress=False)
+    sweep, stable = analyze_controller(
+        r.K, measurement="two", omega=np.logspace(np.log10(0.05), 5, 400)
+    )
+    assert stable
+    assert sweep.peak_upper < 1.0
 
 
 def test_bad_structure_raises(small):
@@ -268,3 +322,29 @@ def test_design_cli_one_iteration(tmp_path):
     _check_design_dir(out)
     h = json.loads((out / "design.json").read_text())["history"]
     assert h[1]["mu_upper_peak"] < h[0]["mu_upper_peak"]
+
+
+def test_rejected_controller_is_replaced_by_a_relaxed_one(small):
+    """``accept``: a rejected K-step controller is re-synthesised at γ (1 + gamma_relax).
+
+    The rejection here is by call count (the first controller of every K-step), so the
+    relaxed γ must sit gamma_relax above the optimal one (hinfsyn's 1e-3 tolerance), and
+    an accept that rejects everything keeps the optimal controllers, marked unaccepted.
+    """
+    kw = {"iterations": 0, "omega": OMEGA, "progress": False, "band_weight": None}
+    plain = musyn(small, BLK, 1, 1, **kw)
+    calls: list[int] = []
+
+    def first_rejected(K: control.StateSpace) -> bool:
+        calls.append(K.nstates)
+        return len(calls) > 1
+
+    relaxed = musyn(small, BLK, 1, 1, accept=first_rejected, gamma_relax=0.02, **kw)
+    assert len(calls) == 2 and relaxed.history[0].accepted
+    g0, g1 = plain.history[0].gamma, relaxed.history[0].gamma
+    assert g0 * 1.02 * (1 - 2e-3) <= g1 <= g0 * 1.02 * (1 + 2e-3)
+    never = musyn(small, BLK, 1, 1, accept=lambda K: False, **kw)
+    assert not never.history[0].accepted
+    assert never.history[0].gamma == pytest.approx(g0, rel=1e-12)
+    with pytest.raises(ValueError, match="gamma_relax"):
+        musyn(small, BLK, 1, 1, gamma_relax=0.5, **kw)

@@ -11,6 +11,7 @@ from pathlib import Path
 import control
 import numpy as np
 import pytest
+import slycot
 
 from extender.robust import HinfError, hinfnorm, hinfsyn
 from extender.robust.hinf import _lft
@@ -228,3 +229,25 @@ def test_gamma_max_below_lower_bound_raises() -> None:
     K, CL, gam = hinfsyn(P, 1, 1)
     assert gam >= 2.0 * (1 - 1e-9)
     assert np.max(CL.poles().real) < 0 and hinfnorm(CL)[0] <= gam * (1 + 1e-3)
+
+
+@pytest.mark.filterwarnings("ignore:connect:FutureWarning")
+def test_fixed_gamma_against_python_control() -> None:
+    """gamma=: one SB10AD solve at that γ (MATLAB's scalar gamTry). Above the optimum the
+    loop's norm is ≤ γ (verified by AB13DD, 1e-3 relative) and python-control's own
+    SB10AD at the same γ gives the same norm (1e-6: same routine, same γ, our scaling of
+    u/y and TB01ID balancing only change rounding); below the optimum it raises."""
+    P = _sp_example_2_11()
+    _, _, g_opt = hinfsyn(P, 1, 1)
+    g = 1.1 * g_opt
+    K, CL, gam = hinfsyn(P, 1, 1, gamma=g)
+    assert g_opt * (1 - 1e-3) <= gam <= g * (1 + 1e-3)
+    _check(P, K, CL, gam, 1e-3)
+    Kref = control.ss(*slycot.sb10ad(P.nstates, P.ninputs, P.noutputs, 1, 1, g,
+                                      P.A, P.B, P.C, P.D, job=4)[1:5])  # fmt: skip
+    ref = hinfnorm(P.lft(Kref, 1, 1))[0]  # python-control's own LFT, not ours
+    assert gam == pytest.approx(ref, rel=1e-6)
+    with pytest.raises(HinfError, match="gamma"):
+        hinfsyn(P, 1, 1, gamma=0.9 * g_opt)
+    with pytest.raises(ValueError, match="gamma"):
+        hinfsyn(P, 1, 1, gamma=float("nan"))

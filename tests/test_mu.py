@@ -295,6 +295,28 @@ def test_mu_sweep_upper_matches_pointwise_mussv_everywhere(seed: int) -> None:
         _check_certificates(Mi, _SWEEP_BLK, sw.bounds[i])
 
 
+@pytest.mark.parametrize(
+    ("blk", "p", "seed"), [([[-2, 0], [1, 1]], 3, 3), ([[2, 0], [-1, 0], [1, 1]], 4, 4)]
+)
+def test_mu_sweep_repeated_scalars_matches_pointwise(
+    blk: list[list[int]], p: int, seed: int
+) -> None:
+    """Structures with repeated scalar blocks are swept point by point, each warm-started
+    from the previous frequency. At every frequency the sweep's certified upper bound is at
+    most 2e-3 (relative) above a cold mussv's: where a point's two bounds meet within 1e-3
+    no cold re-solve is made, so the allowance is that gap plus the optimisers' own
+    differences. The second case caught a warm start trapped in the previous frequency's
+    region (21 % above cold mussv at one frequency)."""
+    sys = _stable_system(seed, p=p)
+    om = np.logspace(-1, 2, 15)
+    sw = mu_sweep(sys, blk, om)
+    for i, w in enumerate(om):
+        Mi = np.asarray(sys(1j * w))
+        ref = mussv(Mi, blk)
+        assert sw.upper[i] <= ref.upper * (1 + 2e-3), (w, sw.upper[i], ref.upper)
+        _check_certificates(Mi, blk, sw.bounds[i])
+
+
 def test_mu_sweep_matches_pointwise_and_peaks() -> None:
     """mu_sweep's warm-started bounds equal cold mussv calls at each frequency (upper within
     1e-3, see the property test above) and its peaks are those of its arrays."""

@@ -30,6 +30,7 @@ from .robust.mu import MuSweep, mu_sweep
 from .robust.reduce import balred, hsvd
 
 __all__ = [
+    "OMEGA_MIN",
     "DesignResult",
     "analyze_controller",
     "closed_loop_max_real_pole",
@@ -38,6 +39,16 @@ __all__ = [
     "sampled_loop_spectral_radius",
     "write_design",
 ]
+
+#: Lower edge of the default μ grid by measurement, rad/s (upper edge 1e5, 200 points).
+#: μ → 1 as ω → 0 for every controller (k_e = 0 with the human's spring washed out,
+#: INTERCONNECTION.md), so a μ < 1 claim needs a stated band. One measurement: the
+#: paper's 0.01. Two: 0.05, the band of the issue's μ < 1 target; designed on 0.01 …
+#: 1e5 the two-measurement loop reached 1.0075, designed on 0.05 … 1e5 it has μ 0.990
+#: there and 0.997 at 0.01 rad/s (re-analysis on 400 points).
+OMEGA_MIN: dict[str, float] = {"one": 1e-2, "two": 5e-2}
+#: Period of the runtime the designs are exported for, s (1 kHz, CONTROLLER_FORMAT.md).
+RUNTIME_DT = 1e-3
 
 
 @dataclass
@@ -213,7 +224,7 @@ def design(
     order : int
         States of the reduced controller (the paper: 12).
     omega : array_like, optional
-        μ frequency grid, rad/s.
+        μ frequency grid, rad/s; default 200 points from :data:`OMEGA_MIN` to 1e5.
     dscale_order : int
         Highest D-scale fit order (the paper: 5).
     mixed : bool
@@ -238,10 +249,21 @@ def design(
     (True, 12)
     """
     problem = problem or ExtenderProblem()
-    omega = default_omega() if omega is None else np.asarray(omega, float)
+    if omega is None:
+        omega = default_omega(lo=OMEGA_MIN.get(measurement, 1e-2))
+    omega = np.asarray(omega, float)
     P, blk, nmeas, ncon = problem.generalized_plant(
         measurement=measurement, noise=True, disturbance=disturbance
     )
+    P_loop = problem.generalized_plant(
+        measurement=measurement, noise=False, disturbance=disturbance
+    )[0]
+
+    def implementable(K: control.StateSpace) -> bool:
+        # what the runtime realises: the 1 kHz sampled loop (ZOH plant, Tustin K) must be
+        # stable too, not only the continuous one hinfsyn verified
+        return sampled_loop_spectral_radius(P_loop, K, nmeas, ncon, RUNTIME_DT) < 1.0
+
     syn = musyn(
         P,
         blk,
@@ -253,6 +275,7 @@ def design(
         mixed=mixed,
         progress=progress,
         checkpoint=checkpoint,
+        accept=implementable,
     )
     K_full = syn.K
     hsv = hsvd(K_full)

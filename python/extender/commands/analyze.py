@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from . import add_omega_argument, omega_grid
@@ -33,6 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def run(args: argparse.Namespace) -> int:
     """Run ``extender analyze``."""
     import control
+    import numpy as np
 
     from ..design import analyze_controller
     from ..export import load_controller
@@ -49,6 +51,12 @@ def run(args: argparse.Namespace) -> int:
     disturbance = str(ctrl.metadata.get("disturbance", "actuator"))
     problem = ExtenderProblem.from_toml(args.config) if args.config else ExtenderProblem()
     omega = omega_grid(args)
+    meta = ctrl.metadata
+    if omega is None and "omega_min" in meta and "omega_max" in meta:
+        # the band the design's μ claim was made on (200 points, like the design default)
+        lo, hi = float(meta["omega_min"]), float(meta["omega_max"])
+        if math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi:
+            omega = np.logspace(math.log10(lo), math.log10(hi), 200)
     sweep, stable = analyze_controller(
         K,
         problem,

@@ -105,21 +105,17 @@ def _sigmoid2(x: np.ndarray) -> np.ndarray:
 
 
 def _model(theta: np.ndarray, u: np.ndarray, n: int) -> np.ndarray:
-    c, tz, tp = theta[0], theta[1 : 1 + n], theta[1 + n :]
-    out = np.full_like(u, c)
-    for t in tz:
-        out += _softplus(u - t)
-    for t in tp:
-        out -= _softplus(u - t)
-    return out
+    # all corners at once: sp[:, :n] are the zeros' ramps, sp[:, n:] the poles'
+    sp = _softplus(u[:, None] - theta[None, 1:])
+    return theta[0] + sp[:, :n].sum(axis=1) - sp[:, n:].sum(axis=1)
 
 
 def _jac(theta: np.ndarray, u: np.ndarray, n: int) -> np.ndarray:
     J = np.empty((u.size, 1 + 2 * n))
     J[:, 0] = 1.0
-    for i in range(n):
-        J[:, 1 + i] = -_sigmoid2(u - theta[1 + i])
-        J[:, 1 + n + i] = _sigmoid2(u - theta[1 + n + i])
+    sg = _sigmoid2(u[:, None] - theta[None, 1:])
+    J[:, 1 : 1 + n] = -sg[:, :n]
+    J[:, 1 + n :] = sg[:, n:]
     return J
 
 
@@ -165,6 +161,7 @@ def fit_dscale(
     tol: float = 0.05,
     margin_decades: float = 2.0,
     merge_tol: float = 1e-4,
+    init: DScaleFit | None = None,
 ) -> DScaleFit:
     """Fit a stable, minimum-phase rational D(s) to magnitudes |D(jω_k)| ≈ d_k.
 
@@ -185,6 +182,10 @@ def fit_dscale(
         Poles and zeros are kept within this many decades outside the data range.
     merge_tol : float
         Zero/pole pairs whose corners differ by less than this (relative) cancel.
+    init : DScaleFit, optional
+        Re-fit from this fit at its order only (one local refinement, no order search):
+        for re-weighted passes over the same data, where a full search costs ~25 local
+        refinements per order.
 
     Returns
     -------
@@ -236,12 +237,25 @@ def fit_dscale(
             bounds=(lb, ub),
             method="trf",
             x_scale="jac",
-            xtol=1e-8,
-            ftol=1e-8,
+            # 1e-6 (not 1e-8): the accepted error is tol (~5 %); on D-K's data the looser
+            # stop changed fit errors in the 4th digit and halved the fit time
+            xtol=1e-6,
+            ftol=1e-6,
             gtol=1e-8,
             max_nfev=40 * (1 + 2 * n),
         )
         return res.x
+
+    if init is not None:
+        n0 = int(init.order)
+        if n0 == 0:
+            c0 = np.array([np.sum(wt * y) / np.sum(wt)])
+            return _build(c0, 0, err(c0, 0), err(c0, 0) <= target, merge_tol)
+        th0 = np.r_[0.0, np.clip(np.log(np.r_[-init.zeros, -init.poles]), lo + 1e-9, hi - 1e-9)]
+        # c = ln|D(0)| chosen so the start equals init at the first frequency
+        th0[0] = math.log(float(init(w[:1])[0])) - float(_model(th0, u[:1], n0)[0])
+        th = refine(th0, n0)
+        return _build(th, n0, err(th, n0), err(th, n0) <= target, merge_tol)
 
     # Linear profile: y ≈ c + Σ a_j S(u − g_j) on a dense corner grid (3 per decade), with
     # |a_j| <= 1; its positive and negative masses say where zeros and poles sit.
@@ -286,14 +300,14 @@ def fit_dscale(
         starts = [quantile_init(n, a) for a in profiles]
         # greedy start: previous fit plus the best new pair on the grid
         resid = y - _model(theta, u, n - 1)
-        scores = []
-        for i in range(grid.size):
-            for j in range(grid.size):
-                if i != j:
-                    r = resid - (steps[:, i] - steps[:, j])
-                    dc = np.sum(wt * r) / np.sum(wt)
-                    scores.append((float(np.sum(wt * (r - dc) ** 2)), i, j))
-        for _, i, j in sorted(scores)[:2]:
+        # every (zero at grid[i], pole at grid[j]) pair at once: R[k, i, j] is the residual
+        r = resid[:, None, None] - steps[:, :, None] + steps[:, None, :]
+        r = r - np.einsum("k,kij->ij", wt, r)[None] / np.sum(wt)
+        scores = np.einsum("k,kij->ij", wt, r * r)
+        np.fill_diagonal(scores, np.inf)
+        # two best pairs; a stable sort keeps ties in (i, j) order
+        for flat in np.argsort(scores, axis=None, kind="stable")[:2]:
+            i, j = divmod(int(flat), grid.size)
             starts.append(np.r_[theta[0], theta[1:n], grid[i], theta[n:], grid[j]])
         fits = [refine(th, n) for th in starts]
         errs = [err(th, n) for th in fits]

@@ -24,10 +24,37 @@ each iteration the state is written to ``checkpoint`` (JSON), and a run given an
 existing checkpoint of the same problem resumes after its last finished
 iteration, reproducing the uninterrupted run (every step is deterministic).
 
+**Low-edge weight** (``band_weight``, on by default): the K-step minimises the H∞ norm
+of the scaled loop over *all* ω, but μ is wanted on the grid's band only. Where μ is
+pinned at a value near the peak below the band (the extender: Δe = −1 is k_e = 0, and
+the human's spring washes out at DC, so μ → 1 as ω → 0 for every controller,
+INTERCONNECTION.md), γ ≥ 1 is forced from outside the band and the near-optimal
+controller flattens σ̄(D M D⁻¹) ≈ γ ≥ 1 right up to the band edge. On the two-measurement
+extender that left μ = 1.0006 at 0.05 rad/s after 4 iterations (upper = lower there, so
+real; tighter fits did not change it). So once μ at the grid's lowest frequency comes
+within 1 % of its peak (:data:`LOW_EDGE_BINDING`), every z is weighted in the following
+K-steps by the scalar w(s) = (s + a ω_c)/(s + ω_c), ω_c = ω_min/10, a = ``band_weight``
+(|w| = a at DC, |w(jω_min)| ≥ 0.999 for a = 0.9, → 1 above). A scalar commutes with
+every Δ, so μ(w M) = |w| μ(M): the K-step's γ still certifies μ(M(jω)) ≤ γ/|w(jω)| at
+every ω, and the μ-step (the claim) is unweighted. With it the two-measurement design
+reached μ = 0.990-0.992 on three 190-210-point grids of [0.05, 1e5] rad/s (γ < 1, which
+no controller can reach unweighted). Always on, it only added a slow pole to the
+one-measurement design, whose peak is mid-band: μ spread over 1.038-1.061 against
+1.040-1.041 unweighted (3 grids each); with the switch it is 1.040-1.043.
+
 ``mixed=True`` analyses μ with the real blocks kept real (D-G upper bound) but still
 synthesises with the D part of the scalings only (D-K, not D-G-K): fitting the G
 scales is not implemented, because raw per-frequency G's change sign between
 frequencies and made μ worse in the prototype (shared/design/INTERCONNECTION.md).
+What is known for a D-G-K step: per frequency, the mixed bound's (D, Ĝ) at level β is
+exactly the complex D bound of the loop with each real δ_i replaced by the disk of centre
+j ĝ_i/β and radius (1 + (ĝ_i/β)²)^½ (it passes through ±1; checked to 1e-5 on the
+extender's loop at five frequencies), so D-G-K is complex D-K on a plant whose real
+channels are closed through stable fits c_i(s) ≈ j ĝ_i/β (covering radius
+((1 + |Re c|)² + (Im c)²)^½). Two things stopped a prototype: the raw Ĝ stay large where
+the mixed optimiser's D wander (σ̄(D M D⁻¹) = 6.2 where μ = 0.93), and closing the centre
+loop destabilised the nominal loop (γ 0.18 but μ 11). Minimum-norm (D, Ĝ) per frequency
+(an LMI) and a J-spectral factorisation instead of the centre loop are the next steps.
 """
 
 from __future__ import annotations
@@ -52,7 +79,14 @@ from .hinf import _lft as lft
 from .hinf import hinfnorm, hinfsyn
 from .mu import MuSweep, freqresp, mu_sweep, parse_blk
 
-__all__ = ["DKIteration", "MusynResult", "musyn", "scale_plant", "default_omega"]
+__all__ = [
+    "DKIteration",
+    "MusynResult",
+    "band_weight_ss",
+    "default_omega",
+    "musyn",
+    "scale_plant",
+]
 
 CHECKPOINT_FORMAT = "extender.musyn-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -61,6 +95,32 @@ CHECKPOINT_VERSION = 1
 def default_omega(n: int = 200, lo: float = 1e-2, hi: float = 1e5) -> np.ndarray:
     """The default μ frequency grid: ``n`` log-spaced points in [lo, hi] rad/s."""
     return np.logspace(math.log10(lo), math.log10(hi), n)
+
+
+def band_weight_ss(omega_min: float, a: float) -> control.StateSpace:
+    """The K-step's low-edge weight w(s) = (s + a ω_c)/(s + ω_c), ω_c = ω_min/10.
+
+    Parameters
+    ----------
+    omega_min : float
+        Lower edge of the μ band, rad/s (> 0).
+    a : float
+        |w(0)| (0 < a <= 1; dimensionless); |w(j ω)| → 1 above ω_min.
+
+    Examples
+    --------
+    >>> w = band_weight_ss(0.05, 0.9)
+    >>> bool(abs(abs(complex(w(0))) - 0.9) < 1e-12 and abs(abs(complex(w(0.05j))) - 1) < 1e-3)
+    True
+    """
+    wc = omega_min / 10.0
+    return control.ss([[-wc]], [[1.0]], [[(a - 1.0) * wc]], [[1.0]])
+
+
+def _weight_outputs(P: control.StateSpace, w: control.StateSpace, nz: int) -> control.StateSpace:
+    """diag(w I_nz, I_y) · P: the scalar w on every performance/uncertainty output z."""
+    eye = control.ss([], [], [], [[1.0]])
+    return control.series(P, control.append(*([w] * nz), *([eye] * (P.noutputs - nz))))
 
 
 @dataclass
@@ -72,7 +132,7 @@ class DKIteration:
     index : int
         0 for the initial H∞ design, then 1, 2, ...
     gamma : float
-        γ of the K-step on the scaled plant.
+        γ of the K-step on the D-scaled, band-weighted plant (see ``band_weight``).
     mu_upper_peak, mu_lower_peak : float
         Peaks over the grid of the μ bounds of the unscaled closed loop.
     omega_peak : float
@@ -86,6 +146,8 @@ class DKIteration:
         Achieved relative error of each fit.
     time_k, time_mu, time_fit : float
         Wall time of the K-, μ- and D-steps, s.
+    accepted : bool
+        Whether K passed musyn's ``accept`` (always True without one).
     """
 
     index: int
@@ -99,6 +161,7 @@ class DKIteration:
     time_k: float = 0.0
     time_mu: float = 0.0
     time_fit: float = 0.0
+    accepted: bool = True
 
 
 @dataclass
@@ -258,6 +321,9 @@ def _save(path: Path, state: dict[str, Any]) -> None:
 #: D-fit corners are kept within this many decades of the μ grid: beyond it the data
 #: say nothing, and poles far outside inflate ‖A‖ of the scaled plant for the K-step.
 FIT_MARGIN_DECADES = 0.5
+#: μ at the grid's lowest frequency this close to the peak switches the K-step's low-edge
+#: weight on (see ``band_weight`` in :func:`musyn`).
+LOW_EDGE_BINDING = 0.99
 #: Reweighting rounds of the D-fits (see :func:`_fit_block_scalings`).
 FIT_REWEIGHT_ROUNDS = 3
 
@@ -285,6 +351,7 @@ def _fit_block_scalings(
     fit_tol: float,
     M: np.ndarray | None = None,
     certify: Callable[[list[DScaleFit | None]], float] | None = None,
+    scale: np.ndarray | None = None,
 ) -> tuple[list[DScaleFit | None], list[int], list[float], float]:
     """Fit each block's D magnitude over frequency; the last (performance) block is 1.
 
@@ -305,28 +372,54 @@ def _fit_block_scalings(
     current loop scaled by ``fits`` (an upper bound on the next γ, off-grid included);
     of all rounds' fits the one with the lowest such bound is kept. Without it, one
     extender run's reweighted fits had a grid ratio of 1.00 but the next γ was 1.87.
+
+    ``scale`` (|w(jω)| of the K-step's band weight, default 1) multiplies ``M`` and the
+    μ upper bound: the K-step sees w M, whose μ scalings are M's (w is a scalar).
     """
     sizes = _block_sizes(blk)
     nblocks = len(sizes)
     omega = np.asarray(sweep.omega, float)
     d = np.array([sc.d for sc in sweep.scalings], dtype=float)  # (N, k), last column 1
     weights = np.ones_like(omega)
-    peak = float(sweep.peak_upper)
+    sc = np.ones_like(omega) if scale is None else np.asarray(scale, float)
+    peak = float(np.max(sc * np.asarray(sweep.upper, float)))
+    if M is not None:
+        M = sc[:, None, None] * M
     rounds = FIT_REWEIGHT_ROUNDS if M is not None and peak > 0 else 0
     best_fits: list[DScaleFit | None] | None = None
     best_bound = math.inf
+    prev_round: list[DScaleFit | None] = []
     for r in range(rounds + 1):
         fits: list[DScaleFit | None] = []
         for i in range(nblocks - 1):
-            fit = fit_dscale(
-                omega,
-                d[:, i] / d[:, -1],
-                weights=weights,
-                max_order=dscale_order,
-                tol=fit_tol,
-                margin_decades=FIT_MARGIN_DECADES,
-            )
+            # re-weighted rounds first refine the last round's fit at its order (one local
+            # least-squares solve instead of a fresh order search: D-fits were 85-90 % of
+            # the design's time, three quarters of it in these rounds); only a refit that
+            # misses the tolerance gets the full search (refining alone, never searching,
+            # cost the one-measurement design 1.040 -> 1.055-1.062 over 3 grids)
+            data = d[:, i] / d[:, -1]
+            fit = None
+            if r > 0:
+                fit = fit_dscale(
+                    omega,
+                    data,
+                    weights=weights,
+                    max_order=dscale_order,
+                    tol=fit_tol,
+                    margin_decades=FIT_MARGIN_DECADES,
+                    init=prev_round[i],
+                )
+            if fit is None or not fit.converged:
+                fit = fit_dscale(
+                    omega,
+                    data,
+                    weights=weights,
+                    max_order=dscale_order,
+                    tol=fit_tol,
+                    margin_decades=FIT_MARGIN_DECADES,
+                )
             fits.append(fit)
+        prev_round = fits
         fits.append(None)
         if certify is not None:
             bound = certify(fits)
@@ -362,6 +455,9 @@ def musyn(
     stop_tol: float = 1e-3,
     patience: int = 2,
     gamma_tol: float = 1e-3,
+    band_weight: float | None = 0.9,
+    accept: Callable[[control.StateSpace], bool] | None = None,
+    gamma_relax: float = 0.01,
 ) -> MusynResult:
     """μ-synthesis by D-K iteration.
 
@@ -398,6 +494,24 @@ def musyn(
         monotone: on the extender, an iteration that got worse was followed by the best).
     gamma_tol : float
         Relative tolerance of each H∞ γ bisection.
+    accept : callable, optional
+        ``accept(K) -> bool``: whether a K-step's controller can be used (e.g. its sampled
+        loop is stable at the runtime's period, as :func:`extender.design.design` asks).
+        A rejected optimal controller is replaced by SB10AD's at γ (1 + r), for r =
+        ``gamma_relax`` × 1, 3, 10, the first accepted; near γ_opt some controller poles
+        run off (one extender K-step: +298 rad/s, sampled loop unstable), a little above
+        it they do not. If none is accepted the optimal one is kept and the iteration is
+        marked ``accepted=False``; the best controller is chosen among accepted ones
+        first. Relaxing every K-step instead cost ~1 % of μ (1.040 → 1.050-1.055 on three
+        grids), so it is done only on rejection.
+    gamma_relax : float
+        Smallest relative γ relaxation tried for a rejected controller (see ``accept``).
+    band_weight : float or None
+        |w(0)| of the K-step's low-edge weight w(s) = (s + a ω_c)/(s + ω_c),
+        ω_c = min(omega)/10, applied to every z (module docstring: it stops μ pinned below
+        the band from forcing γ there) from the first iteration whose μ at min(omega) is
+        within 1 % of its peak on. 0 < a <= 1; None or 1 disables it. The μ-step, the
+        peaks and the controller kept are unweighted.
 
     Returns
     -------
@@ -434,6 +548,24 @@ def musyn(
         raise ValueError(
             f"omega has shape {omega.shape}; expected at least 3 finite frequencies > 0 (rad/s)"
         )
+    if band_weight is not None and not (
+        isinstance(band_weight, (int, float))
+        and not isinstance(band_weight, bool)
+        and 0.0 < band_weight <= 1.0
+    ):
+        raise ValueError(f"band_weight is {band_weight!r}; expected a number in (0, 1] or None")
+    if not (isinstance(gamma_relax, (int, float)) and 0.0 < gamma_relax <= 0.1):
+        raise ValueError(f"gamma_relax is {gamma_relax!r}; expected a relative margin in (0, 0.1]")
+    if accept is not None and not callable(accept):
+        raise ValueError(f"accept is {accept!r}; expected a callable K -> bool or None")
+    a_w = 1.0 if band_weight is None else float(band_weight)
+    nz = P.noutputs - nmeas
+    # the K-step's plant before D scaling: weighted once the low edge binds (see below)
+    Pw, w_mag_on = P, None
+    if a_w < 1.0:
+        w_ss = band_weight_ss(float(omega.min()), a_w)
+        Pw = _weight_outputs(P, w_ss, nz)
+        w_mag_on = np.abs(freqresp(w_ss, omega)[:, 0, 0])
     # Structure used in the μ-step: with mixed=False, real blocks are analysed as complex.
     blk_arr = np.asarray(blk, dtype=int).reshape(-1, 2)
     blk_mu = blk_arr if mixed else np.column_stack([np.abs(blk_arr[:, 0]), blk_arr[:, 1]])
@@ -450,6 +582,9 @@ def musyn(
         gamma_tol=gamma_tol,
         stop_tol=stop_tol,
         patience=patience,
+        band_weight=a_w,
+        gamma_relax=gamma_relax,
+        accept=accept is not None,
     )
     state: dict[str, Any] = {
         "format": CHECKPOINT_FORMAT,
@@ -493,7 +628,8 @@ def musyn(
         while len(history) < total and not state["done"]:
             index = len(history)
             t0 = time.perf_counter()
-            Ps = scale_plant(P, blk_arr, fits, nmeas, ncon)
+            Pk = Pw if state.get("weighted", False) else P
+            Ps = scale_plant(Pk, blk_arr, fits, nmeas, ncon)
             K, _, gamma = hinfsyn(Ps, nmeas, ncon, gamma_tol=gamma_tol)
             bound = state.get("bound")
             if bound is not None and gamma > bound * (1.0 + 10 * gamma_tol):
@@ -502,24 +638,55 @@ def musyn(
                 # search again from just above the certified bound.
                 try:
                     K2, _, g2 = hinfsyn(
-                        Ps, nmeas, ncon, gamma_tol=gamma_tol, gamma_max=bound * 1.02
+                        Ps,
+                        nmeas,
+                        ncon,
+                        gamma_tol=gamma_tol,
+                        gamma_max=bound * 1.02,
                     )
                     if g2 < gamma:
                         K, gamma = K2, g2
                 except _hinf.HinfError:
                     pass
+            ok = True
+            if accept is not None and not accept(K):
+                ok = False
+                for r in (gamma_relax, 3 * gamma_relax, 10 * gamma_relax):
+                    try:
+                        K2, _, g2 = hinfsyn(
+                            Ps, nmeas, ncon, gamma_tol=gamma_tol, gamma=gamma * (1 + r)
+                        )
+                    except _hinf.HinfError:
+                        continue
+                    if accept(K2):
+                        K, gamma, ok = K2, g2, True
+                        break
             t1 = time.perf_counter()
             CL = lft(P, K, nmeas, ncon)
             sweep = mu_sweep(CL, blk_mu, omega)
             t2 = time.perf_counter()
             M = freqresp(CL, omega)
+            # The low-edge weight is switched on for the next K-steps once μ at the grid's
+            # lowest frequency comes within LOW_EDGE_BINDING of its peak (for good: the
+            # switch is one-way, so the iteration cannot oscillate). Where the peak is
+            # mid-band it only added a slow pole (ω_min/10) to SB10AD's problem: on the
+            # one-measurement extender, always weighting spread μ over 1.038-1.061 against
+            # 1.040-1.041 without it (3 grids each).
+            if w_mag_on is not None and sweep.upper[0] >= LOW_EDGE_BINDING * sweep.peak_upper:
+                state["weighted"] = True
+            Pk = Pw if state.get("weighted", False) else P
+            w_mag = w_mag_on if state.get("weighted", False) else None
 
-            def certify(fs: list[DScaleFit | None], K: control.StateSpace = K) -> float:
-                return hinfnorm(lft(scale_plant(P, blk_arr, fs, nmeas, ncon), K, nmeas, ncon))[0]
+            def certify(
+                fs: list[DScaleFit | None],
+                K: control.StateSpace = K,
+                Pk: control.StateSpace = Pk,
+            ) -> float:
+                return hinfnorm(lft(scale_plant(Pk, blk_arr, fs, nmeas, ncon), K, nmeas, ncon))[0]
 
             if index < total - 1 or ckpt is not None:
                 new_fits, orders, errors, bound = _fit_block_scalings(
-                    sweep, blk_arr, dscale_order, fit_tol, M, certify
+                    sweep, blk_arr, dscale_order, fit_tol, M, certify, w_mag
                 )
             else:
                 # last iteration and nothing to resume later: no K-step will use the fits
@@ -537,12 +704,20 @@ def musyn(
                 time_k=t1 - t0,
                 time_mu=t2 - t1,
                 time_fit=t3 - t2,
+                accepted=ok,
             )
             prev_best = min((h.mu_upper_peak for h in history), default=math.inf)
+            # the best is the lowest μ among accepted controllers; a rejected one only
+            # while nothing was accepted yet
+            accepted_mu = [h.mu_upper_peak for h in history if h.accepted]
+            if ok:
+                is_best = rec.mu_upper_peak < min(accepted_mu, default=math.inf)
+            else:
+                is_best = not accepted_mu and rec.mu_upper_peak < prev_best
             history.append(rec)
             state["upper"].append(np.asarray(sweep.upper, float).tolist())
             state["lower"].append(np.asarray(sweep.lower, float).tolist())
-            if rec.mu_upper_peak < prev_best:
+            if is_best:
                 state["best"] = index
                 best_K = K
                 state["best_K"] = _ss_json(K)

@@ -231,7 +231,13 @@ _SB10AD_INFO = {
 
 
 def hinfsyn(
-    P: Any, nmeas: int, ncon: int, *, gamma_tol: float = 1e-3, gamma_max: float | None = None
+    P: Any,
+    nmeas: int,
+    ncon: int,
+    *,
+    gamma_tol: float = 1e-3,
+    gamma_max: float | None = None,
+    gamma: float | None = None,
 ) -> tuple[control.StateSpace, control.StateSpace, float]:
     """H∞ controller for a generalized plant, with γ bisected to ``gamma_tol`` and verified.
 
@@ -254,6 +260,15 @@ def hinfsyn(
         the largest γ without and the smallest γ with a verified controller. SB10AD
         failures at a γ (any ``info``) count as "no controller at this γ", not as errors:
         SB10AD is erratic on badly scaled (e.g. D-scaled) plants.
+    gamma : float, optional
+        Synthesise at this γ only, no search (MATLAB's ``hinfsyn(P, nmeas, ncon, gamTry)``
+        with a scalar): the controller is verified as usually, and an HinfError is raised
+        if SB10AD fails there or the loop misses γ. Use it for a controller slightly above
+        the optimum: near γ_opt the central controller's Riccati coupling ρ(X∞ Y∞) → γ²
+        and some of its poles run off to ±∞ (one D-scaled extender plant: a pole at
+        +298 rad/s, and a 1 kHz sampled loop that was unstable while the continuous loop
+        was not; 1 % above γ_opt removed it), see ``accept`` in
+        :func:`~extender.robust.dk.musyn`.
 
     Returns
     -------
@@ -292,6 +307,8 @@ def hinfsyn(
             raise ValueError(f"{nm} = {val!r}; expected an integer in 1..{hi - 1} for this P")
     if not (math.isfinite(gamma_tol) and gamma_tol > 0):
         raise ValueError(f"gamma_tol = {gamma_tol!r}; expected a positive relative tolerance")
+    if gamma is not None and not (math.isfinite(gamma) and gamma > 0):
+        raise ValueError(f"gamma = {gamma!r}; expected a positive finite γ")
     if n == 0:
         raise HinfError("P has no states; SB10AD needs n >= 1 (wrap static gains in a fast pole)")
     nw, nz = m - ncon, p - nmeas
@@ -367,18 +384,36 @@ def hinfsyn(
             return None
         return K, CL, nrm
 
+    if gamma is not None:
+        fixed = synth(gamma)
+        if fixed is None or fixed[2] > gamma * (1.0 + gamma_tol):
+            seen = ", ".join(f"info {k} x{v}" for k, v in sorted(infos.items()))
+            raise HinfError(
+                f"no verified H∞ controller at gamma = {gamma:.6g} (SB10AD: "
+                f"{seen or 'no failure code'}; or the loop was unstable or missed gamma); "
+                "try a larger gamma or let hinfsyn search (gamma=None)"
+            )
+        return fixed[0], fixed[1], float(fixed[2])
+
     # γ search with an unreliable oracle (SB10AD fails at some feasible γ on badly scaled
     # plants, non-monotonically): every attempt is verified, the best verified controller is
     # kept, `hi` is the smallest verified γ and `lo` the largest γ < hi found infeasible.
     best: tuple[control.StateSpace, control.StateSpace, float] | None = None
     lo = _gamma_lower_bound(D[:nz, :nw], D12, D21)
+    # smallest γ whose attempt succeeded: the bisection's upper end. Not best[2]: a
+    # controller verified within tolerance but with a norm just above the current best
+    # left best[2] and lo unchanged, so the same γ was retried up to the 200-step cap
+    # (one D-K K-step on the extender: 200 identical SB10AD calls, 11 s instead of 1 s).
+    hi_ok = math.inf
 
     def attempt(gam: float) -> bool:
-        nonlocal best, lo
+        nonlocal best, lo, hi_ok
         r = synth(gam)
         if r is not None and (best is None or r[2] < best[2]):
             best = r
         ok = r is not None and r[2] <= gam * (1.0 + gamma_tol)
+        if ok:
+            hi_ok = min(hi_ok, gam)
         if not ok and (best is None or gam < best[2]):
             lo = max(lo, gam)
         return ok
@@ -412,7 +447,7 @@ def hinfsyn(
                 break
     # geometric bisection between the largest infeasible and the smallest verified γ
     for _ in range(200):
-        hi = best[2]
+        hi = min(best[2], hi_ok)
         if lo <= 0.0 or hi / lo - 1.0 <= gamma_tol:
             break
         attempt(math.sqrt(hi * lo))

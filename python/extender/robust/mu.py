@@ -14,10 +14,12 @@ with ``Mᴴ D M + j(G M − Mᴴ G) − β² D ≤ 0``. With D = Tᴴ T, M̃ = T
 the condition reads ``λ_max(M̃ᴴ M̃ + j(Ĝ M̃ − M̃ᴴ Ĝ)) ≤ β²``, so β²(T, Ĝ) is the largest
 eigenvalue of a Hermitian matrix, quasi-convex in (D, G) and differentiable wherever that
 eigenvalue is simple. It is minimised here by BFGS with a weak-Wolfe line search (Lewis &
-Overton's recipe for nonsmooth eigenvalue problems) on log T (scalar-D blocks), the full T
-(repeated scalars) and Ĝ, from an Osborne-balanced start or the caller's warm start. Every
-iterate is a valid certificate, so stopping early only loosens the bound. Without real
-blocks Ĝ = 0 and this is the classical min σ̄(T M T⁻¹).
+Overton's recipe for nonsmooth eigenvalue problems) on log T (scalar-D blocks), the
+upper-triangular (Cholesky) factor T_i of D_i (repeated scalars) and Ĝ, applied to a
+log-sum-exp smoothing of λ_max whose sharpness grows stage by stage, from an
+Osborne-balanced start or the caller's warm start. Every iterate is a valid certificate,
+so stopping early only loosens the bound. Without real blocks Ĝ = 0 and this is the
+classical min σ̄(T M T⁻¹).
 
 *Lower bound*: the Packard–Doyle power iteration (complex blocks; real blocks temporarily
 treated as complex) gives a structured Q with ``|Q_i| ≤ 1``; any eigenvalue λ of M Q gives
@@ -46,10 +48,17 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import scipy.linalg.lapack
 
 __all__ = ["BlockStructure", "MuBounds", "MuScalings", "MuSweep", "mussv", "mu_sweep"]
 
 _EPS = np.finfo(float).eps
+
+
+def _ztrtri(T: np.ndarray) -> tuple[np.ndarray, int]:
+    """Inverse of an upper-triangular complex matrix (LAPACK ztrtri through scipy)."""
+    inv, info = scipy.linalg.lapack.ztrtri(T, lower=0)
+    return inv, int(info)
 
 
 # --------------------------------------------------------------------------------------
@@ -256,8 +265,13 @@ class _UpperProblem:
     """β²(x) = λ_max(M̃ᴴM̃ + j(ĜM̃ − M̃ᴴĜ)) and its gradient, for one padded M.
 
     Parameter vector x: for scalar-D structures, [log t_1..log t_k, ĝ of real entries];
-    otherwise, per block, log t (scalar-D blocks) or Re/Im of the full T_i (repeated
-    scalars), followed by ĝ (1×1 real) or Re/Im of H_i with Ĝ_i = H_i + H_iᴴ (repeated real).
+    otherwise, per block, log t (scalar-D blocks) or the upper-triangular factor T_i of
+    D_i = T_iᴴ T_i (repeated scalars: log of its positive diagonal, then Re/Im of its
+    strictly upper entries), followed by ĝ (1×1 real) or the Hermitian Ĝ_i (repeated real:
+    its real diagonal, then Re/Im of its strictly upper entries). The triangular (Cholesky)
+    factor is unique for each D_i, so the parameters have no unitary gauge freedom (a full
+    T_i has: T_i → U T_i, Ĝ_i → U Ĝ_i Uᴴ leaves β² unchanged), which BFGS converges on
+    faster; every T is upper triangular, so T⁻¹ is one triangular inversion.
     Hand-written because no library provides the mixed-μ D-G bound without an LMI solver
     (slycot's AB13MD supports only 1×1 real blocks and cannot be warm-started per block).
     """
@@ -278,8 +292,8 @@ class _UpperProblem:
                     self.layout.append(("logt", i, nx, 1))
                     nx += 1
                 else:
-                    self.layout.append(("T", i, nx, 2 * ni * ni))
-                    nx += 2 * ni * ni
+                    self.layout.append(("T", i, nx, ni * ni))
+                    nx += ni * ni
             for i, k in enumerate(s.kind):
                 ni = int(s.size[i])
                 if k != "real":
@@ -288,65 +302,92 @@ class _UpperProblem:
                     self.layout.append(("g", i, nx, 1))
                     nx += 1
                 else:
-                    self.layout.append(("H", i, nx, 2 * ni * ni))
-                    nx += 2 * ni * ni
+                    self.layout.append(("H", i, nx, ni * ni))
+                    nx += ni * ni
             self.nx = nx
             self._index_layout()
 
     def _index_layout(self) -> None:
         """Index arrays of the layout, so matrices() and the gradient are a few stacked
-        numpy operations instead of a Python loop over blocks (same values entry by entry).
+        numpy operations instead of a Python loop over blocks.
 
-        lt: (padded diagonal entry, parameter) of every log t; T: (row, col, parameter of
-        Re, of Im) of every entry of a full T_i (row-major, as the layout stores it); g:
-        (diagonal entry, parameter); H: (row, col, Re parameter, Im parameter) of H_i."""
+        ld: (padded diagonal entry, parameter) of every log-diagonal of T (a scalar-D
+        block's entries share one parameter); tu: (row, col, Re parameter, Im parameter) of
+        every strictly upper entry of a triangular T_i; gd: (diagonal entry, parameter) of
+        Ĝ; gu: (row, col, Re parameter, Im parameter) of Ĝ's strictly upper entries."""
         s = self.s
-        lt_e, lt_p, g_e, g_p = [], [], [], []
-        T_r, T_c, T_p, H_r, H_c, H_p = [], [], [], [], [], []
-        lt_blk_p = []
+        ld_e: list[int] = []
+        ld_p: list[int] = []
+        gd_e: list[int] = []
+        gd_p: list[int] = []
+        tu: list[tuple[int, int, int, int]] = []
+        gu: list[tuple[int, int, int, int]] = []
         for what, i, off, _ln in self.layout:
             st = int(s.start[i])
             ni = int(s.size[i])
             if what in ("logt", "g"):
-                (lt_e if what == "logt" else g_e).extend(range(st, st + ni))
-                (lt_p if what == "logt" else g_p).extend([off] * ni)
-                if what == "logt":
-                    lt_blk_p.append(off)
-            else:
-                k = np.arange(ni * ni)
-                r, c, p = (T_r, T_c, T_p) if what == "T" else (H_r, H_c, H_p)
-                r.extend(st + k // ni)
-                c.extend(st + k % ni)
-                p.extend(off + k)
+                e, p = (ld_e, ld_p) if what == "logt" else (gd_e, gd_p)
+                e.extend(range(st, st + ni))
+                p.extend([off] * ni)
+                continue
+            e, p = (ld_e, ld_p) if what == "T" else (gd_e, gd_p)
+            e.extend(range(st, st + ni))
+            p.extend(range(off, off + ni))
+            q = off + ni
+            for r in range(ni):
+                for c in range(r + 1, ni):
+                    (tu if what == "T" else gu).append((st + r, st + c, q, q + 1))
+                    q += 2
         ii = np.intp
-        self._lt_e, self._lt_p = np.array(lt_e, ii), np.array(lt_p, ii)
-        self._g_e, self._g_p = np.array(g_e, ii), np.array(g_p, ii)
-        self._T_r, self._T_c, self._T_p = np.array(T_r, ii), np.array(T_c, ii), np.array(T_p, ii)
-        self._H_r, self._H_c, self._H_p = np.array(H_r, ii), np.array(H_c, ii), np.array(H_p, ii)
-        # ni² offset from the Re to the Im part of each T_i / H_i entry
-        self._T_q = self._im_offsets("T")
-        self._H_q = self._im_offsets("H")
-        self._lt_blk_p = np.array(lt_blk_p, ii)
-        # for the log t gradient: position of each diagonal entry's parameter among lt_blk_p
-        pos = {p: j for j, p in enumerate(lt_blk_p)}
-        self._lt_j = np.array([pos[p] for p in lt_p], ii)
-
-    def _im_offsets(self, what: str) -> np.ndarray:
-        q = []
-        for w, i, _off, _ln in self.layout:
-            if w == what:
-                ni = int(self.s.size[i])
-                q.extend([ni * ni] * (ni * ni))
-        return np.array(q, np.intp)
+        self._ld_e, self._ld_p = np.array(ld_e, ii), np.array(ld_p, ii)
+        self._gd_e, self._gd_p = np.array(gd_e, ii), np.array(gd_p, ii)
+        tua = np.array(tu, ii).reshape(-1, 4)
+        gua = np.array(gu, ii).reshape(-1, 4)
+        self._tu_r, self._tu_c, self._tu_a, self._tu_b = tua.T
+        self._gu_r, self._gu_c, self._gu_a, self._gu_b = gua.T
+        # the same maps as dense matrices (x -> vec T without its diagonal, x -> vec Ĝ) and
+        # gathers (vec [S, Qg] -> gradient), so an evaluation is a few array operations
+        n, nx = self.n, self.nx
+        JT = np.zeros((n * n, nx), complex)
+        JT[self._tu_r * n + self._tu_c, self._tu_a] = 1.0
+        JT[self._tu_r * n + self._tu_c, self._tu_b] = 1j
+        JG = np.zeros((n * n, nx), complex)
+        JG[self._gd_e * n + self._gd_e, self._gd_p] = 1.0
+        JG[self._gu_r * n + self._gu_c, self._gu_a] = 1.0
+        JG[self._gu_r * n + self._gu_c, self._gu_b] = 1j
+        JG[self._gu_c * n + self._gu_r, self._gu_a] = 1.0
+        JG[self._gu_c * n + self._gu_r, self._gu_b] = -1j
+        self._JT, self._JG = JT, JG
+        self._ld_flat = self._ld_e * (n + 1)
+        nn = n * n
+        # dλ = Re(c · F[i]) summed into parameter p, F = [vec S, vec Qg]:
+        # log-diagonal 2 t_e S_ee (t_e filled in per call), T upper Re/Im 2 S_cr, 2j S_cr
+        # (= −2 Im), Ĝ diagonal Qg_ee, Ĝ upper Re/Im 2 Qg_rc, −2j Qg_rc (= 2 Im)
+        tu_i = self._tu_c * n + self._tu_r
+        gu_i = nn + self._gu_r * n + self._gu_c
+        self._gr_idx = np.concatenate(
+            [self._ld_flat, tu_i, tu_i, nn + self._gd_e * (n + 1), gu_i, gu_i]
+        )
+        self._gr_par = np.concatenate(
+            [self._ld_p, self._tu_a, self._tu_b, self._gd_p, self._gu_a, self._gu_b]
+        )
+        self._gr_coef = np.concatenate(
+            [
+                np.full(self._ld_p.size, 2.0 + 0j),
+                np.full(self._tu_a.size, 2.0 + 0j),
+                np.full(self._tu_b.size, 2.0j),
+                np.ones(self._gd_p.size, complex),
+                np.full(self._gu_a.size, 2.0 + 0j),
+                np.full(self._gu_b.size, -2.0j),
+            ]
+        )
 
     # -- parameter <-> matrices ---------------------------------------------------------
     def x0(self) -> np.ndarray:
         """Osborne-balanced start (block norms), Ĝ = 0."""
         s = self.s
         k = s.nblocks
-        N = np.zeros((k, k))
         A = np.abs(self.M) ** 2
-        eb = s.entry_block
         # N_ij = Frobenius norm of block (i, j) of M
         N = np.sqrt(np.add.reduceat(np.add.reduceat(A, s.start, axis=0), s.start, axis=1))
         logd = np.zeros(k)
@@ -362,18 +403,11 @@ class _UpperProblem:
             if np.max(np.abs(step)) < 1e-3:
                 break
         logd -= logd[-1]
-        del eb
         x = np.zeros(self.nx)
         if self.s.scalar_d:
             x[:k] = logd
         else:
-            for what, i, off_, ln in self.layout:
-                ni = int(s.size[i])
-                if what == "logt":
-                    x[off_] = logd[i]
-                elif what == "T":
-                    T = np.exp(logd[i]) * np.eye(ni)
-                    x[off_ : off_ + ln] = np.concatenate([T.real.ravel(), T.imag.ravel()])
+            x[self._ld_p] = logd[s.entry_block[self._ld_e]]
         return x
 
     def matrices(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -386,35 +420,31 @@ class _UpperProblem:
             G = np.zeros((n, n), complex)
             G[s.real_entries, s.real_entries] = x[s.nblocks :]
             return T, G
-        T = np.zeros((n, n), complex)
-        G = np.zeros((n, n), complex)
-        T[self._lt_e, self._lt_e] = np.exp(x[self._lt_p])
-        T[self._T_r, self._T_c] = x[self._T_p] + 1j * x[self._T_p + self._T_q]
-        G[self._g_e, self._g_e] = x[self._g_p]
-        if self._H_p.size:
-            Hf = np.zeros((n, n), complex)
-            Hf[self._H_r, self._H_c] = x[self._H_p] + 1j * x[self._H_p + self._H_q]
-            G = G + Hf + Hf.conj().T
-        return T, G
+        T = self._JT @ x
+        # no clipping: an overflow gives inf, caught by f (no certificate there)
+        T[self._ld_flat] = np.exp(x[self._ld_p])
+        return T.reshape(n, n), (self._JG @ x).reshape(n, n)
 
     # -- objective ------------------------------------------------------------------------
     def f(self, x: np.ndarray, tau: float = math.inf) -> tuple[float, np.ndarray, float]:
         """(smoothed value, its gradient, true λ_max) at x.
 
         The smoothing is f_τ = λ₁ + log Σ exp(τ(λ_i − λ₁)) / τ (≥ λ₁, within log(n)/τ);
-        its gradient is Σ π_i ∇λ_i with softmax weights π. τ = inf: f = λ₁.
+        its gradient is Σ π_i ∇λ_i with softmax weights π. τ = inf: f = λ₁. Non-finite
+        intermediate values (overflowing scalings) give (inf, 0, inf): no certificate.
         """
-        s = self.s
-        M = self.M
-        with np.errstate(over="raise", invalid="raise", divide="raise"):
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             try:
-                return self._f(x, tau, s, M)
-            except (FloatingPointError, np.linalg.LinAlgError):
-                return math.inf, np.zeros(self.nx), math.inf
+                out = self._f(x, tau, self.s, self.M)
+            except np.linalg.LinAlgError:
+                out = None
+        if out is None or not (math.isfinite(out[0]) and math.isfinite(out[2])):
+            return math.inf, np.zeros(self.nx), math.inf
+        return out
 
     def _f(
         self, x: np.ndarray, tau: float, s: BlockStructure, M: np.ndarray
-    ) -> tuple[float, np.ndarray, float]:
+    ) -> tuple[float, np.ndarray, float] | None:
         if s.scalar_d:
             nb = s.nblocks
             # f is invariant to a common factor of T: measure log t against the last block
@@ -430,13 +460,16 @@ class _UpperProblem:
                 B = B + 1j * (GM - GM.conj().T)
         else:
             T, G = self.matrices(x)
-            Tinv = np.linalg.inv(T)
-            sv = np.linalg.svd(T, compute_uv=False)  # what np.linalg.cond(T) computes
-            if not sv[0] <= 1e12 * sv[-1]:
-                return math.inf, np.zeros(self.nx), math.inf
+            # T is upper triangular (block-diagonal, triangular blocks): LAPACK trtri
+            Tinv, info = _ztrtri(T)
+            # max-entry product: within a factor n of cond₂(T), far cheaper than an SVD
+            if info != 0 or not np.abs(T).max() * np.abs(Tinv).max() <= 1e12:
+                return None
             Mt = T @ M @ Tinv
             GM = G @ Mt
             B = Mt.conj().T @ Mt + 1j * (GM - GM.conj().T)
+        if not np.isfinite(B).all():
+            return None
         lam, V = np.linalg.eigh(B)
         lam1 = float(lam[-1])
         if math.isinf(tau):
@@ -451,9 +484,9 @@ class _UpperProblem:
             pi = e / e.sum()
             V = V[:, keep]
         W = Mt @ V
-        P = Mt.conj().T @ W
-        grad = np.zeros(self.nx)
         if s.scalar_d:
+            grad = np.zeros(self.nx)
+            P = Mt.conj().T @ W
             # dλ/d log t_e = 2 Re(|w_e|² − p̄_e v_e) + 2 Re(j(ū_e w_e − q̄_e v_e)), per vector
             ge = 2.0 * ((np.abs(W) ** 2 - (P.conj() * V).real) @ pi)
             if self.nreal:
@@ -464,28 +497,21 @@ class _UpperProblem:
                 grad[nb:] = -2.0 * ((V[re].conj() * W[re]).imag @ pi)
             grad[:nb] = np.bincount(s.entry_block, weights=ge, minlength=nb)
             return fval, grad, lam1
-        U = G @ V
-        Q = Mt.conj().T @ U
-        # dλ = 2 Re tr(E R) with E = dT T⁻¹, R = w wᴴ − v pᴴ + j(w uᴴ − v qᴴ) (π-weighted)
-        Wp, Up = W * pi, U * pi
-        R = Wp @ W.conj().T - (V * pi) @ P.conj().T + 1j * (Wp @ U.conj().T - (V * pi) @ Q.conj().T)
-        S = Tinv @ R  # dλ = 2 Re tr(dT S)
-        Qg = 1j * (Wp @ V.conj().T - (V * pi) @ W.conj().T)  # dλ = tr(dĜ Qg)
-        del Up
-        # per block: log t -> 2 Re tr R_ii; T_i -> 2 S_iiᵀ (Re, −Im); ĝ -> Re tr Qg_ii;
-        # H_i -> 2 Qg_ii (Re, Im)
-        dR = np.diagonal(R).real[self._lt_e]
-        grad[self._lt_blk_p] = 2.0 * np.bincount(
-            self._lt_j, weights=dR, minlength=self._lt_blk_p.size
-        )
-        Sv = 2.0 * S[self._T_c, self._T_r]
-        grad[self._T_p] = Sv.real
-        grad[self._T_p + self._T_q] = -Sv.imag
-        grad[self._g_p] = np.diagonal(Qg).real[self._g_e]
-        Qv = 2.0 * Qg[self._H_r, self._H_c]
-        grad[self._H_p] = Qv.real
-        grad[self._H_p + self._H_q] = Qv.imag
-        return fval, grad, lam1
+        # dλ = 2 Re tr(dT S) with S = T⁻¹ R, R = w wᴴ − v pᴴ + j(w uᴴ − v qᴴ) (π-weighted,
+        # p = M̃ᴴ w, u = Ĝ v, q = M̃ᴴ u), i.e. R = w zᴴ − v (M̃ᴴ z)ᴴ with z = w − j u;
+        # dλ = tr(dĜ Qg) with Qg = j(w vᴴ − v wᴴ)
+        Z = W - 1j * (G @ V)
+        Wp, Vp = W * pi, V * pi
+        R = Wp @ Z.conj().T - Vp @ (Z.conj().T @ Mt)
+        S = Tinv @ R
+        Qg = 1j * (Wp @ V.conj().T - Vp @ W.conj().T)
+        # log-diagonal of T: dT_ee = t_e d(log t_e); a scalar-D block sums its entries
+        c = self._gr_coef.copy()
+        nld = self._ld_p.size
+        c[:nld] *= T.ravel()[self._ld_flat]
+        F = np.concatenate((S.ravel(), Qg.ravel()))
+        gw = (c * F[self._gr_idx]).real
+        return fval, np.bincount(self._gr_par, weights=gw, minlength=self.nx).astype(float), lam1
 
 
 def _bfgs(
@@ -572,6 +598,24 @@ def _bfgs(
 # smoothing continuation: τ = κ / |λ₁(start)|; error of f_τ ≤ |λ₁| log(n) / κ
 _KAPPAS_COLD = (30.0, 300.0, 3e3, 3e4, 3e5, 3e6)
 _KAPPAS_WARM = (3e3, 3e4, 3e5, 3e6)
+# A stage at κ stops when the smoothed value stalls to 0.01/κ relative (f_τ's minimiser is
+# only within ~log(n)/κ of the true one, so polishing it further buys nothing; on the 8×8
+# mixed benchmark this halves the evaluations, bounds unchanged to 1e-6), and the
+# continuation ends once a whole stage improves the certified λ₁ by ≤ 10·rtol relative
+# (stage improvements shrink ~10× per stage, so what is left is ~rtol). Both only stop
+# iterating early: every iterate is a certificate, so the bound stays valid.
+_STAGE_FRAC = 0.01
+_STAGE_EXIT = 10.0
+
+
+def _stage_frac(s: BlockStructure) -> float:
+    """Stall tolerance of a continuation stage, relative, times κ (see _STAGE_FRAC).
+
+    Zero (stages run to the strict tolerance) when every block is real: there the D-G
+    infimum is typically approached only as the scalings grow without bound, with slow
+    but steady progress that a looser stage tolerance cuts short (bounds 1-2 % loose
+    instead of < 1 % on random 3×3 matrices with blocks [[-2, 0], [-1, 0]])."""
+    return 0.0 if all(k == "real" for k in s.kind) else _STAGE_FRAC
 
 
 def _upper(
@@ -593,7 +637,8 @@ def _upper(
     # the start off the nonsmooth set where the top eigenvalue is multiple (unitary M, T = I)
     xc = prob.x0()
     xc = xc + 1e-2 * np.random.default_rng(12345).standard_normal(xc.size)
-    best_x, kappas, H = xc, _KAPPAS_COLD, None
+    kappas: tuple[float, ...] = _KAPPAS_COLD
+    best_x, H = xc, None
     _, _, best_l = prob.f(xc)
     if init is not None and init.size == prob.nx and np.all(np.isfinite(init)):
         xw = np.asarray(init, float).copy()
@@ -604,21 +649,30 @@ def _upper(
     if not math.isfinite(best_l):
         best_x = prob.x0()
         _, _, best_l = prob.f(best_x)
-    for kappa in kappas:
+    # early stage exits only from a cold start: a warm start sits at the previous
+    # frequency's (nonsmooth) optimum, where the first stages move slowly but far; with
+    # early exits there, warm-started sweeps of repeated-scalar structures ended up to
+    # 1.5 % above cold mussv (against 3e-4 without)
+    cold = kappas is _KAPPAS_COLD
+    frac = _stage_frac(s) if cold else 0.0
+    for k, kappa in enumerate(kappas):
         if best_l <= target:
             break
         tau = kappa / max(abs(best_l), 1e-300)
+        prev = best_l
         x, _, H, bl, bx, _ = _bfgs(
             prob.f,
             best_x,
             tau,
             maxiter=maxiter,
             target=target,
-            rtol=max(rtol * 1e-2, 1e-12),
+            rtol=max(rtol * 1e-2, 1e-12, frac / kappa),
             H0=H,
         )
         if bl < best_l:
             best_l, best_x = bl, bx
+        if cold and k >= 1 and prev - best_l <= _STAGE_EXIT * rtol * abs(prev):
+            break
     ub = math.sqrt(best_l) if best_l > 0 else 0.0
     return ub, best_x, prob, H
 
@@ -736,6 +790,15 @@ def _lower_from_q(
     return best
 
 
+# With real blocks the complex power iteration only supplies starts for the real-eigenvalue
+# refinement, and early iterates are better starts than the converged one (which
+# converges to the complex relaxation's optimum): on 30 random 8×8 matrices with the
+# benchmark's mixed structure, 12 iterations plus the iterates after 4 and 8 gave a mean
+# lower bound 0.744 against 0.689 with 100 iterations, in less time.
+_LOWER_SNAPS: tuple[int, ...] = (4, 8)
+_LOWER_REAL_ITERS = 12
+
+
 def _lower(
     M: np.ndarray,
     Mp: np.ndarray,
@@ -749,13 +812,14 @@ def _lower(
 
     Candidates: the power iteration (Packard–Doyle, real blocks as complex) from the top
     singular vectors and from ``restarts`` random starts, plus the warm-start Q; with real
-    blocks, from each Q the real scalars rounded to their sign and to their real part, and
-    the vertices ±I, each with its three largest eigenvalues driven onto the real axis.
-    These are the Packard-Doyle / Young-Doyle power-iteration steps and the
-    real-eigenvalue Newton refinement, applied start by start (same candidates and
-    iterates), run as rows of stacked arrays
-    (:func:`_power_batch` with ``freeze``, :func:`_real_eig_refine_batch`), so the cost is
-    a few stacked LAPACK calls instead of a Python loop per start, candidate and step."""
+    blocks the iteration is cut at _LOWER_REAL_ITERS steps and its iterates after
+    _LOWER_SNAPS steps are candidates too, and from each Q the real scalars are rounded to
+    their sign and to their real part, plus the vertices ±I; each candidate's three
+    largest eigenvalues are driven onto the real axis by two-sided Rayleigh-quotient steps
+    with a Newton step on Im λ (:func:`_rqi_real`), and the ones those lose by Newton
+    steps on a fresh eigen-decomposition (:func:`_real_eig_refine_batch`). All of it runs
+    as rows of stacked arrays, so the cost is a few stacked LAPACK calls instead of a
+    Python loop per start, candidate and step."""
     has_real = s.real_entries.size > 0
     best: tuple[float, np.ndarray | None, np.ndarray | None] = (0.0, None, None)
     n = s.n
@@ -768,9 +832,16 @@ def _lower(
         W0.append(rng.standard_normal(n) + 1j * rng.standard_normal(n))
     K = len(B0)
     Mk = np.broadcast_to(Mp, (K, n, n))
-    a, w, _beta = _power_batch(bt, Mk, np.array(B0), np.array(W0), iters, freeze=True)
-    Qs_ = _q_batch(bt, a, w)
-    Qlist = list(Qs_)
+    snap_out: list[tuple[np.ndarray, np.ndarray]] = []
+    snaps = _LOWER_SNAPS if has_real else ()
+    if has_real:
+        iters = min(iters, _LOWER_REAL_ITERS)
+    a, w, _beta = _power_batch(
+        bt, Mk, np.array(B0), np.array(W0), iters, freeze=True, snaps=snaps, snap_out=snap_out
+    )
+    Qlist = list(_q_batch(bt, a, w))
+    for a_, w_ in snap_out:
+        Qlist.extend(_q_batch(bt, a_, w_))
     if q0 is not None and q0.shape == (n, n):
         Qlist.insert(0, q0)
     if not has_real:
@@ -802,11 +873,45 @@ def _lower(
     rows, lam0 = rows[keep], lam0[keep]
     if rows.size == 0:
         return best
-    Qf, lamr, conv = _real_eig_refine_batch(Mp, Qc[rows], lam0, s, bt, (ev[rows], X[rows]))
-    okr = conv & (lamr != 0)
+    # right eigenvector of each chosen eigenvalue and its left one (row of X⁻¹), the start
+    # of the two-sided Rayleigh-quotient / Newton refinement (_rqi_real: shifted solves,
+    # several times cheaper than a fresh eigen-decomposition per step)
+    j = order.ravel()[keep]
+    Xr = X[rows]
+    r_ = np.arange(rows.size)
+    x0 = Xr[r_, :, j]
+    rhs = np.zeros((rows.size, n, 1), complex)
+    rhs[r_, j, 0] = 1.0
+    try:
+        y0 = np.linalg.solve(_ct(Xr), rhs)[:, :, 0]
+    except np.linalg.LinAlgError:
+        y0 = x0.copy()  # defective start: the Rayleigh-quotient steps recover a left vector
+    Qcr = Qc[rows]
+    fb = Qcr[:, s.start, s.start]
+    f0 = np.where(bt.isreal_b, fb.real, 1.0).astype(complex)
+    Qb = Qcr.copy()
+    Qb[:, d0[bt.real_e], d0[bt.real_e]] = 1.0
+    x0 = x0 / np.linalg.norm(x0, axis=1, keepdims=True)
+    y0 = y0 / np.maximum(np.linalg.norm(y0, axis=1, keepdims=True), 1e-300)
+    f2, lamc, conv = _rqi_real(bt, np.broadcast_to(Mp, Qb.shape), Qb, f0, lam0, x0, y0, real=True)
+    lamr = np.where(conv, lamc.real, 0.0)
+    Qf = Qb * f2[:, bt.eb][:, :, None]
+    # candidates the Rayleigh-quotient steps lost (their iterate left the eigenvector's
+    # basin: common with real blocks only) are refined again with a fresh eigen-
+    # decomposition per step, which re-selects the nearest eigenvalue each time
+    # (only those that could beat the best real eigenvalue already found: the refinement
+    # moves λ along the real parameters, rarely far beyond its starting modulus)
+    found = float(np.max(np.abs(lamr[conv]), initial=0.0))
+    fail = np.flatnonzero(~conv & (np.abs(lam0) > found))
+    if fail.size:
+        r2 = rows[fail]
+        Q2, l2, c2 = _real_eig_refine_batch(Mp, Qc[r2], lam0[fail], s, bt, (ev[r2], X[r2]))
+        Qf[fail], lamr[fail], conv[fail] = Q2, np.where(c2, l2, 0.0), c2
+    okr = conv & (np.abs(lamr) > 1e-200)  # 1/λ must not overflow
     if not okr.any():
         return best
-    Qf, lamr = Qf[okr], lamr[okr]
+    Qf = Qf[okr]
+    lamr = lamr[okr]
     Qd = Qf / lamr[:, None, None]
     Qd[:, d0[bt.real_e], d0[bt.real_e]] = Qd[:, d0[bt.real_e], d0[bt.real_e]].real
     deltas = Qd[:, s.row_idx][:, :, s.col_idx]
@@ -1004,6 +1109,18 @@ def _certified_upper(M: np.ndarray, sc: MuScalings) -> float:
     if not math.isfinite(lam):
         return math.inf
     return math.sqrt(lam) if lam > 0 else 0.0
+
+
+def _certified_upper_batch(
+    M: np.ndarray, D_left: np.ndarray, D_right: np.ndarray, G_hat: np.ndarray
+) -> np.ndarray:
+    """:func:`_certified_upper` on stacks (same formula, stacked LAPACK calls)."""
+    Mt = D_left @ M @ np.linalg.inv(D_right)
+    GM = G_hat @ Mt
+    B = _ct(Mt) @ Mt + 1j * (GM - _ct(GM))
+    lam = np.linalg.eigvalsh(B)[:, -1]
+    lam = np.where(np.isfinite(lam), lam, math.inf)
+    return np.sqrt(np.maximum(lam, 0.0))
 
 
 def _mussv(
@@ -1217,15 +1334,21 @@ def _f_batch(
     S = e.sum(axis=1)
     fval = lam1 + np.log(S) / tau
     pi = e / S[:, None]
+    # only eigenvectors with a non-negligible softmax weight enter the gradient (λ ascending:
+    # the last columns); one common count for the stack
+    r = int(np.max(np.count_nonzero(pi > 1e-14, axis=1)))
+    if r < pi.shape[1]:
+        pi, V = pi[:, -r:], V[:, :, -r:]
     W = Mt @ V
-    P = MtH @ W
-    R = np.abs(W) ** 2 - (P.conj() * V).real
     grad = np.empty((m, bt.nx))
+    # dλ/d log t_e = 2 Re(w̄_e z_e − v̄_e (M̃ᴴ z)_e) with z = w − j Ĝ v (the terms |w_e|² −
+    # Re(p̄_e v_e) of M̃ᴴM̃ and the j(ĜM̃ − M̃ᴴĜ) terms in one product)
     if bt.nreal:
-        U = gfull[:, :, None] * V
-        Qm = MtH @ U
-        R -= (U.conj() * W - Qm.conj() * V).imag
-        grad[:, nb:] = -2.0 * np.einsum("mej,mj->me", (V.conj() * W).imag[:, bt.re], pi)
+        Z = W - 1j * (gfull[:, :, None] * V)
+        grad[:, nb:] = -2.0 * np.einsum("mej,mj->me", (V[:, bt.re].conj() * W[:, bt.re]).imag, pi)
+    else:
+        Z = W
+    R = (W.conj() * Z).real - (V.conj() * (MtH @ Z)).real
     grad[:, :nb] = (2.0 * np.einsum("mej,mj->me", R, pi)) @ bt.E
     bad = ~np.isfinite(fval)
     if bad.any():
@@ -1301,7 +1424,11 @@ def _bfgs_batch(
                 best_l[idx[j[imp]]] = lj[imp]
                 best_x[idx[j[imp]]] = xj[imp]
             arm = ~np.isfinite(fj) | (fj > fxi[j] + 1e-4 * tt[j] * slope[j])
-            cur = ~arm & (np.einsum("mi,mi->m", gj, d[j]) < 0.9 * slope[j])
+            # the curvature (Wolfe) condition only from the second trial on: a first trial
+            # with sufficient decrease is taken as it is (the BFGS update is skipped when
+            # it would not stay positive definite), which saves the expansion steps that
+            # cost ~5 % of a sweep
+            cur = ~arm & (np.einsum("mi,mi->m", gj, d[j]) < 0.9 * slope[j]) & (_ls > 0)
             okj = ~arm & ~cur
             hi[j] = np.where(arm, tt[j], hi[j])
             lo[j] = np.where(cur, tt[j], lo[j])
@@ -1374,7 +1501,9 @@ def _upper_batch(
     H: np.ndarray | None = None,
     max_ls: int = 25,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Smoothing continuation + batched BFGS from X0. Returns (λ₁ best, x best, H, nev)."""
+    """Smoothing continuation + batched BFGS from X0. Returns (λ₁ best, x best, H,
+    settled), settled: the row reached its target or its last stage stopped improving
+    (_STAGE_EXIT)."""
     m = Mp.shape[0]
     no_real = bt.nreal == 0
     target = np.where(lower > 0, (lower * (1.0 + rtol)) ** 2, -math.inf if no_real else 0.0)
@@ -1383,14 +1512,15 @@ def _upper_batch(
     fresh = np.ones(m, bool) if H is None else np.zeros(m, bool)
     if H is None:
         H = np.broadcast_to(np.eye(bt.nx), (m, bt.nx, bt.nx)).copy()
-    nev = np.ones(m, int)
     iters = [maxiter] * len(kappas) if isinstance(maxiter, int) else list(maxiter)
-    for kappa, maxit in zip(kappas, iters, strict=True):
-        idx = np.flatnonzero((best_l > target) & np.isfinite(best_l))
+    live = np.ones(m, bool)
+    for k, (kappa, maxit) in enumerate(zip(kappas, iters, strict=True)):
+        idx = np.flatnonzero(live & (best_l > target) & np.isfinite(best_l))
         if idx.size == 0:
             break
         tau = kappa / np.maximum(np.abs(best_l[idx]), 1e-300)
-        Hn, bl, bx, ne = _bfgs_batch(
+        prev = best_l[idx].copy()
+        Hn, bl, bx, _ = _bfgs_batch(
             bt,
             Mp[idx],
             best_x[idx],
@@ -1398,28 +1528,38 @@ def _upper_batch(
             H[idx],
             target[idx],
             maxiter=maxit,
-            rtol=max(rtol * 1e-2, 1e-12),
+            rtol=max(rtol * 1e-2, 1e-12, _stage_frac(bt.s) / kappa),
             fresh=fresh[idx],
             max_ls=max_ls,
         )
         fresh[idx] = False
         H[idx] = Hn
-        nev[idx] += ne
         better = bl < best_l[idx]
         best_l[idx[better]] = bl[better]
         best_x[idx[better]] = bx[better]
-    return best_l, best_x, H, nev
+        if k >= 1:  # as _upper: a stage that no longer moves the bound ends the row
+            live[idx[prev - best_l[idx] <= _STAGE_EXIT * rtol * np.abs(prev)]] = False
+    settled = ~live | (best_l <= target)
+    return best_l, best_x, H, settled
 
 
 def _power_batch(
-    bt: _Batch, Mp: np.ndarray, b: np.ndarray, w: np.ndarray, iters: int, freeze: bool = False
+    bt: _Batch,
+    Mp: np.ndarray,
+    b: np.ndarray,
+    w: np.ndarray,
+    iters: int,
+    freeze: bool = False,
+    snaps: Sequence[int] = (),
+    snap_out: list[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Packard–Doyle power iteration on every frequency at once (real blocks as complex).
 
     Returns (a, w, β): at convergence M b = β a and Q(a, w) a = b, so M Q a = β a.
     ``freeze``: each row keeps the vectors of the step where it converged (exactly what a
     single-start iteration returns for that start alone) instead of iterating on until
-    every row has converged."""
+    every row has converged. ``snaps``: iteration counts after which (a, w) is appended to
+    ``snap_out`` (early iterates: starts for the real-block refinement, see :func:`_lower`)."""
     E, eb, full = bt.E, bt.eb, bt.full_e
     MH = _ct(Mp)
 
@@ -1441,7 +1581,7 @@ def _power_batch(
         a_out, w_out, beta_out = np.zeros_like(b), np.zeros_like(w), np.zeros(Mp.shape[0])
     a = b
     beta = beta_old
-    for _ in range(iters):
+    for it in range(iters):
         a = np.einsum("mij,mj->mi", Mp, b)
         beta = np.linalg.norm(a, axis=1)
         a = a / np.where(beta > 0, beta, 1.0)[:, None]
@@ -1453,6 +1593,8 @@ def _power_batch(
         nw = np.sqrt((np.abs(w) ** 2) @ E)
         c = (w.conj() * a) @ E
         b = unit(np.where(full, w * ratio(na, nw)[:, eb], phase(c).conj()[:, eb] * a))
+        if snap_out is not None and it + 1 in snaps:
+            snap_out.append((a.copy(), w.copy()))
         cv = np.abs(beta - beta_old) <= 1e-10 * beta
         if freeze:
             new = cv & ~done
@@ -1505,6 +1647,25 @@ def _verify_batch(bt: _Batch, M: np.ndarray, delta: np.ndarray, tol: float = 1e-
     return np.where(ok, 1.0 / np.where(ok, smax, 1.0), 0.0)
 
 
+def _unit_rows(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Rows of v scaled to unit 2-norm without overflow; rows with no finite nonzero
+    entry are replaced by the (unit) rows of ``fallback``."""
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        nv = np.linalg.norm(v, axis=1)
+        ok = np.isfinite(nv) & (nv > 0)
+        out = v / np.where(ok, nv, 1.0)[:, None]
+        if not ok.all():  # overflowed norms: rescale by the largest entry first
+            bad = np.flatnonzero(~ok)
+            vb = v[bad]
+            mx = np.abs(vb).max(axis=1)
+            okb = np.isfinite(mx) & (mx > 0)
+            vb = vb / np.where(okb, mx, 1.0)[:, None]
+            nb = np.linalg.norm(vb, axis=1)
+            okb &= np.isfinite(nb) & (nb > 0)
+            out[bad] = np.where(okb[:, None], vb / np.where(okb, nb, 1.0)[:, None], fallback[bad])
+    return out
+
+
 def _rqi_real(
     bt: _Batch,
     Mp: np.ndarray,
@@ -1544,8 +1705,11 @@ def _rqi_real(
         except np.linalg.LinAlgError:
             xi = np.einsum("mij,mj->mi", A, x[idx])
             yi = np.einsum("mij,mj->mi", _ct(A), y[idx])
-        xi /= np.linalg.norm(xi, axis=1, keepdims=True)
-        yi /= np.linalg.norm(yi, axis=1, keepdims=True)
+        # a shift exactly at an eigenvalue gives huge (even inf) solutions whose direction
+        # is the eigenvector: normalise by the largest entry first, keep the old vector
+        # where nothing finite came out
+        xi = _unit_rows(xi, x[idx])
+        yi = _unit_rows(yi, y[idx])
         Ax = np.einsum("mij,mj->mi", A, xi)
         yx = np.einsum("mi,mi->m", yi.conj(), xi)
         li = np.einsum("mi,mi->m", yi.conj(), Ax) / np.where(yx != 0, yx, 1.0)
@@ -1625,45 +1789,88 @@ def _lower_batch(
             Qd[:, d0[bt.real_e], d0[bt.real_e]] = Qd[:, d0[bt.real_e], d0[bt.real_e]].real
         delta = Qd[:, s.row_idx][:, :, s.col_idx]
         v = _verify_batch(bt, M[r], delta)
-        better = v > lb[r]
-        rb = r[better]
-        lb[rb] = v[better]
-        Qbest[rb] = Q[better]
-        Dbest[rb] = delta[better]
-        st_x[rb], st_y[rb], st_l[rb] = x0[okr][better], y0[okr][better], lamr[okr][better]
-        st_Qb[rb], st_f[rb] = Qb[okr][better], f2[okr][better]
+        # several candidates per frequency: keep each frequency's best (sort by row, then
+        # by decreasing bound; the first of each row wins)
+        order = np.lexsort((-v, r))
+        _, first = np.unique(r[order], return_index=True)
+        sel = order[first]
+        sel = sel[v[sel] > lb[r[sel]]]
+        rb = r[sel]
+        lb[rb] = v[sel]
+        Qbest[rb] = Q[sel]
+        Dbest[rb] = delta[sel]
+        st_x[rb], st_y[rb], st_l[rb] = x0[okr][sel], y0[okr][sel], lamr[okr][sel]
+        st_Qb[rb], st_f[rb] = Qb[okr][sel], f2[okr][sel]
 
     rows = np.arange(m)
-    for b0, w0 in starts:
-        a, w, beta = _power_batch(bt, Mp, b0, w0, iters)
-        Q = _q_batch(bt, a, w)
-        y0 = np.einsum("mji,mj->mi", Q.conj(), w)  # z = Qᴴ w: left vector of M Q at β
-        if not has_real:
-            consider(Q, np.ones((m, bt.k), complex), beta.astype(complex), a, y0, rows)
-            continue
+    # all starts in one stack, then every candidate of every start refined in one stack
+    ns = len(starts)
+    a, w, beta = _power_batch(
+        bt,
+        np.concatenate([Mp] * ns),
+        np.concatenate([b0 for b0, _ in starts]),
+        np.concatenate([w0 for _, w0 in starts]),
+        iters,
+    )
+    Q = _q_batch(bt, a, w)
+    y0 = np.einsum("mji,mj->mi", Q.conj(), w)  # z = Qᴴ w: left vector of M Q at β
+    rows_s = np.tile(rows, ns)
+    if not has_real:
+        consider(Q, np.ones((m * ns, bt.k), complex), beta.astype(complex), a, y0, rows_s)
+    else:
         qd = Q[:, s.start, s.start]  # block values (real blocks: complex-iteration q)
         Qb = Q.copy()
         Qb[:, d0[bt.real_e], d0[bt.real_e]] = 1.0
-        for fr in (np.sign(qd.real) + (qd.real == 0), qd.real):
-            f = np.where(bt.isreal_b, fr, 1.0).astype(complex)
-            consider(Qb, f, beta.astype(complex), a, y0, rows)
+        fs = [
+            np.where(bt.isreal_b, fr, 1.0).astype(complex)
+            for fr in (np.sign(qd.real) + (qd.real == 0), qd.real)
+        ]
+        consider(
+            np.concatenate([Qb, Qb]),
+            np.concatenate(fs),
+            np.tile(beta.astype(complex), 2),
+            np.concatenate([a, a]),
+            np.concatenate([y0, y0]),
+            np.tile(rows_s, 2),
+        )
     # neighbours' certificates as starts (the lower bound is continuous in ω almost
     # everywhere, so a Δ found at one frequency is a good start at the next)
     for _ in range(2):
-        cand = []
+        rr, ss = [], []
         for sh in (1, -1):
             nb_ = np.clip(rows - sh, 0, m - 1)
             want = (lb[nb_] > lb * (1 + 1e-6)) & (nb_ != rows)
-            cand.append((rows[want], nb_[want]))
-        tried = False
-        for r, src in cand:
-            if r.size == 0:
-                continue
-            tried = True
-            consider(st_Qb[src], st_f[src], st_l[src], st_x[src], st_y[src], r)
-        if not tried:
+            rr.append(rows[want])
+            ss.append(nb_[want])
+        r, src = np.concatenate(rr), np.concatenate(ss)
+        if r.size == 0:
             break
+        consider(st_Qb[src], st_f[src], st_l[src], st_x[src], st_y[src], r)
     return lb, Qbest, Dbest, (st_Qb, st_f, st_l, st_x, st_y)
+
+
+def _adopt_neighbours(
+    bt: _Batch, Mp: np.ndarray, best_l: np.ndarray, best_x: np.ndarray, rounds: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each point takes its neighbours' scalings where they certify a lower λ₁ there
+    (``rounds`` sweeps, so a good region spreads). Returns (λ₁, x, which points changed)."""
+    m = Mp.shape[0]
+    rows = np.arange(m)
+    best_l, best_x = best_l.copy(), best_x.copy()
+    changed = np.zeros(m, bool)
+    for _ in range(rounds):
+        cand_l, cand_x = best_l.copy(), best_x.copy()
+        for sh in (1, -1):
+            src = np.clip(rows - sh, 0, m - 1)
+            _, _, lw = _f_batch(bt, Mp, best_x[src], None)
+            b = lw < cand_l - 1e-5 * np.abs(cand_l)
+            cand_l[b], cand_x[b] = lw[b], best_x[src][b]
+        b = cand_l < best_l
+        if not b.any():
+            break
+        best_l[b], best_x[b] = cand_l[b], cand_x[b]
+        changed |= b
+    return best_l, best_x, changed
 
 
 def _sweep_batch(Ms: np.ndarray, s: BlockStructure, rtol: float, iters: int) -> list[MuBounds]:
@@ -1677,45 +1884,21 @@ def _sweep_batch(Ms: np.ndarray, s: BlockStructure, rtol: float, iters: int) -> 
     X0 = np.zeros((m, bt.nx))
     X0[:, :nb] = _osborne_batch(bt, Mp)
     X0 = X0 + 1e-2 * np.random.default_rng(12345).standard_normal(bt.nx)
+    # (its 'settled' flag is not used as a guard: a row stuck in a failed line search
+    # also stops improving, so only the gap to the lower bound is trusted below)
     best_l, best_x, H, _ = _upper_batch(
         bt, Mp, X0, lb, rtol, _SWEEP_KAPPAS, _SWEEP_MAXITER, max_ls=_SWEEP_LS
     )
-    # guard against a start that landed in a poor region: any point whose bound improves
-    # with a neighbour's scalings is re-optimised from them (repeated, so a good region
-    # propagates along the grid)
-    no_real = bt.nreal == 0
-    target = np.where(lb > 0, (lb * (1.0 + rtol)) ** 2, -math.inf if no_real else 0.0)
-    inf = None
-    for _ in range(3):
-        rows = np.arange(m)
-        cand_x = best_x.copy()
-        cand_l = best_l.copy()
-        for sh in (1, -1):
-            src = np.clip(rows - sh, 0, m - 1)
-            _, _, lw = _f_batch(bt, Mp, best_x[src], inf)
-            b = lw < cand_l
-            cand_l[b], cand_x[b] = lw[b], best_x[src][b]
-        redo = np.flatnonzero((cand_l < best_l - 1e-5 * np.abs(best_l)) & (best_l > target))
-        if redo.size == 0:
-            break
-        bl, bx, Hn, _ = _upper_batch(
-            bt,
-            Mp[redo],
-            cand_x[redo],
-            lb[redo],
-            rtol,
-            _SWEEP_KAPPAS[-2:],
-            _SWEEP_MAXITER[-2:],
-            H[redo].copy(),
-            max_ls=_SWEEP_LS,
-        )
-        H[redo] = Hn
-        best_l[redo], best_x[redo] = bl, bx
-    # Guard, stage 1: points whose bound is still loose (above the lower bound by more than
-    # _POLISH_GAP, or no lower bound) get a second batched pass with the per-point
-    # optimiser's schedule (more iterations, a full line search, a fresh H). Points it
-    # still improves by more than the gap were not converged: _polish re-solves them alone.
-    loose = (best_l > (lb * (1.0 + _POLISH_GAP)) ** 2) | (lb <= 0)
+    # Guard against a start that landed in a poor region or a row that stopped early:
+    # (1) every point takes the best of its own and its neighbours' scalings (the bound is
+    # continuous in ω almost everywhere, so a good region propagates along the grid);
+    # (2) points whose bound a neighbour's scalings improved, or that are still loose
+    # (above the lower bound by more than _POLISH_GAP, or no lower bound), get one more
+    # batched pass with the per-point optimiser's warm schedule (more iterations, a full
+    # line search, a fresh H). Points that pass still improves by more than the gap were
+    # not converged: _polish re-solves them alone.
+    best_l, best_x, adopted = _adopt_neighbours(bt, Mp, best_l, best_x, rounds=2)
+    loose = (best_l > (lb * (1.0 + _POLISH_GAP)) ** 2) | (lb <= 0) | adopted
     sus = np.flatnonzero(loose & np.isfinite(best_l))
     moved = np.zeros(m, bool)
     if sus.size:
@@ -1727,36 +1910,44 @@ def _sweep_batch(Ms: np.ndarray, s: BlockStructure, rtol: float, iters: int) -> 
         best_l[sus[better]] = bl[better]
         best_x[sus[better]] = bx[better]
         H[sus[better]] = Hn[better]
+        best_l, best_x, _ = _adopt_neighbours(bt, Mp, best_l, best_x, rounds=1)
     # store the clipped parameters actually certified
     lt = np.clip(best_x[:, :nb] - best_x[:, nb - 1 : nb], -_LT_CLIP, _LT_CLIP)
     best_x = np.concatenate([lt, best_x[:, nb:]], axis=1)
     t = np.exp(lt)[:, bt.eb]
-    out: list[MuBounds] = []
-    gfull = np.zeros(nb)
     realb = np.flatnonzero(bt.isreal_b)
+    g_all = np.zeros((m, nb))
+    g_all[:, realb] = best_x[:, nb:]
+    G_all = np.zeros((m, s.n, s.n), complex)
+    if bt.nreal:
+        G_all[:, bt.re, bt.re] = best_x[:, nb:]
+    cdx, rdx = s.col_idx, s.row_idx
+    eye_c = np.eye(cdx.size, dtype=complex)
+    eye_r = np.eye(rdx.size, dtype=complex)
+    D_left = t[:, cdx, None] * eye_c  # stacked diagonal matrices
+    D_right = t[:, rdx, None] * eye_r
+    G_hat = G_all[:, rdx][:, :, cdx]
+    # the value the returned scalings certify on Ms (as _certified_upper, stacked; not
+    # max'ed with lb)
+    ups = _certified_upper_batch(Ms, D_left, D_right, G_hat)
+    out: list[MuBounds] = []
     for i in range(m):
-        G = np.zeros((s.n, s.n), complex)
-        if bt.nreal:
-            G[bt.re, bt.re] = best_x[i, nb:]
-        g = gfull.copy()
-        g[realb] = best_x[i, nb:]
         sc = MuScalings(
             d=np.exp(lt[i]),
-            g=g,
-            D_left=np.diag(t[i, s.col_idx]).astype(complex),
-            D_right=np.diag(t[i, s.row_idx]).astype(complex),
-            G_hat=G[np.ix_(s.row_idx, s.col_idx)],
-            x=best_x[i].copy(),
+            g=g_all[i],
+            D_left=D_left[i],
+            D_right=D_right[i],
+            G_hat=G_hat[i],
+            x=best_x[i],
         )
         out.append(
             MuBounds(
-                # the value the returned scalings certify on Ms[i] (not max'ed with lb)
-                upper=_certified_upper(Ms[i], sc),
+                upper=float(ups[i]),
                 lower=float(lb[i]),
-                delta=Dbest[i].copy() if lb[i] > 0 else None,
+                delta=Dbest[i] if lb[i] > 0 else None,
                 scalings=sc,
                 q=Qbest[i] if lb[i] > 0 else None,
-                hess=H[i].copy(),
+                hess=H[i],
             )
         )
     return _polish(Ms, s, out, rtol, moved)
@@ -1939,6 +2130,23 @@ def mu_sweep(
                 seed=int(i),
                 iters=50,
             )
+            if prev is not None and not (b.lower > 0 and b.upper <= b.lower * (1 + _POLISH_GAP)):
+                # a warm start can trap the optimiser in the previous frequency's region
+                # (seen 5-20 % above a cold mussv on repeated-scalar structures): where the
+                # bounds do not meet, solve cold too and keep the better of each bound
+                c = _mussv(
+                    Ms[i], s, restarts=0, init=None, maxiter=100, rtol=rtol, seed=int(i), iters=50
+                )
+                up = c if c.upper < b.upper else b
+                lo = c if c.lower > b.lower else b
+                b = MuBounds(
+                    upper=up.upper,
+                    lower=lo.lower,
+                    delta=lo.delta,
+                    scalings=up.scalings,
+                    q=lo.q,
+                    hess=up.hess,
+                )
             out.append(b)
             prev = b
             if bar is not None:
