@@ -49,6 +49,8 @@ def test_force_error_exact():
     # alpha * f_e_hat = 0.9 f_h: the error is exactly 10 % of the peak of f_h.
     r = _record(f_h, 0.9 * f_h / 0.1)
     assert force_error(r, alpha=0.1, settle=0.0) == pytest.approx(0.1, rel=1e-12)
+    with pytest.raises(ValueError, match="settle = 6.0 s leaves no samples"):
+        force_error(r, alpha=0.1, settle=6.0)  # the record ends at 4.999 s
 
 
 def test_sampled_loop_first_order_closed_form():

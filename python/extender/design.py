@@ -108,7 +108,17 @@ def closed_loop_stable(P: control.StateSpace, K: control.StateSpace, nmeas: int,
 def closed_loop_max_real_pole(
     P: control.StateSpace, K: control.StateSpace, nmeas: int, ncon: int
 ) -> float:
-    """Largest real part (rad/s) of the poles of P closed with u = K y (−inf: no states)."""
+    """Largest real part (rad/s) of the poles of P closed with u = K y (−inf: no states).
+
+    Examples
+    --------
+    ẋ = x + u, y = x with u = −3 y: one pole at 1 − 3 = −2 rad/s.
+
+    >>> import control
+    >>> P = control.ss([[1.0]], [[1.0, 1.0]], [[1.0], [1.0]], [[0.0, 0.0], [0.0, 0.0]])
+    >>> closed_loop_max_real_pole(P, control.ss([], [], [], [[-3.0]]), 1, 1)
+    -2.0
+    """
     CL = lft(P, K, nmeas, ncon)
     if not CL.nstates:
         return -math.inf

@@ -83,12 +83,34 @@ def human_profile(
     return t, u
 
 
+def _window(result: SimResult, settle: float) -> np.ndarray:
+    """Samples at t ≥ ``settle`` s; a clear error when there are none."""
+    keep = result.t >= settle
+    if not keep.any():
+        t_end = float(result.t[-1]) if result.t.size else 0.0
+        raise ValueError(
+            f"settle = {settle!r} s leaves no samples of a run ending at {t_end:g} s; "
+            "expected settle below the run's duration"
+        )
+    return keep
+
+
 def force_error(result: SimResult, alpha: float, settle: float = 2.0) -> float:
     """max |f_h − α f̂_e| / max |f_h| over t ≥ ``settle`` s (dimensionless).
 
-    f_h is the filtered force-sensor reading, f̂_e the estimated environment force.
+    f_h is the filtered force-sensor reading, f̂_e the estimated environment force;
+    ``alpha`` is the force feedback ratio (dimensionless); ``inf`` if f_h is 0 throughout.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from extender.simulate import demo_controller, simulate
+    >>> pi = demo_controller(os.path.join(tempfile.mkdtemp(), "pi.json"))
+    >>> r = simulate(pi, env="spring:4000", alpha=0.1, human="sine:20:0.5", duration=20.0)
+    >>> 0.2 < force_error(r, 0.1, settle=10.0) < 0.3   # the PI at 0.5 rad/s: ~24 %
+    True
     """
-    keep = result.t >= settle
+    keep = _window(result, settle)
     fh = result.f_h_filt[keep]
     peak = float(np.max(np.abs(fh)))
     if not peak > 0:
@@ -210,7 +232,7 @@ def linear_error(
 
 def estimation_error(result: SimResult, settle: float = 2.0) -> float:
     """RMS of (f̂_e − f_e) relative to max |f_e| over t ≥ ``settle`` s (dimensionless)."""
-    keep = result.t >= settle
+    keep = _window(result, settle)
     fe = result.f_e[keep]
     peak = float(np.max(np.abs(fe)))
     if not peak > 0:
@@ -287,6 +309,15 @@ def run_experiment(
     Returns
     -------
     ExperimentResult
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from extender.simulate import demo_controller
+    >>> pi = demo_controller(os.path.join(tempfile.mkdtemp(), "pi.json"))
+    >>> r = run_experiment(pi, "spring", duration=6.0)
+    >>> r.stable, bool(r.peak_f_e > 5 * r.peak_f_h)   # the spring carries ~10x f_h
+    (True, True)
     """
     if name not in EXPERIMENTS:
         raise ValueError(f"name is {name!r}; expected one of {sorted(EXPERIMENTS)}")
@@ -331,6 +362,18 @@ def linear_max_real_pole(
 
     ``values`` are normalised block values (δ ∈ [−1, 1]) by block name (m, d, k, e, a).
     Negative: asymptotically stable; within :data:`MARGINAL_POLE` of 0: marginal.
+
+    Examples
+    --------
+    Free space (Δe = −1: k_e = 0) leaves the grip position unreferenced, a pole at s = 0:
+
+    >>> import control
+    >>> s = control.tf("s")
+    >>> K = control.ss(0.03 * (s + 5) / s * 100 / (s + 100))   # the demo PI
+    >>> abs(linear_max_real_pole(K, ExtenderProblem(), {"e": -1.0})) < MARGINAL_POLE
+    True
+    >>> linear_max_real_pole(K, ExtenderProblem(), {"e": 0.0}) < 0   # 12.5 kN/m: stable
+    True
     """
     from .design import closed_loop_max_real_pole
 
@@ -411,6 +454,19 @@ def robustness(
     Returns
     -------
     RobustnessResult
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> import control
+    >>> from extender.simulate import demo_controller
+    >>> pi = demo_controller(os.path.join(tempfile.mkdtemp(), "pi.json"))
+    >>> s = control.tf("s")
+    >>> K = control.ss(0.03 * (s + 5) / s * 100 / (s + 100))
+    >>> rob = robustness(pi, K, stiffness=(4000.0,), random_samples=0, duration=3.0,
+    ...                  progress=False)
+    >>> len(rob.samples), rob.all_stable     # the 8 human corners at 4 kN/m
+    (8, True)
     """
     problem = problem or ExtenderProblem()
     rng = np.random.default_rng(seed)

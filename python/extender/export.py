@@ -29,7 +29,21 @@ METHODS = ("tustin", "tustin-prewarp", "zoh")
 
 
 def as_statespace(K: Any, *, field: str = "K") -> control.StateSpace:
-    """Return ``K`` (StateSpace, TransferFunction or (A, B, C, D)) as a continuous StateSpace."""
+    """Return ``K`` (StateSpace, TransferFunction or (A, B, C, D)) as a continuous StateSpace.
+
+    ``field`` names ``K`` in error messages. Raises TypeError for other types and
+    ValueError for a discrete-time system or non-finite matrices.
+
+    Examples
+    --------
+    >>> import control
+    >>> as_statespace(control.tf([2.0], [1.0, 5.0])).nstates
+    1
+    >>> as_statespace(([[-1.0]], [[1.0]], [[float("nan")]], [[0.0]]), field="K_red")
+    Traceback (most recent call last):
+    ...
+    ValueError: K_red.C has non-finite entries; expected finite numbers
+    """
     if isinstance(K, control.TransferFunction):
         K = control.tf2ss(K)
     elif isinstance(K, tuple) and len(K) == 4:
@@ -55,6 +69,15 @@ def discretize(
 
     ``method``: ``"tustin"`` (bilinear), ``"tustin-prewarp"`` (bilinear matched at
     ``prewarp`` rad/s) or ``"zoh"``; all through :func:`scipy.signal.cont2discrete`.
+
+    Examples
+    --------
+    An integrator 1/s at 1 kHz with Tustin: x⁺ = x + dt·y, u = x + (dt/2)·y.
+
+    >>> import control
+    >>> Ad, Bd, Cd, Dd = discretize(control.tf([1.0], [1.0, 0.0]), 1e-3)
+    >>> float(Ad[0, 0]), round(float((Cd @ Bd)[0, 0]), 12), round(float(Dd[0, 0]), 12)
+    (1.0, 0.001, 0.0005)
     """
     K = as_statespace(K)
     if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
@@ -213,5 +236,21 @@ def export_controller(
 
 
 def load_controller(path: str | os.PathLike[str]) -> _core.Controller:
-    """Load a controller file through the Rust loader (raises ControllerFileError)."""
+    """Load a controller file through the Rust loader (raises ControllerFileError).
+
+    Every field is validated by ``extender-core``'s loader (CONTROLLER_FORMAT.md); an
+    error names the field, the value and what was expected.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from extender import ControllerFileError
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "bad.json"
+    >>> _ = path.write_text('{"format": "extender.controller", "version": 7}')
+    >>> try:
+    ...     load_controller(path)
+    ... except ControllerFileError as err:
+    ...     print(err)
+    field `version` is the number 7; expected one of the supported versions [1]
+    """
     return _core.Controller.from_file(os.fspath(path))

@@ -84,7 +84,19 @@ QUICK = ReproduceConfig(
 
 
 def find_runtime_binary() -> Path | None:
-    """The ``extender-rt`` binary: ``$EXTENDER_RT``, this checkout's ``target/release``, or PATH."""
+    """The ``extender-rt`` binary: ``$EXTENDER_RT``, this checkout's ``target/release``, or PATH.
+
+    None if there is none (then the reproduction skips its real-time run and says so).
+
+    Examples
+    --------
+    >>> import os
+    >>> saved = os.environ.get("EXTENDER_RT")
+    >>> os.environ["EXTENDER_RT"] = "/opt/bin/extender-rt"
+    >>> str(find_runtime_binary())
+    '/opt/bin/extender-rt'
+    >>> _ = os.environ.pop("EXTENDER_RT") if saved is None else os.environ.update(EXTENDER_RT=saved)
+    """
     env = os.environ.get("EXTENDER_RT")
     if env:
         return Path(env)
@@ -468,6 +480,14 @@ def reproduce(
     -------
     dict
         The content of ``summary.json``.
+
+    Examples
+    --------
+    The shortened run CI makes (about a minute on 2 cores):
+
+    >>> summary = reproduce("out-quick", QUICK, progress=False)  # doctest: +SKIP
+    >>> summary["claims"]["table1_J"]  # doctest: +SKIP
+    True
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
