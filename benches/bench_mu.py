@@ -7,7 +7,8 @@ problem per structure re-solved with new parameters), to 1e-4 relative. Written 
 the problem is not DPP (Mᴴ D M multiplies parameters and a variable), so cvxpy
 re-canonicalises it at every solve, which is most of its time. For the 8×8 case the bench
 also times the same bound in the DPP Schur-complement form (compiled once), the stronger
-baseline, and prints both ratios.
+baseline, and prints both ratios; mussv is timed at its default rtol (1e-6) and at rtol =
+1e-4, the tolerance the LMI bisection is run to (like for like).
 
 Cases: one 8×8 mixed structure (repeated real, real, complex scalars, a full block), and
 a sweep of a 20-state system with the paper-sized structure (3 real 1×1, 2 complex 1×1, a
@@ -152,19 +153,27 @@ def bench_matrix() -> None:
     for _ in range(passes):
         bs = [mussv(M, blk) for M in Ms]
     t_ours = (time.perf_counter() - t0) / passes
+    # the same at rtol = 1e-4, the tolerance the LMI bisection is run to: like for like
+    t0 = time.perf_counter()
+    for _ in range(passes):
+        bs4 = [mussv(M, blk, rtol=1e-4) for M in Ms]
+    t_ours4 = (time.perf_counter() - t0) / passes
     t0 = time.perf_counter()
     refs = [lmi.bound(M) for M in Ms]
     t_lmi = time.perf_counter() - t0
     t0 = time.perf_counter()
     refs_dpp = [lmi_dpp.bound(M) for M in Ms]
     t_dpp = time.perf_counter() - t0
-    rels = []
-    for trial, (b, ref, ref_dpp) in enumerate(zip(bs, refs, refs_dpp, strict=True)):
+    rels, rels4 = [], []
+    for trial, (b, b4, ref, ref_dpp) in enumerate(zip(bs, bs4, refs, refs_dpp, strict=True)):
         rel = (b.upper - ref) / ref
+        rel4 = (b4.upper - ref) / ref
         rels.append(rel)
+        rels4.append(rel4)
         print(
             f"  8x8 #{trial}: mussv upper {b.upper:.6f} lower {b.lower:.6f} | "
-            f"LMI {ref:.6f} (Schur/DPP {ref_dpp:.6f}) | rel diff {rel:+.2e}"
+            f"LMI {ref:.6f} (Schur/DPP {ref_dpp:.6f}) | rel diff {rel:+.2e} "
+            f"(rtol 1e-4: {rel4:+.2e})"
         )
     print(
         f"8x8 mixed {blk}: mussv {t_ours / 5 * 1e3:.2f} ms/matrix (mean of {passes} passes), "
@@ -175,6 +184,11 @@ def bench_matrix() -> None:
     print(
         f"  against the DPP (Schur-complement, compiled once) LMI: "
         f"{t_dpp / 5 * 1e3:.1f} ms/matrix, speed-up {t_dpp / t_ours:.0f}x"
+    )
+    print(
+        f"  mussv at rtol=1e-4 (the LMI's bisection tolerance): {t_ours4 / 5 * 1e3:.2f} ms/matrix, "
+        f"speed-up {t_lmi / t_ours4:.0f}x (DPP {t_dpp / t_ours4:.0f}x), rel diff max "
+        f"{max(rels4):+.2e} min {min(rels4):+.2e}"
     )
 
 

@@ -55,6 +55,18 @@ __all__ = ["BlockStructure", "MuBounds", "MuScalings", "MuSweep", "mussv", "mu_s
 _EPS = np.finfo(float).eps
 
 
+def _eigh(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All eigenvalues (ascending) and eigenvectors of a small Hermitian matrix.
+
+    LAPACK zheevr through scipy: on the 8×8 matrices of the per-point upper bound it is
+    ~30 % cheaper than numpy.linalg.eigh (zheevd plus gufunc overhead), which is ~15 % of
+    an evaluation there."""
+    w, z, _m, _isuppz, info = scipy.linalg.lapack.zheevr(B)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"zheevr failed (info = {info})")
+    return w, z
+
+
 def _ztrtri(T: np.ndarray) -> tuple[np.ndarray, int]:
     """Inverse of an upper-triangular complex matrix (LAPACK ztrtri through scipy)."""
     inv, info = scipy.linalg.lapack.ztrtri(T, lower=0)
@@ -470,7 +482,7 @@ class _UpperProblem:
             B = Mt.conj().T @ Mt + 1j * (GM - GM.conj().T)
         if not np.isfinite(B).all():
             return None
-        lam, V = np.linalg.eigh(B)
+        lam, V = _eigh(B)
         lam1 = float(lam[-1])
         if math.isinf(tau):
             pi = np.ones(1)
@@ -797,6 +809,10 @@ def _lower_from_q(
 # lower bound 0.744 against 0.689 with 100 iterations, in less time.
 _LOWER_SNAPS: tuple[int, ...] = (4, 8)
 _LOWER_REAL_ITERS = 12
+_LOWER_NTOP = 2  # largest eigenvalues of each candidate M Q refined (see _lower)
+_LOWER_CHUNK = 8  # candidates per stacked verification
+_LOWER_RQI_ITERS = 20  # Rayleigh-quotient / Newton steps per candidate eigenvalue
+_LOWER_PRUNE = 0.9  # refinement stops for |λ| below this times the best converged one
 
 
 def _lower(
@@ -814,12 +830,16 @@ def _lower(
     singular vectors and from ``restarts`` random starts, plus the warm-start Q; with real
     blocks the iteration is cut at _LOWER_REAL_ITERS steps and its iterates after
     _LOWER_SNAPS steps are candidates too, and from each Q the real scalars are rounded to
-    their sign and to their real part, plus the vertices ±I; each candidate's three
-    largest eigenvalues are driven onto the real axis by two-sided Rayleigh-quotient steps
-    with a Newton step on Im λ (:func:`_rqi_real`), and the ones those lose by Newton
-    steps on a fresh eigen-decomposition (:func:`_real_eig_refine_batch`). All of it runs
-    as rows of stacked arrays, so the cost is a few stacked LAPACK calls instead of a
-    Python loop per start, candidate and step."""
+    their sign and to their real part, plus the vertices ±I; each candidate's
+    _LOWER_NTOP largest eigenvalues (and its largest real one) are driven onto the real
+    axis by two-sided Rayleigh-quotient steps with a Newton step on Im λ
+    (:func:`_rqi_real`). All of it runs as rows of stacked arrays, so the cost is a few
+    stacked LAPACK calls instead of a Python loop per start, candidate and step.
+    _LOWER_NTOP = 2 (was 3), _LOWER_RQI_ITERS = 20 (was 10, plus a re-refinement of the
+    candidates those steps lost, by Newton steps on a fresh eigen-decomposition each) and
+    pruning rows below _LOWER_PRUNE times the best converged |λ|: on 40 random 8×8
+    matrices with the benchmark's structure (normalised to σ̄ = 1), mean lower bound 0.773
+    against 0.764 (none lower by > 0.1 %), in ~35 % less time."""
     has_real = s.real_entries.size > 0
     best: tuple[float, np.ndarray | None, np.ndarray | None] = (0.0, None, None)
     n = s.n
@@ -865,11 +885,19 @@ def _lower(
     Qc = np.array(cands)
     C = Qc.shape[0]
     ev, X = np.linalg.eig(Mp @ Qc)
-    ntop = min(3, n)
-    order = np.argsort(-np.abs(ev), axis=1)[:, :ntop]
-    rows = np.repeat(np.arange(C), ntop)
+    # starts: the _LOWER_NTOP largest eigenvalues of each M Q, plus its largest (nearly)
+    # real one when that is not among them (a real eigenvalue needs no refinement, and it
+    # can sit below complex pairs of larger modulus, e.g. μ of a real repeated scalar)
+    ntop = min(_LOWER_NTOP, n)
+    aev = np.abs(ev)
+    srt = np.argsort(-aev, axis=1)
+    nearreal = np.abs(ev.imag) <= 1e-8 * aev
+    kreal = np.argmax(np.where(nearreal, aev, -1.0), axis=1)
+    extra = nearreal[np.arange(C), kreal] & ~np.any(srt[:, :ntop] == kreal[:, None], axis=1)
+    order = np.concatenate([srt[:, :ntop], kreal[:, None]], axis=1)
+    rows = np.repeat(np.arange(C), ntop + 1)
     lam0 = ev[rows, order.ravel()]
-    keep = np.abs(lam0) > 0
+    keep = (np.abs(lam0) > 0) & np.column_stack([np.ones((C, ntop), bool), extra]).ravel()
     rows, lam0 = rows[keep], lam0[keep]
     if rows.size == 0:
         return best
@@ -893,20 +921,23 @@ def _lower(
     Qb[:, d0[bt.real_e], d0[bt.real_e]] = 1.0
     x0 = x0 / np.linalg.norm(x0, axis=1, keepdims=True)
     y0 = y0 / np.maximum(np.linalg.norm(y0, axis=1, keepdims=True), 1e-300)
-    f2, lamc, conv = _rqi_real(bt, np.broadcast_to(Mp, Qb.shape), Qb, f0, lam0, x0, y0, real=True)
+    f2, lamc, conv = _rqi_real(
+        bt,
+        np.broadcast_to(Mp, Qb.shape),
+        Qb,
+        f0,
+        lam0,
+        x0,
+        y0,
+        real=True,
+        iters=_LOWER_RQI_ITERS,
+        prune=_LOWER_PRUNE,
+    )
     lamr = np.where(conv, lamc.real, 0.0)
     Qf = Qb * f2[:, bt.eb][:, :, None]
-    # candidates the Rayleigh-quotient steps lost (their iterate left the eigenvector's
-    # basin: common with real blocks only) are refined again with a fresh eigen-
-    # decomposition per step, which re-selects the nearest eigenvalue each time
-    # (only those that could beat the best real eigenvalue already found: the refinement
-    # moves λ along the real parameters, rarely far beyond its starting modulus)
-    found = float(np.max(np.abs(lamr[conv]), initial=0.0))
-    fail = np.flatnonzero(~conv & (np.abs(lam0) > found))
-    if fail.size:
-        r2 = rows[fail]
-        Q2, l2, c2 = _real_eig_refine_batch(Mp, Qc[r2], lam0[fail], s, bt, (ev[r2], X[r2]))
-        Qf[fail], lamr[fail], conv[fail] = Q2, np.where(c2, l2, 0.0), c2
+    # (candidates the Rayleigh-quotient steps lose are dropped: with _LOWER_RQI_ITERS
+    # steps few are, and re-refining them with a fresh eigen-decomposition per step cost
+    # ~20 % of the lower bound on the 8×8 benchmark without raising it on 40 random cases)
     okr = conv & (np.abs(lamr) > 1e-200)  # 1/λ must not overflow
     if not okr.any():
         return best
@@ -915,107 +946,32 @@ def _lower(
     Qd = Qf / lamr[:, None, None]
     Qd[:, d0[bt.real_e], d0[bt.real_e]] = Qd[:, d0[bt.real_e], d0[bt.real_e]].real
     deltas = Qd[:, s.row_idx][:, :, s.col_idx]
-    # cheap stacked screen, then the full check (structure included) from the best down
-    v = _verify_batch(bt, np.broadcast_to(M, (deltas.shape[0],) + M.shape), deltas)
-    for j in np.argsort(-v, kind="stable"):
-        if v[j] <= 0:
-            break
-        lb = _verify(M, deltas[j].copy(), s)
-        if lb is not None:
-            return (lb, deltas[j].copy(), Qf[j].copy())
+    # candidates ranked by the bound they would certify, |λ| / σ̄(Q) (Q block-diagonal:
+    # σ̄ is the largest block norm), then screened in chunks of _LOWER_CHUNK by the stacked
+    # check and fully checked (structure included) from the best down: most of the stack
+    # never needs its SVDs, since the first chunk almost always holds the winner
+    sq = np.max(np.abs(Qf[:, d0[~bt.full_e], d0[~bt.full_e]]), axis=1, initial=0.0)
+    for i in bt.full_blocks:
+        sl = s.slc(i)
+        sq = np.maximum(sq, np.linalg.norm(Qf[:, sl, sl], 2, axis=(1, 2)))
+    est = np.abs(lamr) / np.where(sq > 0, sq, np.inf)
+    order = np.argsort(-est, kind="stable")
+    for c0 in range(0, order.size, _LOWER_CHUNK):
+        ch = order[c0 : c0 + _LOWER_CHUNK]
+        v = _verify_batch(bt, np.broadcast_to(M, (ch.size,) + M.shape), deltas[ch])
+        hit: tuple[float, np.ndarray | None, np.ndarray | None] = best
+        for jj in np.argsort(-v, kind="stable"):
+            if v[jj] <= 0:
+                break
+            j = ch[jj]
+            lb = _verify(M, deltas[j].copy(), s)
+            if lb is not None:
+                hit = (lb, deltas[j].copy(), Qf[j].copy())
+                break
+        if hit[1] is not None:
+            # a later chunk ranks lower by |λ| / σ̄(Q), which is what its verified bound is
+            return hit
     return best
-
-
-def _real_eig_refine_batch(
-    Mp: np.ndarray,
-    Q: np.ndarray,
-    lam0: np.ndarray,
-    s: BlockStructure,
-    bt: _Batch,
-    eig0: tuple[np.ndarray, np.ndarray] | None = None,
-    iters: int = 12,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Newton refinement of a real eigenvalue of M Q on a stack of candidates.
-
-    Each step moves the real-block entries of Q so the chosen eigenvalue's imaginary
-    part goes to 0 (minimum-norm step from the eigenvalue's derivative, with left and
-    right eigenvectors), keeping each real |q| <= 1; stacked LAPACK calls.
-
-    Rows of ``Q`` (m, n, n) are structured Q's, ``lam0`` (m,) the eigenvalue of M Q to move
-    onto the real axis; ``eig0`` optionally the eigen-decomposition of M Q already at hand
-    (reused by the first step). Returns (Q, real λ, converged mask)."""
-    m, n = Q.shape[0], s.n
-    E, eb = bt.E, bt.eb
-    realb = bt.isreal_b
-    d0 = np.arange(n)
-    re_d = d0[bt.real_e]
-    Q = Q.copy()
-    lam = lam0.astype(complex).copy()
-    lamr = np.zeros(m)
-    conv = np.zeros(m, bool)
-    act = np.ones(m, bool)
-    for it in range(iters):
-        idx = np.flatnonzero(act)
-        if idx.size == 0:
-            break
-        if it == 0 and eig0 is not None:
-            ev, X = eig0[0][idx], eig0[1][idx]
-        else:
-            ev, X = np.linalg.eig(Mp @ Q[idx])
-        j = np.argmin(np.abs(ev - lam[idx][:, None]), axis=1)
-        r_ = np.arange(idx.size)
-        li = ev[r_, j]
-        lam[idx] = li
-        done = np.abs(li.imag) <= 1e-13 * np.abs(li)
-        conv[idx[done]] = True
-        lamr[idx[done]] = li[done].real
-        act[idx[done]] = False
-        st = ~done
-        if not st.any():
-            break
-        idx, X, j, li = idx[st], X[st], j[st], li[st]
-        r_ = np.arange(idx.size)
-        x = X[r_, :, j]
-        # left eigenvector: row j of X⁻¹ (solve Xᴴ y = e_j)
-        rhs = np.zeros((idx.size, n, 1), complex)
-        rhs[r_, j, 0] = 1.0
-        try:
-            y = np.linalg.solve(_ct(X), rhs)[:, :, 0]
-            good = np.ones(idx.size, bool)
-        except np.linalg.LinAlgError:
-            y = np.zeros((idx.size, n), complex)
-            good = np.zeros(idx.size, bool)
-            for t in range(idx.size):
-                try:
-                    y[t] = np.linalg.solve(X[t].conj().T, rhs[t, :, 0])
-                    good[t] = True
-                except np.linalg.LinAlgError:
-                    pass
-        ny = np.linalg.norm(y, axis=1)
-        good &= np.isfinite(ny) & (ny > 0)
-        y = y / np.where(good, ny, 1.0)[:, None]
-        yx = np.einsum("mi,mi->m", y.conj(), x)
-        good &= np.abs(yx) >= 1e-14
-        yxs = np.where(good, yx, 1.0)
-        yM = np.einsum("mi,mij->mj", y.conj(), Mp[None] if Mp.ndim == 2 else Mp[idx])
-        Qx = np.einsum("mij,mj->mi", Q[idx], x)
-        gr = np.where(realb, (yM * x) @ E, (yM * (1j * Qx)) @ E) / yxs[:, None]
-        gim = gr.imag
-        nn = np.einsum("mk,mk->m", gim, gim)
-        good &= np.sqrt(nn) >= 1e-14 * np.abs(li)
-        act[idx[~good]] = False
-        if not good.any():
-            continue
-        idx, gim, nn, li = idx[good], gim[good], nn[good], li[good]
-        dp = -li.imag[:, None] * gim / nn[:, None]
-        # real scalars: clipped step on q; other blocks: phase step (Q block ← e^{jφ} Q block)
-        qv = Q[idx][:, re_d, re_d].real
-        qnew = np.clip(qv + dp[:, eb[re_d]], -1.0, 1.0)
-        ph = np.where(realb, 1.0, np.exp(1j * dp))[:, eb]
-        Qn = Q[idx] * ph[:, :, None]
-        Qn[:, re_d, re_d] = qnew
-        Q[idx] = Qn
-    return Q, lamr, conv
 
 
 # --------------------------------------------------------------------------------------
@@ -1262,10 +1218,11 @@ def freqresp(sys: Any, omega: np.ndarray) -> np.ndarray:
 # offers a batched mixed-μ bound); the maths is that of _UpperProblem and the
 # Packard-Doyle power iteration.
 
-_LT_CLIP = 30.0
+_LT_CLIP = 30.0  # |log t_i − log t_last| ≤ 30: D ratios up to e^60, far beyond useful
 _SWEEP_KAPPAS = (30.0, 3e3, 3e5, 3e7)
 _SWEEP_MAXITER = (20, 20, 20, 60)
-_SWEEP_LS = 8  # |log t_i − log t_last| ≤ 30: D ratios up to e^60, far beyond useful
+_SWEEP_LS = 8
+_LS_MULTI = 3  # trial steps per row and line-search round after the first
 
 
 class _Batch:
@@ -1415,26 +1372,61 @@ def _bfgs_batch(
             j = np.flatnonzero(~done)
             if j.size == 0:
                 break
-            xj = X[idx[j]] + tt[j, None] * d[j]
-            fj, gj, lj = _f_batch(bt, Mi[j], xj, taui[j])
-            nev[idx[j]] += 1
-            xt[j], ft[j], gt[j] = xj, fj, gj
-            imp = lj < best_l[idx[j]]
+            if _ls == 0:
+                tk = tt[j, None]
+            else:
+                # from the second round on, _LS_MULTI trial steps per row in one stacked
+                # call: the points the sequential bisection (or doubling, while no upper
+                # end is known) would try next if each trial were too long (most rows
+                # that get here are backtracking). A row costs ~7 µs, a call ~100-200 µs:
+                # on the benchmark's mixed sweep 358 stacked evaluations instead of 495,
+                # every bound equal or lower (by up to 5e-4 relative).
+                kk = 2.0 ** -np.arange(1, _LS_MULTI + 1)
+                fin = np.isfinite(hi[j])
+                hij = np.where(fin, hi[j], 0.0)
+                tk = np.where(
+                    fin[:, None],
+                    lo[j, None] + (hij - lo[j])[:, None] * kk[None, :],
+                    np.minimum(lo[j, None] / kk[None, :], 1e3),
+                )
+            nk = tk.shape[1]
+            xk = X[idx[j]][:, None, :] + tk[:, :, None] * d[j][:, None, :]
+            fk, gk, lk = _f_batch(
+                bt,
+                np.repeat(Mi[j], nk, axis=0),
+                xk.reshape(-1, nx),
+                np.repeat(taui[j], nk),
+            )
+            fk, gk, lk = fk.reshape(-1, nk), gk.reshape(-1, nk, nx), lk.reshape(-1, nk)
+            nev[idx[j]] += nk
+            kb = np.argmin(lk, axis=1)
+            r_ = np.arange(j.size)
+            imp = lk[r_, kb] < best_l[idx[j]]
             if imp.any():
-                best_l[idx[j[imp]]] = lj[imp]
-                best_x[idx[j[imp]]] = xj[imp]
-            arm = ~np.isfinite(fj) | (fj > fxi[j] + 1e-4 * tt[j] * slope[j])
+                best_l[idx[j[imp]]] = lk[r_, kb][imp]
+                best_x[idx[j[imp]]] = xk[r_, kb][imp]
+            arm = ~np.isfinite(fk) | (fk > fxi[j, None] + 1e-4 * tk * slope[j, None])
             # the curvature (Wolfe) condition only from the second trial on: a first trial
             # with sufficient decrease is taken as it is (the BFGS update is skipped when
             # it would not stay positive definite), which saves the expansion steps that
             # cost ~5 % of a sweep
-            cur = ~arm & (np.einsum("mi,mi->m", gj, d[j]) < 0.9 * slope[j]) & (_ls > 0)
-            okj = ~arm & ~cur
-            hi[j] = np.where(arm, tt[j], hi[j])
-            lo[j] = np.where(cur, tt[j], lo[j])
-            ok[j] |= okj
-            done[j] |= okj
-            tt[j] = np.where(np.isfinite(hi[j]), 0.5 * (lo[j] + hi[j]), np.minimum(2 * lo[j], 1e3))
+            cur = ~arm & (np.einsum("mki,mi->mk", gk, d[j]) < 0.9 * slope[j, None]) & (_ls > 0)
+            okk = ~arm & ~cur
+            anyok = okk.any(axis=1)
+            # accepted: the longest step meeting both conditions; otherwise the bracket
+            # shrinks to (longest too-short step, shortest too-long step beyond it) and
+            # the row carries its lowest smoothed value (used if the search runs out)
+            ka = np.argmax(np.where(okk, tk, -np.inf), axis=1)
+            fsafe = np.where(np.isfinite(fk), fk, np.inf)
+            kf = np.where(anyok, ka, np.argmin(fsafe, axis=1))
+            xt[j], ft[j], gt[j] = xk[r_, kf], fk[r_, kf], gk[r_, kf]
+            lo_n = np.maximum(lo[j], np.max(np.where(cur, tk, 0.0), axis=1))
+            hi_n = np.minimum(
+                hi[j], np.min(np.where(arm & (tk > lo_n[:, None]), tk, np.inf), axis=1)
+            )
+            lo[j], hi[j] = lo_n, hi_n
+            ok[j] |= anyok
+            done[j] |= anyok
         reached = best_l[idx] <= target[idx]
         fail = stop | (~ok & ~(np.isfinite(ft) & (ft < fxi)))
         retry = fail & ~stop & ~reached & ~reset[idx]
@@ -1677,13 +1669,19 @@ def _rqi_real(
     *,
     real: bool,
     iters: int = 10,
+    prune: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Drive an eigenvalue of M Q(f) (Q = Qb · f per block) to the real axis, all rows.
 
     Each step: one two-sided Rayleigh-quotient step (shifted solves) to track the
     eigenvalue λ and its right/left vectors x, y, then (if ``real``) a minimum-norm Newton
     step on Im λ over the real parameters (kept in [−1, 1]) and the block phases, with
-    dλ = yᴴ M dQ x / (yᴴ x). Returns (f, λ, converged mask)."""
+    dλ = yᴴ M dQ x / (yᴴ x). Returns (f, λ, converged mask).
+
+    ``prune`` (all rows candidates for one matrix): after each step, rows whose |λ| is
+    below ``prune`` times the largest converged |λ| stop (they would certify a lower
+    bound below the one already found, unless the remaining Newton steps raised |λ| by
+    more than that factor)."""
     m, n = x.shape
     eb, E = bt.eb, bt.E
     I = np.eye(n)
@@ -1740,6 +1738,8 @@ def _rqi_real(
         step = np.where(bt.isreal_b, fr - fold.real, dp)
         lam[j] = li[st] + np.einsum("mk,mk->m", gr, step)  # predicted λ: next shift
         act[j[~okn]] = False
+        if prune > 0 and conv.any():
+            act &= np.abs(lam) >= prune * float(np.max(np.abs(lam[conv])))
     return f, lam, conv
 
 
