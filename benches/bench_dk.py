@@ -15,7 +15,10 @@ controller order, closed-loop stability, time and the time ratio (target ≥ 10�
 at no worse μ). μ of both controllers is recomputed with ``mu_sweep`` on the same grid,
 so the comparison does not depend on either tool's own μ report.
 
-Run: ``.venv/bin/python benches/bench_dk.py [--iterations 4] [--skip-dkpy]``.
+Part 3 (``--mixed-band LO``): D-G-K against D-K with the mixed bound's D only, one
+measurement, on [LO, 1e5] rad/s, both re-measured as mixed μ of the analysis loop.
+
+Run: ``.venv/bin/python benches/bench_dk.py [--iterations 4] [--skip-dkpy] [--mixed-band 0.2]``.
 """
 
 from __future__ import annotations
@@ -135,16 +138,51 @@ def part2(skip_dkpy: bool) -> None:
     )
 
 
+def part3(iterations: int, lo: float) -> None:
+    """D-G-K (mixed=True, G-scales) against mixed-D-only D-K on [lo, 1e5], same run.
+
+    Both designs' mixed μ is re-measured on the analysis loop (no noise inputs) on 300
+    points of the band, so the comparison is the honest closed-loop figure.
+    """
+    from extender.design import analyze_controller
+    from extender.models import ExtenderProblem
+
+    print(f"== extender, one measurement, MIXED mu, {iterations} iterations, [{lo:g}, 1e5] ==")
+    prob = ExtenderProblem()
+    P, blk, nm, nc = prob.generalized_plant(measurement="one", noise=True)
+    om = np.logspace(np.log10(lo), 5, 200)
+    band = np.logspace(np.log10(lo), 5, 300)
+    for label, gs in (("D-G-K (G-scales)", True), ("D-K, mixed D only", False)):
+        t0 = time.perf_counter()
+        r = musyn(
+            P, blk, nm, nc, iterations=iterations, omega=om, mixed=True, gscales=gs, progress=False
+        )
+        dt = time.perf_counter() - t0
+        sw, st = analyze_controller(r.K, prob, omega=band, mixed=True)
+        print(
+            f"{label:20s} mixed mu {sw.peak_upper:.4f} at {sw.omega_peak:.3g} rad/s "
+            f"(lower {sw.peak_lower:.4f}), order {r.K.nstates}, stable {st}, {dt:.1f} s"
+        )
+
+
 def main() -> None:
     """Run both parts."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=4)
     ap.add_argument("--skip-dkpy", action="store_true", help="skip the dkpy baseline")
     ap.add_argument("--skip-extender", action="store_true", help="skip part 1")
+    ap.add_argument(
+        "--mixed-band",
+        type=float,
+        default=None,
+        help="also run part 3 (D-G-K vs mixed D-only) on [MIXED_BAND, 1e5] rad/s",
+    )
     a = ap.parse_args()
     if not a.skip_extender:
         part1(a.iterations)
     part2(a.skip_dkpy)
+    if a.mixed_band is not None:
+        part3(max(a.iterations, 6), a.mixed_band)
 
 
 if __name__ == "__main__":

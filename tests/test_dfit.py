@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import control
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from extender.robust.dfit import fit_dscale
+from extender.robust.dgfit import PhaseFit, fit_phase, min_norm_dg, psi_plant, real_channels
+from extender.robust.mu import freqresp, mu_sweep, mussv
 
 W = np.logspace(-2, 5, 150)
 
@@ -121,3 +124,92 @@ def test_init_refits_at_its_order_under_new_weights():
 def test_errors(args, kwargs, match):
     with pytest.raises(ValueError, match=match):
         fit_dscale(*args, **kwargs)
+
+
+# --------------------------------------------------------------------------------------
+# D-G-K G-scales (robust.dgfit)
+# --------------------------------------------------------------------------------------
+def _m_with_phase(theta: float) -> PhaseFit:
+    """A one-pair m(s) = (s + z)/(s + p) whose phase at ω = 1 rad/s is exactly θ."""
+    a = (np.pi / 2 - abs(theta)) / 2
+    big, small = a + abs(theta), a
+    z, p = (
+        (1 / np.tan(big), 1 / np.tan(small)) if theta > 0 else (1 / np.tan(small), 1 / np.tan(big))
+    )
+    return PhaseFit(np.array([z]), np.array([p]), 0.0)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_psi_plant_carries_the_mixed_certificate(seed):
+    """Per frequency, the mixed bound's (D, Ĝ) at level β = the bound is an exact complex
+    D bound of the Ψ-transformed loop (dgfit docstring): with m_i's phase at ω = 1 set to
+    atan(ĝ_i/β), the complex mussv bound of psi_plant's loop (a static M as P11) must be
+    1 to 1e-3 (the mussv tolerances), and with the opposite phase it must exceed 1 by
+    > 1e-3 (so the test can fail). Independent reference: mussv's own mixed certificate."""
+    rng = np.random.default_rng(seed)
+    blk = [[-1, 0], [-1, 0], [1, 0], [2, 1]]
+    M = rng.standard_normal((4, 5)) + 1j * rng.standard_normal((4, 5))
+    nz, nw = 4, 5
+    # a plant whose P11(j) = M: Re M − Im M (1 − s)/(1 + s), since (1 − j)/(1 + j) = −j;
+    # (1 − s)/(1 + s) = −1 + 2/(s + 1); plus one measurement y = u-free noise channel
+    A = -np.eye(nw)
+    B = np.hstack([np.eye(nw), np.zeros((nw, 1))])
+    C = np.vstack([-2 * M.imag, np.zeros((1, nw))])
+    D = np.zeros((nz + 1, nw + 1))
+    D[:nz, :nw] = M.real + M.imag
+    D[nz, nw] = 1.0
+    P = control.ss(A, B, C, D)
+    np.testing.assert_allclose(freqresp(P, np.array([1.0]))[0][:nz, :nw], M, atol=1e-12)
+    b = mussv(M, blk)
+    beta = b.upper
+    ch = real_channels(blk)
+    for sign, expect_one in ((1.0, True), (-1.0, False)):
+        ms = [_m_with_phase(np.arctan(sign * b.scalings.g[i] / beta)) for i, _, _ in ch]
+        Pp = psi_plant(P, blk, 1, ms, beta)
+        Mp = freqresp(Pp, np.array([1.0]))[0][:nz, :nw]
+        up = mussv(Mp, [[1, 0], [1, 0], [1, 0], [2, 1]]).upper
+        if expect_one:
+            assert abs(up - 1.0) < 1e-3
+        else:
+            assert up > 1.0 + 1e-3
+
+
+def test_fit_phase_recovers_a_known_pair():
+    """The phase of (s + 0.2)/(s + 30) on [0.01, 1e3] rad/s (a lag-free lead of up to
+    1.3 rad): the fit must return the corners to 1e-4 relative (noise-free data)."""
+    w = np.logspace(-2, 3, 100)
+    th = np.angle((1j * w + 0.2) / (1j * w + 30.0))
+    f = fit_phase(w, th, max_pairs=1)
+    np.testing.assert_allclose([f.zeros[0], f.poles[0]], [0.2, 30.0], rtol=1e-4)
+    assert f.max_error < 1e-6
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_min_norm_dg_scalings_certify_beta(seed):
+    """Every (D, Ĝ) min_norm_dg returns must satisfy the mixed-bound certificate it claims
+    (independent check, the Fan-Tits-Doyle condition in scaled form):
+    λ_max(M̃ᴴM̃ + j(ĜM̃ − M̃ᴴĜ)) <= β² with M̃ = D_z M D_w⁻¹, to 1e-5 relative (Clarabel's
+    tolerance), and Ĝ = 0 on the complex blocks, at β 1 % above the sweep's peak."""
+    blk = [[-1, 0], [-1, 0], [1, 0], [2, 1]]
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((6, 6))
+    A -= (np.max(np.linalg.eigvals(A).real) + 0.5) * np.eye(6)  # stable, margin from jω
+    sys = control.ss(
+        A, rng.standard_normal((6, 5)), rng.standard_normal((4, 6)), rng.standard_normal((4, 5))
+    )
+    om = np.logspace(-1, 1, 8)
+    sw = mu_sweep(sys, blk, om)
+    M = freqresp(sys, om)
+    beta = 1.01 * sw.peak_upper
+    d, g, ok = min_norm_dg(M, sw, blk, beta)
+    assert ok.all()
+    assert np.all(g[:, 2:] == 0)
+    for k in range(om.size):
+        dz = d[k, [0, 1, 2, 3]]
+        dw = d[k, [0, 1, 2, 3, 3]]
+        Mt = dz[:, None] * M[k] / dw[None, :]
+        G = np.zeros((5, 4))
+        G[0, 0], G[1, 1] = g[k, 0], g[k, 1]
+        GM = G @ Mt
+        H = Mt.conj().T @ Mt + 1j * (GM - GM.conj().T)
+        assert np.linalg.eigvalsh(H)[-1] <= beta**2 * (1 + 1e-5)

@@ -21,6 +21,7 @@ from extender.robust import dk
 from extender.robust.dfit import fit_dscale
 from extender.robust.dk import musyn, scale_plant
 from extender.robust.hinf import hinfnorm
+from extender.robust.mu import mu_sweep
 
 OMEGA = np.logspace(-3, 3, 40)
 BLK = [[1, 1], [1, 1]]
@@ -348,3 +349,44 @@ def test_rejected_controller_is_replaced_by_a_relaxed_one(small):
     assert never.history[0].gamma == pytest.approx(g0, rel=1e-12)
     with pytest.raises(ValueError, match="gamma_relax"):
         musyn(small, BLK, 1, 1, gamma_relax=0.5, **kw)
+
+
+REAL_BLK = [[-1, 0], [1, 1]]
+
+
+@pytest.fixture(scope="module")
+def dgk2(small):
+    return musyn(
+        small,
+        REAL_BLK,
+        1,
+        1,
+        iterations=2,
+        dscale_order=3,
+        omega=OMEGA,
+        mixed=True,
+        progress=False,
+    )
+
+
+def test_dgk_with_a_real_block_reaches_complex_dk(dgk2, small):
+    """The small problem with its uncertainty as a real scalar: D-G-K (mixed=True, G-scales
+    in the K-step) must bring the mixed μ below 0.8 in 2 iterations, like complex D-K
+    (module docstring; 3 complex iterations measured 0.778), while D-K with the mixed
+    bound's D only diverged (1.109 -> 2.83 -> 2.76, measured). The reported peak must equal
+    an independent mixed mu_sweep of the returned closed loop (deterministic: 1e-9)."""
+    sw = mu_sweep(dgk2.CL, REAL_BLK, OMEGA)
+    assert abs(sw.peak_upper - dgk2.mu_upper_peak) < 1e-9
+    assert dgk2.mu_upper_peak < 0.8
+    assert np.all(np.linalg.eigvals(dgk2.CL.A).real < 0)
+
+
+def test_dgk_checkpoint_resume_matches_uninterrupted(dgk2, small, tmp_path):
+    """D-G-K stores its G-scaled plant in the checkpoint: the initial design alone, then
+    resuming to 1 iteration, must reproduce the uninterrupted run's μ peaks exactly."""
+    ck = tmp_path / "dgk.json"
+    kw = dict(dscale_order=3, omega=OMEGA, mixed=True, progress=False, checkpoint=ck)
+    musyn(small, REAL_BLK, 1, 1, iterations=0, **kw)
+    assert "gplant" in json.loads(ck.read_text())
+    r = musyn(small, REAL_BLK, 1, 1, iterations=1, **kw)
+    assert [h.mu_upper_peak for h in r.history] == [h.mu_upper_peak for h in dgk2.history[:2]]

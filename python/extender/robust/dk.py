@@ -42,19 +42,31 @@ no controller can reach unweighted). Always on, it only added a slow pole to the
 one-measurement design, whose peak is mid-band: μ spread over 1.038-1.061 against
 1.040-1.041 unweighted (3 grids each); with the switch it is 1.040-1.043.
 
-``mixed=True`` analyses μ with the real blocks kept real (D-G upper bound) but still
-synthesises with the D part of the scalings only (D-K, not D-G-K): fitting the G
-scales is not implemented, because raw per-frequency G's change sign between
-frequencies and made μ worse in the prototype (shared/design/INTERCONNECTION.md).
-What is known for a D-G-K step: per frequency, the mixed bound's (D, Ĝ) at level β is
-exactly the complex D bound of the loop with each real δ_i replaced by the disk of centre
-j ĝ_i/β and radius (1 + (ĝ_i/β)²)^½ (it passes through ±1; checked to 1e-5 on the
-extender's loop at five frequencies), so D-G-K is complex D-K on a plant whose real
-channels are closed through stable fits c_i(s) ≈ j ĝ_i/β (covering radius
-((1 + |Re c|)² + (Im c)²)^½). Two things stopped a prototype: the raw Ĝ stay large where
-the mixed optimiser's D wander (σ̄(D M D⁻¹) = 6.2 where μ = 0.93), and closing the centre
-loop destabilised the nominal loop (γ 0.18 but μ 11). Minimum-norm (D, Ĝ) per frequency
-(an LMI) and a J-spectral factorisation instead of the centre loop are the next steps.
+``mixed=True`` analyses μ with the real blocks kept real (D-G upper bound) and, with
+``gscales`` (default), synthesises with their G-scales too (D-G-K, Young 1996), through
+:mod:`extender.robust.dgfit`: per frequency the minimum-norm (D, Ĝ) at level
+β = (1 + :data:`G_LEVEL_MARGIN`) × μ peak (a small SDP, D kept near the sweep's, so the
+raw G's sign jumps and runaway D's are gone); each real block's multiplier
+x[[1, −jĝ/β], [jĝ/β, −1]] is realised by a stable, stably invertible loop transformation
+Ψ_i = [[1+m, 1−m], [1−m, 1+m]]/2 with m_i(s) a stable minimum-phase fit of the phase
+atan(ĝ_i/β) (any such m is a valid multiplier for real δ ∈ [−1, 1], so fit errors cost
+optimality, never validity); the next K-step is complex D-K on that G-scaled plant, its
+D's fitted to the complex μ sweep of the transformed loop. The μ-step and the controller
+kept use the mixed μ of the unscaled loop. What did not work: closing each real channel
+through a stable centre c_i(s) ≈ jĝ_i/β (the disk form: the mixed bound at β equals the
+complex bound with δ_i replaced by the disk of centre jĝ_i/β, radius (1 + (ĝ_i/β)²)^½):
+no stable c is imaginary on jω, and the covering radius of the fitted centre pays |Re c|
+to first order, so it lost to plain complex D-K (mixed μ 1.034-1.045 at 0.05 rad/s,
+against the complex design's 1.027). Measured on the one-measurement extender (6
+iterations, 200-point grids; mixed μ of the analysis loop re-measured on 300 points of
+the band): [0.2, 1e5] rad/s 1.0025 (lower 1.0018, peak 9.5 rad/s) against 1.0120 for
+mixed D-only D-K and 1.0124 for the complex design; [0.05, 1e5] 1.0161 at 0.05 rad/s
+(lower 1.0154) against the complex design's 1.0266. Not yet below 1. The level margin
+matters by a few 1e-3 (0.2 %: 1.0054, 1 %: 1.0025, 2 %: 1.0048, 4 %: 1.0070 on
+[0.2, 1e5]); two-pair phase fits did not help (1.0086). D-only D-K with the mixed
+bound's D (``gscales=False``) can diverge: on the small test problem with a real block,
+1.109 → 2.83, where D-G-K reaches 0.778 like complex D-K. Cost: the per-frequency SDPs
+take ~10-20 s per iteration on 200 points (cvxpy/Clarabel).
 """
 
 from __future__ import annotations
@@ -439,6 +451,57 @@ def _fit_block_scalings(
     return fits, orders, errors, best_bound
 
 
+#: D-G-K level: G-scales are computed at β = (1 + this) × the μ upper peak, so every
+#: frequency has slack for the minimum-norm G (at β = peak the binding points have none;
+#: on the extender 1 % beat 0.2, 2 and 4 %: module docstring).
+G_LEVEL_MARGIN = 0.01
+#: Highest number of zero/pole pairs of each real block's phase fit m_i(s).
+G_PHASE_PAIRS = 1
+
+
+def _scaled_sweep(sweep: MuSweep, w: np.ndarray) -> MuSweep:
+    """The sweep of w·M for a scalar |w| per frequency (D scalings unchanged)."""
+    return MuSweep(
+        omega=sweep.omega,
+        upper=np.asarray(sweep.upper) * w,
+        lower=np.asarray(sweep.lower) * w,
+        scalings=sweep.scalings,
+        bounds=sweep.bounds,
+    )
+
+
+def _gscaled(
+    P: control.StateSpace,
+    blk: np.ndarray,
+    nmeas: int,
+    ncon: int,
+    K: control.StateSpace,
+    sweep: MuSweep,
+    M: np.ndarray,
+    omega: np.ndarray,
+) -> tuple[control.StateSpace, MuSweep, np.ndarray]:
+    """D-G-K's G-step: the G-scaled plant, and the complex sweep of its loop with K.
+
+    Minimum-norm G per frequency at β = (1 + G_LEVEL_MARGIN) × peak (``min_norm_dg``),
+    each real block's phase atan(ĝ_i/β) fitted by a stable minimum-phase m_i(s)
+    (weighted towards the frequencies near the peak), the plant transformed by
+    ``psi_plant``; the D-step then fits the complex D scales of that plant's loop.
+    """
+    from .dgfit import fit_phase, min_norm_dg, psi_plant, real_channels
+
+    beta = float(sweep.peak_upper) * (1.0 + G_LEVEL_MARGIN)
+    _, g, _ = min_norm_dg(M, sweep, blk, beta)
+    wts = (np.asarray(sweep.upper, float) / beta) ** 4 + 0.05
+    ms = [
+        fit_phase(omega, np.arctan(g[:, bi] / beta), weights=wts, max_pairs=G_PHASE_PAIRS)
+        for bi, _, _ in real_channels(blk)
+    ]
+    Pg = psi_plant(P, blk, nmeas, ms, beta)
+    CLg = lft(Pg, K, nmeas, ncon)
+    blk_c = np.column_stack([np.abs(blk[:, 0]), blk[:, 1]])
+    return Pg, mu_sweep(CLg, blk_c, omega), freqresp(CLg, omega)
+
+
 def musyn(
     P: control.StateSpace,
     blk: Any,
@@ -458,6 +521,7 @@ def musyn(
     band_weight: float | None = 0.9,
     accept: Callable[[control.StateSpace], bool] | None = None,
     gamma_relax: float = 0.01,
+    gscales: bool = True,
 ) -> MusynResult:
     """μ-synthesis by D-K iteration.
 
@@ -478,7 +542,8 @@ def musyn(
     omega : array_like, optional
         μ frequency grid, rad/s (default :func:`default_omega`).
     mixed : bool
-        Keep real blocks real in the μ-step (D-G bound). Synthesis still uses D only.
+        Keep real blocks real in the μ-step (D-G bound); with ``gscales`` the K-step
+        uses their G-scales too (D-G-K, module docstring).
     progress : bool
         Show a progress bar (tqdm) on stderr.
     checkpoint : path, optional
@@ -506,6 +571,11 @@ def musyn(
         grids), so it is done only on rejection.
     gamma_relax : float
         Smallest relative γ relaxation tried for a rejected controller (see ``accept``).
+    gscales : bool
+        With ``mixed=True``: D-G-K, the K-steps after the first run on the G-scaled
+        plant (:func:`extender.robust.dgfit.psi_plant`) built from minimum-norm G-scales
+        of the 1×1 real blocks at level β = (1 + :data:`G_LEVEL_MARGIN`) × the μ peak.
+        False: D-K with the mixed bound's D only. Ignored with ``mixed=False``.
     band_weight : float or None
         |w(0)| of the K-step's low-edge weight w(s) = (s + a ω_c)/(s + ω_c),
         ω_c = min(omega)/10, applied to every z (module docstring: it stops μ pinned below
@@ -561,7 +631,7 @@ def musyn(
     a_w = 1.0 if band_weight is None else float(band_weight)
     nz = P.noutputs - nmeas
     # the K-step's plant before D scaling: weighted once the low edge binds (see below)
-    Pw, w_mag_on = P, None
+    Pw, w_mag_on, w_ss = P, None, None
     if a_w < 1.0:
         w_ss = band_weight_ss(float(omega.min()), a_w)
         Pw = _weight_outputs(P, w_ss, nz)
@@ -570,11 +640,15 @@ def musyn(
     blk_arr = np.asarray(blk, dtype=int).reshape(-1, 2)
     blk_mu = blk_arr if mixed else np.column_stack([np.abs(blk_arr[:, 0]), blk_arr[:, 1]])
 
+    use_g = bool(mixed and gscales and np.any(blk_arr[:, 0] < 0))
+    # the option joins the fingerprint only when it acts, so D-K checkpoints stay valid
+    gopt = {"gscales": True} if use_g else {}
     fingerprint = _fingerprint(
         P,
         blk_arr,
         nmeas,
         ncon,
+        **gopt,
         dscale_order=dscale_order,
         omega=omega.tolist(),
         mixed=mixed,
@@ -629,6 +703,8 @@ def musyn(
             index = len(history)
             t0 = time.perf_counter()
             Pk = Pw if state.get("weighted", False) else P
+            if state.get("gplant") is not None:
+                Pk = _ss_from_json(state["gplant"])  # D-G-K: the G-scaled plant
             Ps = scale_plant(Pk, blk_arr, fits, nmeas, ncon)
             K, _, gamma = hinfsyn(Ps, nmeas, ncon, gamma_tol=gamma_tol)
             bound = state.get("bound")
@@ -676,6 +752,15 @@ def musyn(
                 state["weighted"] = True
             Pk = Pw if state.get("weighted", False) else P
             w_mag = w_mag_on if state.get("weighted", False) else None
+            sweep_fit, M_fit = sweep, M
+            make_g = use_g and (index < total - 1 or ckpt is not None)
+            if make_g:
+                Pk, sweep_fit, M_fit = _gscaled(P, blk_arr, nmeas, ncon, K, sweep, M, omega)
+                if state.get("weighted", False) and w_ss is not None and w_mag_on is not None:
+                    Pk = _weight_outputs(Pk, w_ss, nz)
+                    M_fit = w_mag_on[:, None, None] * M_fit
+                    sweep_fit = _scaled_sweep(sweep_fit, w_mag_on)
+                w_mag = None  # the weight is inside Pk and M_fit
 
             def certify(
                 fs: list[DScaleFit | None],
@@ -686,7 +771,7 @@ def musyn(
 
             if index < total - 1 or ckpt is not None:
                 new_fits, orders, errors, bound = _fit_block_scalings(
-                    sweep, blk_arr, dscale_order, fit_tol, M, certify, w_mag
+                    sweep_fit, blk_arr, dscale_order, fit_tol, M_fit, certify, w_mag
                 )
             else:
                 # last iteration and nothing to resume later: no K-step will use the fits
@@ -730,6 +815,8 @@ def musyn(
                 state["done"] = True  # μ stopped improving
             fits = new_fits
             state["fits"] = [_fit_json(f) for f in fits]
+            if make_g:
+                state["gplant"] = _ss_json(Pk)
             state["bound"] = bound if math.isfinite(bound) else None
             state["history"] = [asdict(h) for h in history]
             if ckpt is not None:
