@@ -105,7 +105,18 @@ CHECKPOINT_VERSION = 1
 
 
 def default_omega(n: int = 200, lo: float = 1e-2, hi: float = 1e5) -> np.ndarray:
-    """The default μ frequency grid: ``n`` log-spaced points in [lo, hi] rad/s."""
+    """The default μ frequency grid: ``n`` log-spaced points in [lo, hi] rad/s.
+
+    Examples
+    --------
+    >>> w = default_omega(5, 0.1, 1000.0)
+    >>> [float(x) for x in w]
+    [0.1, 1.0, 10.0, 100.0, 1000.0]
+    """
+    if not (isinstance(n, (int, np.integer)) and n >= 2):
+        raise ValueError(f"n = {n!r}: expected an integer >= 2 (points)")
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+        raise ValueError(f"lo, hi = {lo!r}, {hi!r}: expected 0 < lo < hi (rad/s)")
     return np.logspace(math.log10(lo), math.log10(hi), n)
 
 
