@@ -309,16 +309,8 @@ def fit_dscale(
         for flat in np.argsort(scores, axis=None, kind="stable")[:2]:
             i, j = divmod(int(flat), grid.size)
             starts.append(np.r_[theta[0], theta[1:n], grid[i], theta[n:], grid[j]])
-        # refine the starts best-first and stop at the first that meets the tolerance:
-        # the lowest order within tolerance is what is asked for, and the remaining
-        # starts at that order only polish a fit that already passes
-        starts.sort(key=lambda th: err(th, n))
-        fits, errs = [], []
-        for th in starts:
-            fits.append(refine(th, n))
-            errs.append(err(fits[-1], n))
-            if errs[-1] <= target:
-                break
+        fits = [refine(th, n) for th in starts]
+        errs = [err(th, n) for th in fits]
         k = int(np.argmin(errs))
         theta = fits[k]
         if errs[k] < best_err:
