@@ -116,6 +116,13 @@ def _say(msg: str) -> None:
 #: actuator), and the same with d as the human's intentional force (see
 #: ExtenderProblem.generalized_plant for why both are run).
 DESIGNS = {"design": "actuator", "design_human": "human"}
+
+
+def _suffix(key: str) -> str:
+    """Suffix of a design's summary keys and figures: "" for the paper's, "_human"."""
+    return "" if key == "design" else "_" + DESIGNS[key]
+
+
 #: Frequency of the human's intention in the experiments, rad/s (inside W_pf's band).
 INTENTION_OMEGA = 2.0
 
@@ -306,7 +313,7 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
     for key, disturbance in DESIGNS.items():
         d = summary[key]
         full, red = d["mu_full"], d["mu_reduced"]
-        tag = "" if key == "design" else "_human"
+        tag = _suffix(key)
         cmd = (
             f"extender design --disturbance {disturbance} --iterations {cfg.iterations} "
             f"--order {cfg.order} --omega {cfg.omega_min:g} {cfg.omega_max:g} "
@@ -358,7 +365,7 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
             )
         )
     for key in DESIGNS:
-        tag = "" if key == "design" else "_human"
+        tag = _suffix(key)
         label = labels[key]
         for name, env in (("spring", "spring ≈ 4,000 N/m"), ("wire", "wire ≈ 20,000 N/m")):
             e = summary["experiments" + tag][name]
@@ -437,8 +444,8 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
 def _static_lines(summary: dict[str, Any]) -> list[str]:
     labels = {"design": "d on the actuator", "design_human": "d = human"}
     lines = []
-    for key, disturbance in DESIGNS.items():
-        e = summary.get("experiments" + ("" if key == "design" else "_" + disturbance), {})
+    for key in DESIGNS:
+        e = summary.get("experiments" + _suffix(key), {})
         if "K0" in e:
             lines.append(
                 f"- {labels[key]}: K(0) = {e['K0']:+.3f} V/N, error at rest "
@@ -497,7 +504,7 @@ def reproduce(
         summary[key] = _trim(_design_stage(out, config, fresh, progress, key))
     summary["identification"] = _ident_stage(out, config)
     for key, disturbance in DESIGNS.items():
-        suffix = "" if key == "design" else "_" + disturbance
+        suffix = _suffix(key)
         path = out / key / "controller_reduced.json"
         ctrl = load_controller(path)
         K = control.ss(*ctrl.continuous) if ctrl.continuous is not None else None
