@@ -118,7 +118,7 @@ def force_error(result: SimResult, alpha: float, settle: float = 2.0) -> float:
     return float(np.max(np.abs(fh - alpha * result.f_e_hat[keep])) / peak)
 
 
-def static_error(K0: complex, alpha: float = 0.1, E: float = 118.0) -> float:
+def static_error(K0: complex, alpha: float = 0.1, E: float = TABLE1_LINK[4]) -> float:
     """The force error at rest, (1 − α)/|1 + α E K(0)| (dimensionless).
 
     From the link's torque balance (Eq. 2 without friction and gravity) at rest,
