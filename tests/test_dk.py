@@ -390,3 +390,76 @@ def test_dgk_checkpoint_resume_matches_uninterrupted(dgk2, small, tmp_path):
     assert "gplant" in json.loads(ck.read_text())
     r = musyn(small, REAL_BLK, 1, 1, iterations=1, **kw)
     assert [h.mu_upper_peak for h in r.history] == [h.mu_upper_peak for h in dgk2.history[:2]]
+
+
+def test_failed_k_step_keeps_the_best_controller(small, monkeypatch):
+    """A K-step whose scaled plant violates an H∞ assumption ends the iteration with the
+    best controller so far and says why; on the unscaled plant the error propagates."""
+    kw = {"dscale_order": 3, "omega": OMEGA, "progress": False, "stop_tol": 0.0}
+    ref = musyn(small, BLK, 1, 1, iterations=1, **kw)
+    real = dk.hinfsyn
+    calls = {"n": 0}
+
+    def fails_second(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise dk._hinf.HinfError("(C2, A) is not detectable: injected")
+        return real(*a, **k)
+
+    monkeypatch.setattr(dk, "hinfsyn", fails_second)
+    r = musyn(small, BLK, 1, 1, iterations=3, **kw)
+    assert len(r.history) == 1 and r.best == 0
+    assert "K-step 1 failed" in r.stopped and "injected" in r.stopped
+    assert r.mu_upper_peak == ref.history[0].mu_upper_peak
+    assert ref.stopped == ""
+
+    def always(*a, **k):
+        raise dk._hinf.HinfError("(A, B2) is not stabilisable: injected")
+
+    monkeypatch.setattr(dk, "hinfsyn", always)
+    with pytest.raises(dk._hinf.HinfError, match="stabilisable"):
+        musyn(small, BLK, 1, 1, iterations=1, **kw)
+
+
+def test_analyze_uses_the_files_own_problem(tmp_path):
+    """A controller designed with k_e real and mixed μ is analysed on its own problem
+    (from the file's metadata) with mixed μ, without repeating --config/--mixed: the
+    printed peak equals an in-process mixed analysis of that problem (to the 4 printed
+    digits) and differs from the paper problem's complex one."""
+    from extender.design import analyze_controller
+    from extender.export import load_controller
+    from extender.models import ExtenderProblem
+
+    out = tmp_path / "d"
+    example = Path(__file__).resolve().parents[1] / "examples" / "real_environment.toml"
+    cmd = [sys.executable, "-m", "extender.cli", "design", "--out", str(out), "--no-figures"]
+    cmd += ["--config", str(example), "--mixed", "--disturbance", "human"]
+    cmd += ["--iterations", "0", "--order", "6", "--omega", "0.01", "1e5", "12"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    path = out / "controller_reduced.json"
+    ana = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "extender.cli",
+            "analyze",
+            str(path),
+            "--omega",
+            "0.01",
+            "1e5",
+            "12",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert ana.returncode == 0, ana.stderr
+    assert "mu (mixed)" in ana.stdout
+    K = control.ss(*load_controller(path).continuous)
+    om = np.logspace(-2, 5, 12)
+    kw = {"omega": om, "disturbance": "human"}
+    mixed, _ = analyze_controller(K, ExtenderProblem(k_real=True), mixed=True, **kw)
+    complex_, _ = analyze_controller(K, ExtenderProblem(), **kw)
+    assert f"upper peak {mixed.peak_upper:.4f}" in ana.stdout
+    assert abs(mixed.peak_upper - complex_.peak_upper) > 1e-3 * complex_.peak_upper

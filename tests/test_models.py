@@ -190,3 +190,26 @@ def test_tradeoff_example_differs_from_the_paper_only_in_wpf():
     # Same 10 % at DC as Eq. 12; a 2nd-order Butterworth corner: |W_pf(j0.5)| = 10/√2.
     assert abs(complex(w(0))) == pytest.approx(10.0, rel=1e-12)
     assert abs(complex(w(0.5j))) == pytest.approx(10 / math.sqrt(2), rel=1e-3)
+
+
+def test_real_environment_example_and_structure():
+    """k_real: the environment's block becomes a real scalar (mussv's [-1, 0]) with the
+    same range, the plant is unchanged (the flag only says how Δe may vary), and
+    examples/real_environment.toml is the paper's problem with only that flag set."""
+    from dataclasses import asdict
+    from pathlib import Path
+
+    P0, blk0, *_ = ExtenderProblem().generalized_plant(noise=False, disturbance="human")
+    P1, blk1, *_ = ExtenderProblem(k_real=True).generalized_plant(noise=False, disturbance="human")
+    assert np.asarray(blk0)[3].tolist() == [1, 0] and np.asarray(blk1)[3].tolist() == [-1, 0]
+    np.testing.assert_array_equal(np.delete(blk0, 3, 0), np.delete(blk1, 3, 0))
+    # the same LFT: equal frequency responses (both realisations come from one assembly)
+    for w in (0.1, 3.0, 300.0):
+        np.testing.assert_allclose(P1(1j * w), P0(1j * w), rtol=1e-12, atol=1e-12)
+    el = ExtenderProblem(k_real=True).uncertain_elements()["e"]
+    assert (el.lo, el.hi) == (0.0, 25000.0)
+    path = Path(__file__).resolve().parents[1] / "examples" / "real_environment.toml"
+    ex, paper = asdict(ExtenderProblem.from_toml(path)), asdict(ExtenderProblem())
+    assert {k for k in paper if ex[k] != paper[k]} == {"k_real"} and ex["k_real"] is True
+    with pytest.raises(ValueError, match=r"k_real = 1: expected true or false"):
+        ExtenderProblem(k_real=1)  # type: ignore[arg-type]

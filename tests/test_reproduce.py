@@ -1,12 +1,15 @@
 """The shortened reproduction (CI): every output exists and the claims hold.
 
-``QUICK`` runs 1 D-K iteration on 40 frequencies and short experiments; the claims
-checked here are those the full run (``make demo``) also satisfies and that do not
-depend on the design's size: Table 1, the reduced controllers' closed-loop
-stability, and the paper-reading design's stability over the uncertainty sweep (the
-d = human design of a 1-iteration run winds up under saturation, so its sweep is not
-asserted here). The full run does not meet μ < 1 nor the < 10 % force error (see
-out/claims.md), so those are checked only for being computed and finite.
+``QUICK`` runs 1 D-K iteration on 100 frequencies and short experiments; the claims
+checked here are those the full run (``make demo``) also satisfies: Table 1, the
+reduced controllers' closed-loop stability, the paper-reading design's stability over
+the uncertainty sweep, and every claim of the real-stiffness design (μ < 1 of the
+full and the 12-state controller, < 10 % error on the spring and the wire, stable over
+the sweep; one D-G-K iteration already gives μ 0.974 on this grid, 0.976 in the full
+run). The d = human design of a 1-iteration run winds up under saturation, so its
+sweep is not asserted. The paper's two readings do not meet μ < 1 nor the < 10 %
+error in the full run (see out/claims.md), so those are checked only for being
+computed and finite.
 """
 
 from __future__ import annotations
@@ -31,6 +34,11 @@ FIGURES = [
     "fig21_human_vs_estimated_wire.png",
     "fig22_estimated_vs_true_wire.png",
     "robustness_error_vs_stiffness.png",
+    "robustness_error_vs_stiffness_human.png",
+    "robustness_error_vs_stiffness_real.png",
+    "error_vs_intention_frequency.png",
+    "design_real/fig15_mu_iterations.png",
+    "design_real/fig17_mu_reduced.png",
 ]
 
 
@@ -67,6 +75,12 @@ def test_every_output_exists(quick_run):
         "reduced_stable",
         "reduced_stable_human",
         "robust_all_stable",
+        "mu_full_below_1_real",
+        "mu_reduced_below_1_real",
+        "reduced_stable_real",
+        "spring_error_below_10pct_real",
+        "wire_error_below_10pct_real",
+        "robust_all_stable_real",
     ],
 )
 def test_claims_that_the_full_run_meets(quick_run, claim):
@@ -76,11 +90,16 @@ def test_claims_that_the_full_run_meets(quick_run, claim):
 
 def test_unmet_claims_are_measured(quick_run):
     _, summary = quick_run
-    for key in ("experiments", "experiments_human"):
+    for key in ("experiments", "experiments_human", "experiments_real"):
         for name in ("spring", "wire"):
             err = summary[key][name]["error"]
             assert math.isfinite(err) and err > 0, (key, name, err)
-    for key in ("design", "design_human"):
+            assert math.isfinite(summary[key][name]["error_no_friction"])
+    for key in ("intention_sweep", "intention_sweep_human", "intention_sweep_real"):
+        sweep = summary[key]
+        assert sweep["omega"] == list(QUICK.sweep_omegas)
+        assert all(math.isfinite(e) and e > 0 for e in sweep["spring"] + sweep["wire"])
+    for key in ("design", "design_human", "design_real"):
         mu = summary[key]["mu_reduced"]
         assert 0 < mu["lower_peak"] <= mu["upper_peak"] * (1 + 1e-9)
 

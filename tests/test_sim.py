@@ -179,6 +179,25 @@ def test_human_parameters_outside_their_range_are_rejected(
         extender.simulate(pi_controller, human_params=(3.5, 50.0, 60.0), duration=0.1)
     with pytest.raises(ValueError, match="--env is `spring`"):
         extender.simulate(pi_controller, env="spring", duration=0.1)
+    with pytest.raises(ValueError, match=r"dead_zone is \"bogus\"; expected 'paper'"):
+        extender.simulate(pi_controller, duration=0.1, dead_zone="bogus")
+
+
+def test_eq8_dead_zone_does_not_step_in_contact(pi_controller: extender.Controller) -> None:
+    """Pushing a spring with a slow sinusoid, q̇ passes ±δ at every turn: the estimator's
+    default dead zone (Eq. 8) passes the contact force on unchanged, so F̂_ex moves by
+    filtered amounts only; the continuous one subtracts F_s^max at rest and not in motion,
+    so it steps by F_s^max at each turn (the kick that excites stick-slip, see
+    estimator.rs). Thresholds: 5 % and 90 % of F_s^max (measured 0.15 N m and 17.5 N m)."""
+    fs_max = TABLE1_LINK[5]
+    steps = {}
+    for dz in ("paper", "continuous"):
+        r = extender.simulate(
+            pi_controller, env="spring:4000", human="sine:20:0.5", duration=20.0, dead_zone=dz
+        )
+        steps[dz] = float(np.max(np.abs(np.diff(r.f_ex_hat[r.t > 5.0]))))
+    assert steps["paper"] < 0.05 * fs_max
+    assert steps["continuous"] > 0.9 * fs_max
 
 
 def test_seeded_noise_is_reproducible(pi_controller: extender.Controller) -> None:

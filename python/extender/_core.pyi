@@ -201,6 +201,7 @@ def simulate_closed_loop(
     fs_cutoff: float = 50.0,
     lookahead: int = 2,
     delta: float = 0.005,
+    dead_zone: str = "paper",
     nan_at: int | None = None,
     silence_from: int | None = None,
     drop_prob: float = 0.0,

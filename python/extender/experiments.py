@@ -422,6 +422,8 @@ def robustness(
     seed: int = 7,
     progress: bool = True,
     disturbance: str = "actuator",
+    omega: float = 2.0,
+    settle: float = 2.0,
 ) -> RobustnessResult:
     """Simulate the controller at the corners and at random points of the uncertainty set.
 
@@ -450,6 +452,10 @@ def robustness(
         Progress bar.
     disturbance : {"actuator", "human"}
         The plant reading K was designed on (only the stability check uses it).
+    omega : float
+        Frequency of the human's 20 N intention, rad/s.
+    settle : float
+        Start of the error window, s.
 
     Returns
     -------
@@ -501,7 +507,7 @@ def robustness(
                 disturbance=disturbance,
             )
         env = f"spring:{k_env!r}" if k_env > 0 else "free"
-        human = human_profile(duration, amplitude=20.0, omega=2.0)
+        human = human_profile(duration, amplitude=20.0, omega=omega)
         r = simulate(
             controller,
             env=env,
@@ -515,7 +521,7 @@ def robustness(
             "kind": kind, "Hm": hm, "Hd": hd, "Hk": hk, "k_env": k_env,
             "max_real_pole": max_re, "linear_stable": bool(max_re <= MARGINAL_POLE),
             "marginal": bool(abs(max_re) <= MARGINAL_POLE), "sim_stable": _stable(r),
-            "error": force_error(r, alpha) if k_env > 0 else math.nan,
+            "error": force_error(r, alpha, settle) if k_env > 0 else math.nan,
         })  # fmt: skip
         if bar is not None:
             bar.update(1)

@@ -91,6 +91,11 @@ class ExtenderProblem:
         Nominal environment stiffness, N/m (Sec. 4.3): 12 500.
     k_percent : float
         Radius of the complex stiffness disk, % of k_n (Sec. 4.2.3): 100, i.e. 0 … 2 k_n.
+    k_real : bool
+        Beyond the paper: model the environment's stiffness as a real parameter in
+        k_n (1 ± k_percent/100), N/m, instead of the paper's complex disk (Sec. 4.2.3).
+        A spring or a wire is a real stiffness; the disk also admits active (negative
+        damping) environments, which costs performance. Default False (the paper).
     alpha : float
         Force feedback ratio α, dimensionless (Secs. 2.1, 4.2.4): 0.1.
     Wf_num, Wf_den : tuple of float
@@ -127,6 +132,7 @@ class ExtenderProblem:
     Hk_percent: float = _f(30.0, "%", "Sec. 4.2.2", "real range of the human stiffness")
     k_n: float = _f(12500.0, "N/m", "Sec. 4.3", "nominal environment stiffness")
     k_percent: float = _f(100.0, "%", "Sec. 4.2.3", "radius of the complex stiffness disk")
+    k_real: bool = _f(False, "1", "beyond the paper", "environment stiffness real, not a disk")
     alpha: float = _f(0.1, "1", "Secs. 2.1, 4.2.4", "force feedback ratio")
     Wf_num: tuple[float, ...] = _f((100.0, 84000.0, 3.6e7), "1", "Eq. 10", "W_f numerator")
     Wf_den: tuple[float, ...] = _f((1.0, 26560.0, 3.6e8), "1", "Eq. 10", "W_f denominator")
@@ -149,7 +155,11 @@ class ExtenderProblem:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if f.name.endswith(("_num", "_den")):
+            if isinstance(f.default, bool):
+                if not isinstance(v, bool | np.bool_):
+                    raise ValueError(f"ExtenderProblem.{f.name} = {v!r}: expected true or false")
+                setattr(self, f.name, bool(v))
+            elif f.name.endswith(("_num", "_den")):
                 setattr(self, f.name, self._coeffs(f.name, v))
             else:
                 setattr(self, f.name, self._number(f.name, v))
@@ -257,11 +267,12 @@ class ExtenderProblem:
         >>> ExtenderProblem().uncertain_elements()["k"].lo
         42.0
         """
+        env = unc.ureal if self.k_real else unc.ucomplex
         return {
             "m": unc.ureal("m", self.Hm, percent=self.Hm_percent),
             "d": unc.ureal("d", self.Hd, percent=self.Hd_percent),
             "k": unc.ureal("k", self.Hk, percent=self.Hk_percent),
-            "e": unc.ucomplex("e", self.k_n, percent=self.k_percent),
+            "e": env("e", self.k_n, percent=self.k_percent),
             "a": unc.ultidyn("a", (1, 1)),
         }
 
@@ -398,6 +409,8 @@ class ExtenderProblem:
             text = (
                 "[" + ", ".join(repr(float(c)) for c in v) + "]"
                 if isinstance(v, tuple)
+                else ("true" if v else "false")
+                if isinstance(v, bool)
                 else repr(v)
             )
             lines.append(f"# {m['doc']} [{m['unit']}] ({m['eq']})")

@@ -5,6 +5,7 @@ robustness sweep beyond the paper. matplotlib (Agg); each function writes one PN
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -15,7 +16,12 @@ import numpy as np  # noqa: E402
 
 from .experiments import ExperimentResult, RobustnessResult  # noqa: E402
 
-__all__ = ["plot_human_vs_estimated", "plot_estimated_vs_true", "plot_robustness"]
+__all__ = [
+    "plot_human_vs_estimated",
+    "plot_estimated_vs_true",
+    "plot_intention_sweep",
+    "plot_robustness",
+]
 
 
 def _save(f: plt.Figure, path: str | Path) -> Path:
@@ -89,4 +95,31 @@ def plot_robustness(rob: RobustnessResult, path: str | Path) -> Path:
     ax.set_title("Robustness: human ±20/30/30 %, environment 0-25 kN/m")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
+    return _save(f, path)
+
+
+def plot_intention_sweep(
+    sweeps: dict[str, dict[str, Any]], path: str | Path, *, chosen: float | None = None
+) -> Path:
+    """Force error (%) against the intention's frequency (rad/s), per design and experiment.
+
+    ``sweeps`` maps a design's label to ``{"omega": [...], "spring": [...], "wire": [...]}``
+    (errors as fractions); ``chosen`` marks the frequency of the claims table.
+    """
+    f, ax = plt.subplots(figsize=(7, 3.6))
+    for i, (label, sw) in enumerate(sweeps.items()):
+        om = np.asarray(sw["omega"], float)
+        for name, ls in (("spring", "-"), ("wire", "--")):
+            ax.plot(om, 100 * np.asarray(sw[name], float), ls, marker="o", ms=3,
+                    color=f"C{i}", label=f"{label}: {name}")  # fmt: skip
+    ax.axhline(10.0, color="k", lw=0.8, ls=":", label="10 % claim")
+    if chosen is not None:
+        ax.axvline(chosen, color="0.5", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("frequency of the human's intention (rad/s)")
+    ax.set_ylabel(r"$\max|f_h-\alpha\hat f_e| / \max|f_h|$ (%)")
+    ax.set_title("Force error against intention frequency (20 N, α = 0.1, 1 kHz)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=6, ncol=2)
     return _save(f, path)

@@ -29,7 +29,15 @@ import numpy as np
 from .export import load_controller
 from .models import ExtenderProblem
 
-__all__ = ["ReproduceConfig", "reproduce", "find_runtime_binary", "QUICK", "FULL"]
+__all__ = [
+    "DESIGNS",
+    "DesignSpec",
+    "ReproduceConfig",
+    "reproduce",
+    "find_runtime_binary",
+    "QUICK",
+    "FULL",
+]
 
 
 @dataclass(frozen=True)
@@ -56,6 +64,10 @@ class ReproduceConfig:
         Length of the identification record, s.
     rt_seconds : float
         Length of the real-time ``extender-rt`` run, s (0: skip).
+    intention_omega : float
+        Frequency of the human's intention in the experiments, rad/s.
+    sweep_omegas : tuple of float
+        Intention frequencies of the error-against-frequency sweep, rad/s.
     """
 
     iterations: int = 4
@@ -63,23 +75,26 @@ class ReproduceConfig:
     omega_min: float = 1e-2
     omega_max: float = 1e5
     order: int = 12
-    duration: float = 12.0
+    duration: float = 40.0
     random_samples: int = 40
     robust_duration: float = 8.0
     chirp_T: float = 20.0
     rt_seconds: float = 5.0
+    intention_omega: float = 0.5
+    sweep_omegas: tuple[float, ...] = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 
 
 FULL = ReproduceConfig()
 #: A shortened run for CI: fewer frequencies and iterations, short experiments.
 QUICK = ReproduceConfig(
     iterations=1,
-    omega_points=40,
-    duration=8.0,
+    omega_points=100,
+    duration=26.0,
     random_samples=4,
     robust_duration=5.0,
     chirp_T=10.0,
     rt_seconds=1.0,
+    sweep_omegas=(0.5, 2.0),
 )
 
 
@@ -112,19 +127,42 @@ def _say(msg: str) -> None:
     print(f"[reproduce] {msg}", file=sys.stderr, flush=True)
 
 
-#: The two designs: the paper's Fig. 12 as read in INTERCONNECTION.md (d on the
-#: actuator), and the same with d as the human's intentional force (see
-#: ExtenderProblem.generalized_plant for why both are run).
-DESIGNS = {"design": "actuator", "design_human": "human"}
+@dataclass(frozen=True)
+class DesignSpec:
+    """One design of the reproduction: where d enters, and how k_e is uncertain."""
+
+    disturbance: str
+    k_real: bool
+    label: str
+    suffix: str
+
+    @property
+    def mixed(self) -> bool:
+        """Real parameters kept real (D-G-K, mixed μ): for the real-stiffness design."""
+        return self.k_real
+
+    @property
+    def config_option(self) -> str:
+        """The design command's problem option ("" for the paper's problem)."""
+        return " --config examples/real_environment.toml --mixed" if self.k_real else ""
+
+
+#: The three designs: the paper's Fig. 12 as read in INTERCONNECTION.md (d on the
+#: actuator); the same with d as the human's intentional force (see
+#: ExtenderProblem.generalized_plant for why); and, beyond the paper, d = human with
+#: the environment's stiffness a real parameter in 0-25 kN/m instead of the complex
+#: disk (a spring is a real stiffness; the disk also admits active environments),
+#: designed by D-G-K with mixed μ.
+DESIGNS = {
+    "design": DesignSpec("actuator", False, "d on the actuator (INTERCONNECTION.md)", ""),
+    "design_human": DesignSpec("human", False, "d = human", "_human"),
+    "design_real": DesignSpec("human", True, "d = human, real k_e (beyond the paper)", "_real"),
+}
 
 
 def _suffix(key: str) -> str:
-    """Suffix of a design's summary keys and figures: "" for the paper's, "_human"."""
-    return "" if key == "design" else "_" + DESIGNS[key]
-
-
-#: Frequency of the human's intention in the experiments, rad/s (inside W_pf's band).
-INTENTION_OMEGA = 2.0
+    """Suffix of a design's summary keys and figures: "", "_human" or "_real"."""
+    return DESIGNS[key].suffix
 
 
 def _design_stage(
@@ -132,7 +170,8 @@ def _design_stage(
 ) -> dict[str, Any]:
     from .design import design, write_design
 
-    disturbance = DESIGNS[key]
+    spec = DESIGNS[key]
+    disturbance = spec.disturbance
     ddir = out / key
     summary_path = ddir / "design.json"
     reduced = ddir / "controller_reduced.json"
@@ -144,6 +183,7 @@ def _design_stage(
             and summary.get("order_reduced") == cfg.order
             and summary.get("iterations_requested") == cfg.iterations
             and summary.get("disturbance", "actuator") == disturbance
+            and bool(summary.get("problem", {}).get("k_real", False)) == spec.k_real
         )
         if same:
             _say(f"design: reusing {ddir} (pass --fresh to redo)")
@@ -154,15 +194,17 @@ def _design_stage(
         ckpt.unlink()
     omega = np.logspace(math.log10(cfg.omega_min), math.log10(cfg.omega_max), cfg.omega_points)
     _say(
-        f"{key}: D-K iteration, d on the {disturbance} ({cfg.iterations} iterations, "
+        f"{key}: {'D-G-K' if spec.mixed else 'D-K'} iteration, d on the {disturbance}"
+        f"{', k_e real' if spec.k_real else ''} ({cfg.iterations} iterations, "
         f"{cfg.omega_points} frequencies)"
     )
     t0 = time.perf_counter()
     result = design(
-        ExtenderProblem(),
+        ExtenderProblem(k_real=spec.k_real),
         iterations=cfg.iterations,
         order=cfg.order,
         omega=omega,
+        mixed=spec.mixed,
         progress=progress,
         checkpoint=ckpt,
         disturbance=disturbance,
@@ -193,6 +235,11 @@ def _ident_stage(out: Path, cfg: ReproduceConfig) -> dict[str, Any]:
     }
 
 
+def _settle(omega: float) -> float:
+    """Start of the error window: one intention period (the fade-in and start-up left)."""
+    return max(2.0, 2 * math.pi / omega)
+
+
 def _experiment_stage(
     out: Path,
     cfg: ReproduceConfig,
@@ -205,14 +252,24 @@ def _experiment_stage(
 
     res: dict[str, Any] = {}
     figs = {"spring": (19, 20), "wire": (21, 22)}
+    om, settle = cfg.intention_omega, _settle(cfg.intention_omega)
+    if cfg.duration <= settle:
+        raise ValueError(
+            f"ReproduceConfig.duration = {cfg.duration!r} s: expected more than the error "
+            f"window's start, one intention period ({settle:.3g} s at {om:g} rad/s)"
+        )
     for name in ("spring", "wire"):
         _say(f"experiment{suffix}: {name}, alpha = 0.1, {cfg.duration:g} s at 1 kHz")
-        r = run_experiment(controller, name, duration=cfg.duration, omega=INTENTION_OMEGA)
+        kw = {"duration": cfg.duration, "omega": om, "settle": settle}
+        r = run_experiment(controller, name, **kw)
+        # the same run without friction: how much of the error the link's friction adds
+        r0 = run_experiment(controller, name, friction=False, **kw)
         a, b = figs[name]
         pe.plot_human_vs_estimated(r, out / f"fig{a}_human_vs_estimated_{name}{suffix}.png", fig=a)
         pe.plot_estimated_vs_true(r, out / f"fig{b}_estimated_vs_true_{name}{suffix}.png", fig=b)
         res[name] = {
             "error": r.error,
+            "error_no_friction": r0.error,
             "estimation_rms": r.estimation_rms,
             "stable": r.stable,
             "peak_f_h": r.peak_f_h,
@@ -224,12 +281,32 @@ def _experiment_stage(
             # the gap to the simulation is what the nonlinear link adds.
             spec = EXPERIMENTS[name]
             res[name]["linear_error"] = linear_error(
-                K, INTENTION_OMEGA, spec["stiffness"], one_sided=spec["one_sided"]
+                K, om, spec["stiffness"], one_sided=spec["one_sided"]
             )
     if K is not None:
         k0 = complex(np.squeeze(K(1e-9j)))
         res["K0"] = k0.real
         res["static_error"] = static_error(k0)
+    return res
+
+
+def _sweep_stage(cfg: ReproduceConfig, controller: Any, suffix: str = "") -> dict[str, Any]:
+    """Both experiments at every intention frequency of ``cfg.sweep_omegas``."""
+    from .experiments import run_experiment
+
+    _say(f"intention sweep{suffix}: {len(cfg.sweep_omegas)} frequencies, spring and wire")
+    res: dict[str, Any] = {"omega": list(cfg.sweep_omegas)}
+    for name in ("spring", "wire"):
+        errs, stable = [], []
+        for om in cfg.sweep_omegas:
+            settle = _settle(om)
+            r = run_experiment(
+                controller, name, duration=settle + 2 * 2 * math.pi / om, omega=om, settle=settle
+            )
+            errs.append(r.error)
+            stable.append(r.stable)
+        res[name] = errs
+        res[name + "_stable"] = stable
     return res
 
 
@@ -240,20 +317,26 @@ def _robustness_stage(
     K: control.StateSpace | None,
     progress: bool,
     suffix: str = "",
-    disturbance: str = "actuator",
+    spec: DesignSpec | None = None,
 ) -> dict[str, Any]:
     from . import plots_experiments as pe
     from .experiments import robustness
 
-    _say(f"robustness: corners and {cfg.random_samples} Monte Carlo samples")
+    spec = spec or DESIGNS["design"]
+    om = cfg.intention_omega
+    _say(f"robustness{suffix}: corners and {cfg.random_samples} Monte Carlo samples")
     rob = robustness(
         controller,
         K,
+        ExtenderProblem(k_real=spec.k_real),
         random_samples=cfg.random_samples,
-        duration=cfg.robust_duration,
+        duration=max(cfg.robust_duration, _settle(om) + 2 * math.pi / om),
         progress=progress,
+        disturbance=spec.disturbance,
+        omega=om,
+        settle=_settle(om),
     )
-    pe.plot_robustness(rob, out / "robustness_error_vs_stiffness.png")
+    pe.plot_robustness(rob, out / f"robustness_error_vs_stiffness{suffix}.png")
     return {
         "samples": len(rob.samples),
         "all_stable": rob.all_stable,
@@ -302,28 +385,55 @@ def _row(claim: str, paper: str, ours: str, ok: bool | None, cmd: str) -> str:
     return f"| {claim} | {paper} | {ours} | {status} | `{cmd}` |"
 
 
+def _radius(rho: float) -> str:
+    """A spectral radius near 1 written so that < 1 shows: 0.999967, or 1 − 3.1e-08."""
+    if math.isfinite(rho) and 0 < 1 - rho < 5e-6:
+        return f"1 − {1 - rho:.1e}"
+    return f"{rho:.6f}"
+
+
+def _holds_up_to(sweep: dict[str, Any], name: str) -> float:
+    """Highest swept intention frequency (rad/s) up to which the error stays < 10 % (0: none)."""
+    top = 0.0
+    for om, err, ok in zip(sweep["omega"], sweep[name], sweep[name + "_stable"], strict=True):
+        if not (ok and err < 0.1):
+            break
+        top = float(om)
+    return top
+
+
+def _filter_gap(omega: float) -> float:
+    """|Fs(jω) − E_f(jω)|: what the two measurement filters alone leave between matched forces."""
+    p = ExtenderProblem()
+    s = 1j * omega
+    fs = np.polyval(p.Fs_num, s) / np.polyval(p.Fs_den, s)
+    ef = np.polyval(p.Ef_num, s) / np.polyval(p.Ef_den, s)
+    return float(abs(fs - ef))
+
+
 def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[str, Any]]:
     omega = f"[{cfg.omega_min:g}, {cfg.omega_max:g}] rad/s"
+    om = cfg.intention_omega
     checks: dict[str, Any] = {}
     rows = [
         "| claim | paper | ours | status | regenerate |",
         "|---|---|---|---|---|",
     ]
-    labels = {"design": "d on the actuator (INTERCONNECTION.md)", "design_human": "d = human"}
-    for key, disturbance in DESIGNS.items():
+    for key, spec in DESIGNS.items():
         d = summary[key]
         full, red = d["mu_full"], d["mu_reduced"]
         tag = _suffix(key)
+        kind = "mixed μ, real parameters real" if spec.mixed else "complex μ"
         cmd = (
-            f"extender design --disturbance {disturbance} --iterations {cfg.iterations} "
-            f"--order {cfg.order} --omega {cfg.omega_min:g} {cfg.omega_max:g} "
-            f"{cfg.omega_points} --out out/{key}"
+            f"extender design --disturbance {spec.disturbance}{spec.config_option} "
+            f"--iterations {cfg.iterations} --order {cfg.order} --omega {cfg.omega_min:g} "
+            f"{cfg.omega_max:g} {cfg.omega_points} --out out/{key}"
         )
-        label = labels[key]
+        label = spec.label
         checks[f"mu_full_below_1{tag}"] = full["upper_peak"] < 1
         rows.append(
             _row(
-                f"[{label}] μ < 1 after {cfg.iterations} D-K iterations (complex μ, {omega})",
+                f"[{label}] μ < 1 after {cfg.iterations} D-K iterations ({kind}, {omega})",
                 "μ < 1 (Fig. 15)",
                 f"upper {full['upper_peak']:.4f}, lower {full['lower_peak']:.4f} at "
                 f"{full['omega_peak']:.3g} rad/s",
@@ -345,7 +455,7 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
                 "(continuous and sampled at 1 kHz), μ < 1",
                 "stable, μ < 1 (Fig. 17)",
                 f"{'stable' if d['stable_reduced'] else 'UNSTABLE'} continuous, sampled-loop "
-                f"spectral radius {rho:.6f} ({'stable' if rho < 1 else 'UNSTABLE'}), upper "
+                f"spectral radius {_radius(rho)} ({'stable' if rho < 1 else 'UNSTABLE'}), upper "
                 f"{red['upper_peak']:.4f}, lower {red['lower_peak']:.4f}",
                 checks[f"reduced_stable{tag}"] and checks[f"mu_reduced_below_1{tag}"],
                 f"extender analyze out/{key}/controller_reduced.json",
@@ -364,26 +474,43 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
                 "extender identify --simulate",
             )
         )
-    for key in DESIGNS:
+    for key, spec in DESIGNS.items():
         tag = _suffix(key)
-        label = labels[key]
+        label = spec.label
+        sweep = summary.get("intention_sweep" + tag)
         for name, env in (("spring", "spring ≈ 4,000 N/m"), ("wire", "wire ≈ 20,000 N/m")):
             e = summary["experiments" + tag][name]
             checks[f"{name}_error_below_10pct{tag}"] = bool(e["stable"] and e["error"] < 0.1)
             lin = (
-                f" (linear loop alone: {100 * e['linear_error']:.1f} %)"
+                f"; linear loop alone {100 * e['linear_error']:.1f} %"
                 if "linear_error" in e
                 else ""
             )
             rows.append(
                 _row(
-                    f"[{label}] {env}, α = 0.1: max\\|f_h − α f̂_e\\| / max\\|f_h\\| < 10 %, stable",
+                    f"[{label}] {env}, α = 0.1, intention at {om:g} rad/s: "
+                    "max\\|f_h − α f̂_e\\| / max\\|f_h\\| < 10 %, stable",
                     "< 10 % (Figs. 19, 21)",
-                    f"{100 * e['error']:.1f} %{lin}, {'stable' if e['stable'] else 'UNSTABLE'}",
+                    f"{100 * e['error']:.1f} % (without friction "
+                    f"{100 * e['error_no_friction']:.1f} %{lin}), "
+                    f"{'stable' if e['stable'] else 'UNSTABLE'}",
                     checks[f"{name}_error_below_10pct{tag}"],
                     "extender reproduce --out out",
                 )
             )
+            if sweep is not None:
+                pairs = zip(sweep["omega"], sweep[name], strict=True)
+                errs = ", ".join(f"{w:g}: {100 * v:.1f}" for w, v in pairs)
+                top = _holds_up_to(sweep, name)
+                rows.append(
+                    _row(
+                        f"[{label}] {name}: error (%) against intention frequency (rad/s)",
+                        "-",
+                        f"{errs}; < 10 % up to {top:g} rad/s" if top else f"{errs}; never < 10 %",
+                        None,
+                        "extender reproduce --out out (error_vs_intention_frequency.png)",
+                    )
+                )
         rob = summary["robustness" + tag]
         checks[f"robust_all_stable{tag}"] = bool(rob["all_stable"])
         rows.append(
@@ -402,33 +529,42 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
         [
             "# Claims of the paper, reproduced",
             "",
-            "Error metric: max over t ≥ 2 s of |f_h(t) − α f̂_e(t)| divided by max |f_h(t)|,",
-            "with f_h the force-sensor reading after its 50 rad/s Butterworth filter (what the",
-            "controller sees) and f̂_e the environment force estimated from motor voltage and",
-            "encoder angle (Eqs. 5-8); the reduced controller runs at 1 kHz through the Rust",
-            "runtime against the simulated extender (friction, gravity, encoder, sensor noise),",
-            "the human's intention a 20 N sinusoid at 2 rad/s (one-sided for the wire).",
-            "μ is the complex-μ upper bound (real human parameters analysed as complex) over",
-            f"{cfg.omega_points} frequencies in {omega}; at DC μ → 1 structurally",
-            "(shared/design/INTERCONNECTION.md), so a μ claim holds only on a stated range.",
+            "Error metric: max over one intention period onwards (t ≥ 2π/ω) of",
+            "|f_h(t) − α f̂_e(t)| divided by max |f_h(t)|, with f_h the force-sensor reading",
+            "after its 50 rad/s Butterworth filter (what the controller sees) and f̂_e the",
+            "environment force estimated from motor voltage and encoder angle (Eqs. 5-8); the",
+            "reduced controller runs at 1 kHz through the Rust runtime against the simulated",
+            "extender (friction, gravity, encoder, sensor noise). The human's intention is a",
+            f"20 N sinusoid at ω = {om:g} rad/s (one-sided for the wire), a slow push and",
+            "release; the error at other frequencies is in the sweep rows and",
+            "error_vs_intention_frequency.png.",
+            f"μ is computed over {cfg.omega_points} frequencies in {omega}; at DC μ → 1",
+            "structurally (shared/design/INTERCONNECTION.md), so a μ claim holds only on a",
+            "stated range.",
             "",
-            "Two designs are run. The first reads Fig. 12 as INTERCONNECTION.md does (the",
+            "Three designs are run. The first reads Fig. 12 as INTERCONNECTION.md does (the",
             "performance input d is an external force on the actuator). Its performance",
             "specification is nearly met by the environment's own stiffness, so its μ designs",
             "do not have to follow the human, and on the experiments they do not. The second",
             "makes d the human's intentional force of Fig. 1, which is what the experiments",
-            "exercise.",
+            "exercise; with the paper's complex stiffness disk its μ stays far above 1. The",
+            "third, beyond the paper, keeps d = human and the paper's weights but models the",
+            "environment's stiffness as what a spring or a wire is, a real parameter in",
+            "0-25 kN/m (the disk also admits active, negative-damping environments), and is",
+            "designed by D-G-K against mixed μ.",
             "",
-            "Why the error claim fails (closed form, `extender.experiments.static_error`):",
-            "at rest the link's torque balance (Eq. 2) gives the error ratio",
-            "(1 − α)/|1 + α E K(0)|, so < 10 % needs |1 + α E K(0)| ≥ 9, i.e.",
-            "K(0) ≥ 0.68 V/N (or ≤ −0.85 V/N). Our reduced controllers:",
+            "What sets the error (closed form, `extender.experiments.static_error`): at rest",
+            "the link's torque balance (Eq. 2) gives the error ratio (1 − α)/|1 + α E K(0)|,",
+            "so < 10 % needs |1 + α E K(0)| ≥ 9, i.e. K(0) ≥ 0.68 V/N (or ≤ −0.85 V/N).",
+            "Our reduced controllers:",
             *_static_lines(summary),
-            "The 'linear loop alone' figures are `extender.experiments.linear_error` (the",
-            "linear link, human and spring with an exact estimator, tested against the",
-            "frictionless simulation); the rest of the simulated error is friction and the",
-            "estimator's dead zones, bounded by α F_s^max / max |f_h| (Eqs. 7-8) =",
-            f"{_friction_floor():.1f} % with the 20 N intention.",
+            "In motion the two measurement filters add their own gap: a loop that matched the",
+            "true forces exactly would still show |Fs(jω) − E_f(jω)| between the filtered ones,",
+            f"{100 * _filter_gap(om):.1f} % at {om:g} rad/s and {100 * _filter_gap(2.0):.1f} %",
+            "at 2 rad/s (E_f's four lags against the Butterworth's two). Friction's share is",
+            "the difference to the 'without friction' figures. The 'linear loop alone' figures",
+            "are `extender.experiments.linear_error` (the linear link, human and spring with an",
+            "exact estimator, tested against the frictionless simulation).",
             "",
             *rows,
             "",
@@ -442,25 +578,15 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
 
 
 def _static_lines(summary: dict[str, Any]) -> list[str]:
-    labels = {"design": "d on the actuator", "design_human": "d = human"}
     lines = []
-    for key in DESIGNS:
+    for key, spec in DESIGNS.items():
         e = summary.get("experiments" + _suffix(key), {})
         if "K0" in e:
             lines.append(
-                f"- {labels[key]}: K(0) = {e['K0']:+.3f} V/N, error at rest "
+                f"- {spec.label}: K(0) = {e['K0']:+.3f} V/N, error at rest "
                 f"{100 * e['static_error']:.1f} %"
             )
     return lines + [""]
-
-
-def _friction_floor() -> float:
-    """α F_s^max / peak intention, in %: the estimator's static-friction error (Eq. 7)."""
-    from .experiments import EXPERIMENTS
-    from .simulate import TABLE1_LINK
-
-    alpha = float(ExtenderProblem().alpha)
-    return 100 * alpha * TABLE1_LINK[5] / float(EXPERIMENTS["spring"]["amplitude"])
 
 
 def reproduce(
@@ -503,15 +629,23 @@ def reproduce(
     for key in DESIGNS:
         summary[key] = _trim(_design_stage(out, config, fresh, progress, key))
     summary["identification"] = _ident_stage(out, config)
-    for key, disturbance in DESIGNS.items():
+    for key, spec in DESIGNS.items():
         suffix = _suffix(key)
         path = out / key / "controller_reduced.json"
         ctrl = load_controller(path)
         K = control.ss(*ctrl.continuous) if ctrl.continuous is not None else None
         summary["experiments" + suffix] = _experiment_stage(out, config, ctrl, suffix, K)
+        summary["intention_sweep" + suffix] = _sweep_stage(config, ctrl, suffix)
         summary["robustness" + suffix] = _robustness_stage(
-            out, config, ctrl, K, progress, suffix, disturbance
+            out, config, ctrl, K, progress, suffix, spec
         )
+    from . import plots_experiments as pe
+
+    pe.plot_intention_sweep(
+        {DESIGNS[k].label: summary["intention_sweep" + _suffix(k)] for k in DESIGNS},
+        out / "error_vs_intention_frequency.png",
+        chosen=config.intention_omega,
+    )
     reduced_path = out / "design" / "controller_reduced.json"
     summary["runtime"] = _runtime_stage(out, config, reduced_path)
     text, checks = _claims(summary, config)

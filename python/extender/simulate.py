@@ -182,6 +182,7 @@ def simulate(
     force_trip: float = 800.0,
     watchdog_samples: int = 20,
     inject: Mapping[str, Any] | None = None,
+    dead_zone: str = "paper",
 ) -> SimResult:
     """Run the extender closed loop at full speed through the Rust runtime.
 
@@ -226,6 +227,11 @@ def simulate(
     inject : mapping, optional
         Faults to inject: ``nan_at`` (sample), ``silence_from`` (sample),
         ``drop_prob``, ``delay`` (samples), ``drop_seed``, ``bias`` (N) from ``bias_from``.
+    dead_zone : {"paper", "continuous"}
+        The estimator's static-friction dead zone while at rest (Eqs. 7-8):
+        ``"paper"`` (default) is Eq. 8 (F_m outside ±F_s^max, 0 inside),
+        ``"continuous"`` the smallest force consistent with rest (F_m ∓ F_s^max
+        outside), which steps by F_s^max whenever sω toggles in contact.
 
     Returns
     -------
@@ -275,7 +281,7 @@ def simulate(
         link=link6, est_link=est, counts_per_rev=int(counts_per_rev),
         substeps=int(substeps), u_sat=float(u_sat), sensor_cutoff=sensor_cutoff,
         q0=float(q0), u_max=float(u_max), slew=float(slew), force_trip=float(force_trip),
-        watchdog_samples=int(watchdog_samples), **inj,
+        watchdog_samples=int(watchdog_samples), dead_zone=str(dead_zone), **inj,
     )  # fmt: skip
     return SimResult(
         t=out["t"], f_h=out["f_h"], f_e=out["f_e"], f_e_hat=out["f_e_hat"], u=out["u"],

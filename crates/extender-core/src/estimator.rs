@@ -143,6 +143,15 @@ impl Ef4 {
 }
 
 /// Which dead zone acts while sω = 0 (see the module docs).
+///
+/// [`DeadZone::Paper`] is the one the runtime and the simulator use. In contact the
+/// residual sits far outside ±F_s^max, and there Eq. 8 passes it on unchanged, so the
+/// estimate is continuous when sω toggles between 0 and ±1 around q̇ ≈ 0.
+/// [`DeadZone::Continuous`] subtracts F_s^max while sω = 0 and not while moving: every
+/// toggle is a step of F_s^max in F̂. At the grip that is α F_s^max = 1.7 N in the
+/// measurement, a kick that starts stick-slip limit cycles with high-gain controllers.
+/// Measured on the spring experiment at 0.5 rad/s, the force error of one μ design went
+/// from 16.5 % (continuous) to 12.2 % (Eq. 8).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DeadZone {
     /// Eq. 8 with signs from Eq. 2: F_m outside ±F_s^max, 0 inside.
@@ -577,6 +586,40 @@ mod tests {
             .collect();
         let worst = fhat[1000..].iter().fold(0.0f64, |m, v| m.max(v.abs()));
         assert!(worst < 0.6, "worst |F_hat| {worst}");
+    }
+
+    /// In contact (|F_m| ≫ F_s^max) with q̇ wandering across ±δ, Eq. 8 keeps the
+    /// estimate continuous, while the continuous dead zone steps by F_s^max at every
+    /// toggle of sω: the step that excites stick-slip in closed loop (see `DeadZone`).
+    #[test]
+    fn eq8_is_continuous_across_sw_toggles_in_contact() {
+        let p = LinkParams::table1();
+        let cfg = EstimatorConfig::default();
+        let q0: f64 = 0.3;
+        // u holds F_m = E u − Mg sin q ≈ 200 N m, far outside ±F_s^max = 17.4 N m.
+        let u = (200.0 + p.mg * q0.sin()) / p.e;
+        // q̇ peaks at 0.01 rad/s, twice δ: sω toggles 4 times per period.
+        let q: Vec<f64> = (0..4000)
+            .map(|k| q0 + 1e-3 * (k as f64 * 1e-3 * 10.0).sin())
+            .collect();
+        let max_step = |dz: DeadZone| {
+            let mut est =
+                ForceEstimator::new(&cfg, [p.j, p.d, p.mg, p.c], p.e, p.fs_max, dz).unwrap();
+            let f: Vec<f64> = q.iter().map(|&qk| est.update(u, qk)).collect();
+            f[1000..]
+                .windows(2)
+                .fold(0.0f64, |m, w| m.max((w[1] - w[0]).abs()))
+        };
+        let paper = max_step(DeadZone::Paper);
+        let continuous = max_step(DeadZone::Continuous);
+        // Eq. 8: only the filtered regressors move F̂. The largest is C sω*, whose
+        // per-sample change after a toggle is C times E_f's step response slope
+        // (0.18 N m measured); 5 % of F_s^max bounds it with room, 18× below the step.
+        assert!(paper < 0.05 * p.fs_max, "Eq. 8 step {paper} N m");
+        assert!(
+            continuous > 0.9 * p.fs_max,
+            "continuous step {continuous} N m"
+        );
     }
 
     /// Batch regressors equal the online pipeline shifted by L (bit-for-bit).

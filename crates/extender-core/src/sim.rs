@@ -1395,21 +1395,31 @@ pub enum ClosedLoopError {
     Estimator(#[from] PlantError),
 }
 
+/// The estimator of a closed-loop run: the link it assumes (the identified X̂; the
+/// plant's own link for a perfect identification), its filters and its dead zone.
+#[derive(Debug, Clone, Copy)]
+pub struct EstimatorSetup {
+    /// Link parameters the estimator assumes.
+    pub link: LinkParams,
+    /// Filter, sω band and look-ahead settings.
+    pub cfg: crate::estimator::EstimatorConfig,
+    /// The static-friction dead zone (Eqs. 7-8).
+    pub dead_zone: crate::estimator::DeadZone,
+}
+
 /// A closed-loop run at full speed: the same [`crate::runtime::run_loop`] as
-/// `extender-rt run --plant sim`, with the link estimator built from `est_link`
-/// (the identified X̂; pass the plant's own link for a perfect identification).
+/// `extender-rt run --plant sim`, with the link estimator built from `estimator`.
 pub fn simulate_closed_loop(
     controller: crate::Controller,
     pipeline: crate::runtime::PipelineConfig,
     plant: ExtenderSimConfig,
-    est_link: LinkParams,
-    est_cfg: crate::estimator::EstimatorConfig,
+    estimator: EstimatorSetup,
     injection: Injection,
     samples: u64,
 ) -> Result<(Vec<crate::runtime::LogRecord>, crate::runtime::RunStats), ClosedLoopError> {
     use crate::runtime::{run_loop, LinkEstimator, LoopConfig, Pipeline};
     injection.validate()?;
-    let est = LinkEstimator::new(&est_cfg, &est_link, crate::estimator::DeadZone::Continuous)?;
+    let est = LinkEstimator::new(&estimator.cfg, &estimator.link, estimator.dead_zone)?;
     let mut p = Pipeline::new(pipeline, controller, est)?;
     let mut io = SimIo::with_injection(Simulator::new(plant)?, injection);
     let cfg = LoopConfig {

@@ -17,7 +17,7 @@ fn lookahead(l: i64) -> PyResult<usize> {
     usize::try_from(l).map_err(|_| bad_arg("lookahead", l, "an integer in 1..=32 (samples)"))
 }
 
-fn dead_zone(name: &str) -> PyResult<DeadZone> {
+pub(crate) fn dead_zone(name: &str) -> PyResult<DeadZone> {
     match name {
         "paper" => Ok(DeadZone::Paper),
         "continuous" => Ok(DeadZone::Continuous),

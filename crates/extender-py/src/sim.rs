@@ -53,7 +53,7 @@ fn non_negative(name: &str, v: i64) -> PyResult<u64> {
     link = (4.48, 23.2, 35.01, 14.54, 118.0, 1.2 * 14.54), est_link = None,
     counts_per_rev = 400_000, substeps = 4, u_sat = 10.0, sensor_cutoff = None, q0 = 0.0,
     u_max = 10.0, slew = 20_000.0, force_trip = 800.0, f_sensor_max = 2000.0, watchdog_samples = 20,
-    fs_cutoff = 50.0, lookahead = 2, delta = 0.005,
+    fs_cutoff = 50.0, lookahead = 2, delta = 0.005, dead_zone = "paper",
     nan_at = None, silence_from = None, drop_prob = 0.0, delay = 0, drop_seed = 7, bias = 0.0, bias_from = 0
 ))]
 #[allow(clippy::too_many_arguments)]
@@ -90,6 +90,7 @@ fn simulate_closed_loop<'py>(
     fs_cutoff: f64,
     lookahead: usize,
     delta: f64,
+    dead_zone: &str,
     nan_at: Option<u64>,
     silence_from: Option<u64>,
     drop_prob: f64,
@@ -159,11 +160,16 @@ fn simulate_closed_loop<'py>(
         bias,
         bias_from,
     };
+    let dead_zone = crate::estimator::dead_zone(dead_zone)?;
     let n = non_negative("samples", samples)?;
-    let est = to_link(est_link.unwrap_or(link));
+    let estimator = sim::EstimatorSetup {
+        link: to_link(est_link.unwrap_or(link)),
+        cfg: est_cfg,
+        dead_zone,
+    };
     let (log, stats) = py
         .allow_threads(|| {
-            sim::simulate_closed_loop(controller, pipeline, plant, est, est_cfg, injection, n)
+            sim::simulate_closed_loop(controller, pipeline, plant, estimator, injection, n)
         })
         .map_err(value_error)?;
     let out = PyDict::new(py);

@@ -18,7 +18,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "bounds) of a controller file's continuous matrices on the analysis plant.",
     )
     p.add_argument("controller", type=Path, help="controller file (format 1)")
-    p.add_argument("--config", type=Path, help="problem TOML (default: the paper's values)")
+    p.add_argument(
+        "--config",
+        type=Path,
+        help="problem TOML (default: the file's own problem, else the paper's values)",
+    )
     p.add_argument(
         "--measurement",
         choices=["one", "two"],
@@ -26,7 +30,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="measurement set (default: from the file's metadata, else one)",
     )
     add_omega_argument(p)
-    p.add_argument("--mixed", action="store_true", help="keep the human parameters real")
+    p.add_argument(
+        "--mixed",
+        action="store_true",
+        help="keep real parameters real (default for a file designed with mixed mu)",
+    )
     p.add_argument("--plot", type=Path, help="write the mu plot to this PNG")
     p.set_defaults(func=run)
 
@@ -49,9 +57,16 @@ def run(args: argparse.Namespace) -> int:
     K = control.ss(*ctrl.continuous)
     measurement = args.measurement or str(ctrl.metadata.get("measurement", "one"))
     disturbance = str(ctrl.metadata.get("disturbance", "actuator"))
-    problem = ExtenderProblem.from_toml(args.config) if args.config else ExtenderProblem()
-    omega = omega_grid(args)
     meta = ctrl.metadata
+    if args.config:
+        problem = ExtenderProblem.from_toml(args.config)
+    elif isinstance(meta.get("problem"), dict):
+        problem = ExtenderProblem(**meta["problem"])  # the problem the file was designed for
+    else:
+        problem = ExtenderProblem()
+    # a design made with mixed μ (real parameters kept real) is analysed the same way
+    mixed = bool(args.mixed or meta.get("mu_kind") == "mixed")
+    omega = omega_grid(args)
     if omega is None and "omega_min" in meta and "omega_max" in meta:
         # the band the design's μ claim was made on (200 points, like the design default)
         lo, hi = float(meta["omega_min"]), float(meta["omega_max"])
@@ -62,10 +77,10 @@ def run(args: argparse.Namespace) -> int:
         problem,
         measurement=measurement,
         omega=omega,
-        mixed=args.mixed,
+        mixed=mixed,
         disturbance=disturbance,
     )
-    kind = "mixed" if args.mixed else "complex"
+    kind = "mixed" if mixed else "complex"
     print(f"controller {ctrl.name}: order {ctrl.order}, closed loop stable: {stable}")
     print(
         f"mu ({kind}) on [{omega[0]:g}, {omega[-1]:g}] rad/s: upper peak {sweep.peak_upper:.4f} at "

@@ -207,6 +207,9 @@ class MusynResult:
         μ bounds over ``omega`` for each iteration (for the paper's Fig. 15).
     sweep : MuSweep
         The full μ sweep of the best controller.
+    stopped : str
+        Why the iteration ended before ``iterations`` ran: ``""`` if it did not, else
+        the reason (μ stopped improving, or a scaled plant no K-step could solve).
     """
 
     K: control.StateSpace
@@ -217,6 +220,7 @@ class MusynResult:
     upper: list[np.ndarray]
     lower: list[np.ndarray]
     sweep: MuSweep | None = None
+    stopped: str = ""
 
     @property
     def mu_upper_peak(self) -> float:
@@ -500,14 +504,29 @@ def _gscaled(
     """
     from .dgfit import fit_phase, min_norm_dg, psi_plant, real_channels
 
+    def transformed(beta: float) -> control.StateSpace:
+        _, g, _ = min_norm_dg(M, sweep, blk, beta)
+        wts = (np.asarray(sweep.upper, float) / beta) ** 4 + 0.05
+        ms = [
+            fit_phase(omega, np.arctan(g[:, bi] / beta), weights=wts, max_pairs=G_PHASE_PAIRS)
+            for bi, _, _ in real_channels(blk)
+        ]
+        return psi_plant(P, blk, nmeas, ms, beta)
+
+    def n_unstable(A: np.ndarray) -> int:
+        # strictly in the right half plane: P's own integrators (s = 0) do not count
+        ev = np.linalg.eigvals(A) if A.size else np.zeros(0)
+        return int(np.sum(ev.real > 1e-9 * np.maximum(1.0, np.abs(ev))))
+
     beta = float(sweep.peak_upper) * (1.0 + G_LEVEL_MARGIN)
-    _, g, _ = min_norm_dg(M, sweep, blk, beta)
-    wts = (np.asarray(sweep.upper, float) / beta) ** 4 + 0.05
-    ms = [
-        fit_phase(omega, np.arctan(g[:, bi] / beta), weights=wts, max_pairs=G_PHASE_PAIRS)
-        for bi, _, _ in real_channels(blk)
-    ]
-    Pg = psi_plant(P, blk, nmeas, ms, beta)
+    Pg = transformed(beta)
+    if beta < 1.0 and n_unstable(np.asarray(Pg.A)) > n_unstable(np.asarray(P.A)):
+        # The transformation closes each real channel through r_i/β, |r_i(jω)| < 1: a
+        # real parameter at δ_i = ∓r_i/β, outside [−1, 1] once β < 1. If that made the
+        # plant less stable (the extender with a real environment stiffness: a negative
+        # spring, a mode at s = +3.2e-4 rad/s that no measurement sees, so no K-step
+        # could be solved), take β = 1, where every such loop is inside the set.
+        Pg = transformed(1.0)
     CLg = lft(Pg, K, nmeas, ncon)
     blk_c = np.column_stack([np.abs(blk[:, 0]), blk[:, 1]])
     return Pg, mu_sweep(CLg, blk_c, omega), freqresp(CLg, omega)
@@ -717,7 +736,20 @@ def musyn(
             if state.get("gplant") is not None:
                 Pk = _ss_from_json(state["gplant"])  # D-G-K: the G-scaled plant
             Ps = scale_plant(Pk, blk_arr, fits, nmeas, ncon)
-            K, _, gamma = hinfsyn(Ps, nmeas, ncon, gamma_tol=gamma_tol)
+            try:
+                K, _, gamma = hinfsyn(Ps, nmeas, ncon, gamma_tol=gamma_tol)
+            except _hinf.HinfError as exc:
+                if best_K is None:
+                    raise  # the unscaled plant itself: the user's problem to fix
+                # A scaled plant (D or G fits absorbed) that violates an H∞ assumption
+                # ends the iteration; the best controller so far is kept, not lost.
+                state["done"] = True
+                state["stopped"] = f"K-step {index} failed on the scaled plant: {exc}"
+                if ckpt is not None:
+                    _save(ckpt, state)
+                if bar is not None:
+                    bar.write(f"D-K stopped: {state['stopped']}")
+                break
             bound = state.get("bound")
             if bound is not None and gamma > bound * (1.0 + 10 * gamma_tol):
                 # The previous K certifies γ <= bound on this scaled plant, so hinfsyn's
@@ -824,6 +856,7 @@ def musyn(
             state["stale"] = stale
             if index > 0 and stale >= patience:
                 state["done"] = True  # μ stopped improving
+                state["stopped"] = f"μ improved by < {stop_tol:g} for {patience} iterations"
             fits = new_fits
             state["fits"] = [_fit_json(f) for f in fits]
             if make_g:
@@ -856,4 +889,5 @@ def musyn(
         omega=omega,
         upper=[np.asarray(u, float) for u in state["upper"]],
         lower=[np.asarray(v, float) for v in state["lower"]],
+        stopped=str(state.get("stopped", "")),
     )

@@ -22,9 +22,12 @@ plant as weight) use SLICOT AB09ID; plain balanced truncation ignores the loop.
 
 from __future__ import annotations
 
+import warnings
+
 import control
 import numpy as np
 import slycot
+from slycot.exceptions import SlycotResultWarning
 
 __all__ = ["balred", "balreal", "hsvd"]
 
@@ -218,7 +221,12 @@ def balreal(sys: control.StateSpace | control.TransferFunction) -> control.State
             f"balreal: the system has poles {np.linalg.eigvals(sys.A)!r}; expected all in the "
             "open left half plane (use balred, which separates the unstable part)"
         )
-    nr, ar, br, cr, _ = slycot.ab09ad(
-        "C", "B", "S", n, m, p, sys.A.copy(), sys.B.copy(), sys.C.copy(), nr=n, tol=0.0
-    )
+    with warnings.catch_warnings():
+        # AB09AD warns when nr = n exceeds the minimal order and returns the minimal
+        # balanced realisation instead: that is what balreal is for (D-scale fits can
+        # carry a near pole-zero cancellation), so the warning says nothing new.
+        warnings.simplefilter("ignore", SlycotResultWarning)
+        nr, ar, br, cr, _ = slycot.ab09ad(
+            "C", "B", "S", n, m, p, sys.A.copy(), sys.B.copy(), sys.C.copy(), nr=n, tol=0.0
+        )
     return control.ss(ar[:nr, :nr], br[:nr, :], cr[:, :nr], sys.D, **names)

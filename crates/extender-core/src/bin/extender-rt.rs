@@ -262,13 +262,10 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
         ..Default::default()
     };
     let sim_cfg = a.sim.config()?;
-    // The estimator assumes the identified link (Table 1), whatever the plant.
-    let est = LinkEstimator::new(
-        &EstimatorConfig::default(),
-        &sim_cfg.link,
-        DeadZone::Continuous,
-    )
-    .map_err(|e| e.to_string())?;
+    // The estimator assumes the identified link (Table 1), whatever the plant. Eq. 8's
+    // dead zone, not the continuous one: see `DeadZone` on why in contact.
+    let est = LinkEstimator::new(&EstimatorConfig::default(), &sim_cfg.link, DeadZone::Paper)
+        .map_err(|e| e.to_string())?;
     let mut pipeline =
         Pipeline::new(cfg, controller, est).map_err(|e| format!("--controller: {e}"))?;
     if !(0.0..=1000.0).contains(&(a.spin_us as f64)) {
