@@ -13,6 +13,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import NullLocator  # noqa: E402
 
 from .experiments import ExperimentResult, RobustnessResult  # noqa: E402
 
@@ -106,8 +107,10 @@ def plot_intention_sweep(
     ``sweeps`` maps a design's label to ``{"omega": [...], "spring": [...], "wire": [...]}``
     (errors as fractions); ``chosen`` marks the frequency of the claims table.
     """
-    f, ax = plt.subplots(figsize=(7, 3.6))
+    f, ax = plt.subplots(figsize=(7, 4.6))
+    ticks: set[float] = set()
     for i, (label, sw) in enumerate(sweeps.items()):
+        ticks.update(float(w) for w in sw["omega"])
         om = np.asarray(sw["omega"], float)
         for name, ls in (("spring", "-"), ("wire", "--")):
             ax.plot(om, 100 * np.asarray(sw[name], float), ls, marker="o", ms=3,
@@ -117,9 +120,12 @@ def plot_intention_sweep(
         ax.axvline(chosen, color="0.5", lw=0.8)
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ax.set_xticks(sorted(ticks), [f"{w:g}" for w in sorted(ticks)])
+    ax.xaxis.set_minor_locator(NullLocator())
     ax.set_xlabel("frequency of the human's intention (rad/s)")
     ax.set_ylabel(r"$\max|f_h-\alpha\hat f_e| / \max|f_h|$ (%)")
     ax.set_title("Force error against intention frequency (20 N, α = 0.1, 1 kHz)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=6, ncol=2)
+    ax.legend(fontsize=6.5, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.16))
+    f.tight_layout()
     return _save(f, path)

@@ -260,10 +260,11 @@ def _experiment_stage(
         )
     for name in ("spring", "wire"):
         _say(f"experiment{suffix}: {name}, alpha = 0.1, {cfg.duration:g} s at 1 kHz")
-        kw = {"duration": cfg.duration, "omega": om, "settle": settle}
-        r = run_experiment(controller, name, **kw)
+        r = run_experiment(controller, name, duration=cfg.duration, omega=om, settle=settle)
         # the same run without friction: how much of the error the link's friction adds
-        r0 = run_experiment(controller, name, friction=False, **kw)
+        r0 = run_experiment(
+            controller, name, duration=cfg.duration, omega=om, settle=settle, friction=False
+        )
         a, b = figs[name]
         pe.plot_human_vs_estimated(r, out / f"fig{a}_human_vs_estimated_{name}{suffix}.png", fig=a)
         pe.plot_estimated_vs_true(r, out / f"fig{b}_estimated_vs_true_{name}{suffix}.png", fig=b)
@@ -646,7 +647,8 @@ def reproduce(
         out / "error_vs_intention_frequency.png",
         chosen=config.intention_omega,
     )
-    reduced_path = out / "design" / "controller_reduced.json"
+    # the real-time run uses the controller that meets the claims (the real-k_e design)
+    reduced_path = out / "design_real" / "controller_reduced.json"
     summary["runtime"] = _runtime_stage(out, config, reduced_path)
     text, checks = _claims(summary, config)
     summary["claims"] = checks
