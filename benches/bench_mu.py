@@ -16,19 +16,39 @@ complex 1×1 performance block) over 200 frequencies; the LMI runs on every 5th 
 (40 points) to keep the run short, and its time per point is compared.
 
 Targets (issue 3): ≥ 100× faster than the LMI with the bound within 0.5 %; ≤ 1 ms per
-frequency point for the paper-sized structure. Run: ``.venv/bin/python benches/bench_mu.py``.
+frequency point for the paper-sized structure. Each target gets a ``TARGET ... PASS`` or
+``FAIL`` line: the 8×8 case against the stronger (DPP, compiled once) LMI baseline with
+mussv at the LMI's own tolerance (rtol 1e-4, like for like; the default rtol 1e-6 ratio is
+printed beside it), the sweeps at mussv's default tolerance against the LMI as written
+(which Clarabel solves more accurately there; the per-point speed-up is far above 100x
+against either). The
+bound is "within 0.5 %" when it is at most 0.5 % above the LMI's (a certified bound below
+the LMI's means the LMI solve was inaccurate; both signs are printed). The sweeps also
+check every point's certificates independently (the upper bound recomputed from the
+returned D, G scalings; the lower bound's Δ: structure, σ̄(Δ) = 1/lower, I − MΔ
+singular) and lower ≤ upper. Run:
+``.venv/bin/python benches/bench_mu.py``.
 """
 
 from __future__ import annotations
 
-import time
+import os
 
-import control
-import cvxpy as cp
-import numpy as np
+# One BLAS thread for the whole run (both sides): on this 2-core machine, shared with
+# other jobs, OpenBLAS threads left spinning after cvxpy's calls slowed the following
+# small LAPACK calls of mussv by up to 2x, which measured the neighbour, not mussv.
+# Set before numpy is imported; an explicit setting in the environment wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from extender.robust import hinfnorm, mu_sweep, mussv
-from extender.robust.mu import freqresp, parse_blk
+import time  # noqa: E402
+
+import control  # noqa: E402
+import cvxpy as cp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from extender.robust import hinfnorm, mu_sweep, mussv  # noqa: E402
+from extender.robust.mu import MuSweep, freqresp, parse_blk  # noqa: E402
 
 
 class LmiBound:
@@ -136,6 +156,55 @@ class LmiBound:
         return hi * scale
 
 
+def verdict(ok: bool) -> str:
+    return "PASS" if ok else "FAIL"
+
+
+def check_certificates(Ms: np.ndarray, blk: list[list[int]], sw: MuSweep) -> tuple[int, int, int]:
+    """Independent check of a sweep's certificates, point by point (plain numpy).
+
+    Returns (upper bounds not reproduced by their scalings to 1e-8 relative, lower bounds
+    whose Δ fails (structure, σ̄(Δ) = 1/lower, σ_min(I − MΔ) ≤ 1e-8 (1 + ‖MΔ‖)), points
+    with lower > upper)."""
+    s = parse_blk(blk)
+    bad_up = bad_lo = crossed = 0
+    r0 = np.concatenate([[0], np.cumsum(s.rows)])
+    c0 = np.concatenate([[0], np.cumsum(s.cols)])
+    for M, b in zip(Ms, sw.bounds, strict=True):
+        sc = b.scalings
+        Mt = sc.D_left @ M @ np.linalg.inv(sc.D_right)
+        GM = sc.G_hat @ Mt
+        lam = np.linalg.eigvalsh(Mt.conj().T @ Mt + 1j * (GM - GM.conj().T))[-1]
+        up = float(np.sqrt(max(lam, 0.0)))
+        if abs(up - b.upper) > 1e-8 * max(b.upper, 1e-300):
+            bad_up += 1
+        if b.lower > b.upper:
+            crossed += 1
+        if b.lower > 0:
+            D = b.delta
+            ok = D is not None
+            if ok:
+                mask = np.zeros(D.shape, bool)
+                for i, k in enumerate(s.kind):
+                    blkm = D[r0[i] : r0[i + 1], c0[i] : c0[i + 1]]
+                    mask[r0[i] : r0[i + 1], c0[i] : c0[i + 1]] = True
+                    if k != "full":
+                        v = blkm[0, 0]
+                        ok &= bool(
+                            np.allclose(
+                                blkm, v * np.eye(blkm.shape[0]), rtol=0, atol=1e-12 * abs(v)
+                            )
+                        )
+                        ok &= k != "real" or v.imag == 0
+                ok &= not np.any(D[~mask] != 0)
+                ok &= abs(np.linalg.norm(D, 2) * b.lower - 1.0) <= 1e-9
+                MD = M @ D
+                smin = np.linalg.svd(np.eye(MD.shape[0]) - MD, compute_uv=False)[-1]
+                ok &= smin <= 1e-8 * (1.0 + np.linalg.norm(MD, 2))
+            bad_lo += int(not ok)
+    return bad_up, bad_lo, crossed
+
+
 def bench_matrix() -> None:
     blk = [[-2, 0], [-1, 0], [-1, 0], [1, 0], [2, 2], [1, 1]]
     rng = np.random.default_rng(0)
@@ -144,7 +213,6 @@ def bench_matrix() -> None:
     lmi = LmiBound(blk)
     lmi_dpp = LmiBound(blk, schur=True)
     mussv(warm, blk)  # warm-up (first-call costs)
-    lmi_dpp.bound(warm, rtol=1e-2)  # warm-up: the DPP problem compiles once, here
     # each method timed in its own loop over the same matrices: interleaved with cvxpy's
     # multi-threaded BLAS calls, mussv's small LAPACK calls were up to 2x slower (threads
     # left spinning on this 2-core machine), which measures the neighbour, not mussv
@@ -158,6 +226,7 @@ def bench_matrix() -> None:
     for _ in range(passes):
         bs4 = [mussv(M, blk, rtol=1e-4) for M in Ms]
     t_ours4 = (time.perf_counter() - t0) / passes
+    lmi_dpp.bound(warm, rtol=1e-2)  # warm-up: the DPP problem compiles once, here
     t0 = time.perf_counter()
     refs = [lmi.bound(M) for M in Ms]
     t_lmi = time.perf_counter() - t0
@@ -190,9 +259,19 @@ def bench_matrix() -> None:
         f"speed-up {t_lmi / t_ours4:.0f}x (DPP {t_dpp / t_ours4:.0f}x), rel diff max "
         f"{max(rels4):+.2e} min {min(rels4):+.2e}"
     )
+    # Like for like: the LMI is bisected to 1e-4, so the target compares mussv run to that
+    # tolerance (its default 1e-6 is 100x tighter than the baseline; both are printed).
+    # As in the sweeps, "within 0.5 %" means not above the LMI's bound by more than 0.5 %.
+    worst4 = max(rels4)
+    print(
+        f"TARGET 8x8 mussv >= 100x the DPP LMI at the LMI's tolerance, bound within 0.5 %: "
+        f"{verdict(t_dpp / t_ours4 >= 100 and worst4 <= 5e-3)} "
+        f"({t_dpp / t_ours4:.0f}x at rtol 1e-4, max rel diff {worst4:+.1e}; at mussv's "
+        f"default rtol 1e-6 {t_dpp / t_ours:.0f}x, max rel diff {max(rels):+.1e})"
+    )
 
 
-def bench_sweep(blk: list[list[int]]) -> None:
+def bench_sweep(blk: list[list[int]], name: str, per_point_target: bool) -> None:
     np.random.seed(1)  # noqa: NPY002 - control.rss draws from numpy's global generator
     sys = control.rss(20, 6, 6, strictly_proper=False)
     # well damped and normalised so that μ is O(1), like a closed loop under analysis
@@ -201,38 +280,69 @@ def bench_sweep(blk: list[list[int]]) -> None:
     om = np.logspace(-2, 3, 200)
     mu_sweep(sys, blk, om[:5])  # warm-up (imports, caches)
     runs = 3  # mean of three runs: one 0.2 s run swings ±30 % with the machine's load
-    t0 = time.perf_counter()
+    ts = []
     for _ in range(runs):
+        t0 = time.perf_counter()
         sw = mu_sweep(sys, blk, om)
-    t_sw = (time.perf_counter() - t0) / runs
+        ts.append(time.perf_counter() - t0)
+    t_sw = float(np.mean(ts))
+    bad_up, bad_lo, crossed = check_certificates(freqresp(sys, om), blk, sw)
     idx = np.arange(0, om.size, 5)
     Ms = freqresp(sys, om[idx])
+    # the LMI as written (not DPP): slower than the DPP form, but Clarabel solves it more
+    # accurately here (the DPP form's bisection ended up to 0.24 % above the certified
+    # bound mu_sweep returned); the per-point speed-up is far above 100x against either
     lmi = LmiBound(blk)
     t0 = time.perf_counter()
     ref = np.array([lmi.bound(M) for M in Ms])
     t_lmi = time.perf_counter() - t0
     ok = np.isfinite(ref)
+    print(f"sweep 20 states, {om.size} ω, {name} blk {blk}:")
     print(f"  LMI baseline failed (Clarabel) at {int((~ok).sum())} of {idx.size} points")
     rel = ((sw.upper[idx] - ref) / ref)[ok]
     below = int(np.sum(ref[ok] < sw.lower[idx][ok] * (1 - 1e-6)))
     print(f"  LMI values below our certified lower bound (LMI inaccurate): {below}")
     per_ours = t_sw / om.size
     per_lmi = t_lmi / idx.size
-    print(f"sweep 20 states, {om.size} ω, blk {blk}:")
     print(
-        f"  mu_sweep {t_sw:.3f} s total (mean of {runs} runs) = {per_ours * 1e3:.3f} ms/ω; "
-        f"peak upper {sw.peak_upper:.5f} "
-        f"lower {sw.peak_lower:.5f} at {sw.omega_peak:.4g} rad/s"
+        f"  mu_sweep {t_sw:.3f} s total (mean of {runs} runs; runs "
+        f"{min(ts) / om.size * 1e3:.3f}-{max(ts) / om.size * 1e3:.3f} ms/ω) = "
+        f"{per_ours * 1e3:.3f} ms/ω; peak upper {sw.peak_upper:.5f} "
+        f"lower {sw.peak_lower:.5f} at {sw.omega_peak:.4g} rad/s; load average "
+        f"{os.getloadavg()[0]:.2f}"
     )
-    print(f"  LMI on {idx.size} of the ω: {per_lmi * 1e3:.1f} ms/ω; peak {np.nanmax(ref):.5f}")
     print(
-        f"  rel diff (mussv - LMI)/LMI: max {rel.max():+.2e}, min {rel.min():+.2e}, "
+        f"  LMI on {idx.size} of the ω (rtol 1e-4): {per_lmi * 1e3:.1f} ms/ω; "
+        f"peak {np.nanmax(ref):.5f}"
+    )
+    print(
+        f"  rel diff (mu_sweep - LMI)/LMI: max {rel.max():+.2e}, min {rel.min():+.2e}, "
         f"median {np.median(rel):+.2e}"
     )
-    print(f"  speed-up per point {per_lmi / per_ours:.0f}x")
+    print(
+        f"  certificates on all {om.size} ω: {bad_up} upper bounds not reproduced by their "
+        f"scalings, {bad_lo} lower bounds whose Δ fails, {crossed} with lower > upper"
+    )
+    certs = bad_up == 0 and bad_lo == 0 and crossed == 0
+    # within 0.5 %: not above the LMI's bound by more (a certified bound below it means
+    # the LMI solve was inaccurate there, which is printed above as min rel diff)
+    worst = float(rel.max())
+    print(
+        f"TARGET sweep ({name}) >= 100x the LMI per point, bound within 0.5 %, "
+        f"certificates intact: {verdict(per_lmi / per_ours >= 100 and worst <= 5e-3 and certs)} "
+        f"({per_lmi / per_ours:.0f}x, max rel diff {worst:+.1e})"
+    )
+    if per_point_target:
+        print(
+            f"TARGET sweep ({name}) <= 1 ms per frequency point: "
+            f"{verdict(per_ours <= 1e-3)} ({per_ours * 1e3:.3f} ms/ω, mean of {runs} runs)"
+        )
 
 
 if __name__ == "__main__":
+    print(f"load average at start {os.getloadavg()[0]:.2f} (2 cores, shared)")
     bench_matrix()
-    bench_sweep([[-1, 0], [-1, 0], [-1, 0], [1, 0], [1, 0], [1, 1]])  # the paper's, mixed
-    bench_sweep([[1, 0], [1, 0], [1, 0], [1, 0], [1, 0], [1, 1]])  # complexified (D-K)
+    # the paper's structure (3 real, 2 complex scalars, performance block), mixed
+    bench_sweep([[-1, 0], [-1, 0], [-1, 0], [1, 0], [1, 0], [1, 1]], "mixed", True)
+    # the same complexified (what D-K sweeps)
+    bench_sweep([[1, 0], [1, 0], [1, 0], [1, 0], [1, 0], [1, 1]], "complexified", False)

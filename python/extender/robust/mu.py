@@ -19,7 +19,11 @@ upper-triangular (Cholesky) factor T_i of D_i (repeated scalars) and Ĝ, applied
 log-sum-exp smoothing of λ_max whose sharpness grows stage by stage, from an
 Osborne-balanced start or the caller's warm start. Every iterate is a valid certificate,
 so stopping early only loosens the bound. Without real blocks Ĝ = 0 and this is the
-classical min σ̄(T M T⁻¹).
+classical min σ̄(T M T⁻¹). In frequency sweeps of scalar-D structures a 1×1 real block's
+(log t, ĝ) are optimised in the bounded coordinates of Young, Newlin & Doyle's form
+σ̄((I + G²)^(-1/4) (D M D⁻¹/β − jG) (I + G²)^(-1/4)) ≤ 1: ĝ = β tan((π/2) sin θ), with
+log t shifted by ½ log cos((π/2) sin θ), so that the frequent optimum "G → ∞" (the real
+parameter decouples) is the finite point θ = ±π/2 (see ``_z_to_x``).
 
 *Lower bound*: the Packard–Doyle power iteration (complex blocks; real blocks temporarily
 treated as complex) gives a structured Q with ``|Q_i| ≤ 1``; any eigenvalue λ of M Q gives
@@ -1249,6 +1253,9 @@ class _Batch:
         for i in range(self.k):
             sl = s.slc(i)
             self.Qb_mask[sl, sl] = True
+        # real entry -> its block's log t (1x1 real blocks in a scalar-D structure)
+        self.Rsel = np.zeros((self.nreal, s.nblocks))
+        self.Rsel[np.arange(self.nreal), s.entry_block[s.real_entries]] = 1.0
 
     def t_of(self, X: np.ndarray) -> np.ndarray:
         nb = self.k
@@ -1315,6 +1322,67 @@ def _f_batch(
     return fval, grad, lam1
 
 
+# Bounded (Young-Newlin-Doyle) coordinates of the G scaling, batched sweep. With Ĝ = β γ
+# on a real entry and D there scaled by (1 + γ²)^(-1/2) (the YND form
+# σ̄((I + G²)^(-1/4) (D M D⁻¹/β − jG) (I + G²)^(-1/4)) ≤ 1 written as the FTD condition),
+# the optimum often lies at γ → ∞: the real parameter decouples (its D → 0, G/D → ∞),
+# and in the raw coordinates (log t, ĝ) the bound approaches its limit only like 1/ĝ, so
+# BFGS crawls (|ĝ| in the hundreds after dozens of iterations, still ~0.1 % loose). Here
+# γ = tan((π/2) sin θ) and log t_e = log t'_e + ½ log cos((π/2) sin θ): the limits γ = ±∞
+# are the finite points θ = ±π/2, where f is smooth and stationary (the bound's distance
+# to its limit, O(1/γ), is O((θ ∓ π/2)²)), so BFGS converges there superlinearly.
+# cos((π/2) sin θ) is clamped at _YND_CMIN (γ ≤ 1e7 β; the limit is within ~1e-7 relative).
+_YND_CMIN = 1e-7
+
+
+def _z_to_x(bt: _Batch, Z: np.ndarray, gs: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+    """x = [log t, ĝ] from the bounded coordinates z = [log t', θ] (rows), and the pieces
+    of the chain rule. ``gs``: per-row scale β of ĝ = β γ."""
+    nb = bt.k
+    th = Z[:, nb:]
+    phi = (0.5 * math.pi) * np.sin(th)
+    c = np.cos(phi)
+    sn = np.sin(phi)
+    clamp = c < _YND_CMIN
+    c = np.maximum(c, _YND_CMIN)
+    gam = sn / c
+    X = Z.copy()
+    X[:, nb:] = gs[:, None] * gam
+    X[:, :nb] += (0.5 * np.log(c)) @ bt.Rsel
+    return X, (th, c, gam, clamp)
+
+
+def _x_to_z(bt: _Batch, X: np.ndarray, gs: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`_z_to_x` (finite ĝ)."""
+    nb = bt.k
+    gam = X[:, nb:] / gs[:, None]
+    th = np.arcsin(np.clip(np.arctan(gam) / (0.5 * math.pi), -1.0, 1.0))
+    c = np.maximum(1.0 / np.sqrt(1.0 + gam * gam), _YND_CMIN)
+    Z = X.copy()
+    Z[:, nb:] = th
+    Z[:, :nb] -= (0.5 * np.log(c)) @ bt.Rsel
+    return Z
+
+
+def _f_batch_z(
+    bt: _Batch, Mp: np.ndarray, Z: np.ndarray, tau: np.ndarray | None, gs: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """_f_batch in the bounded coordinates z (``gs`` None or no real entries: z = x)."""
+    if gs is None or bt.nreal == 0:
+        return _f_batch(bt, Mp, Z, tau)
+    X, (th, c, gam, clamp) = _z_to_x(bt, Z, gs)
+    fval, gx, lam1 = _f_batch(bt, Mp, X, tau)
+    if tau is None:
+        return fval, gx, lam1
+    nb = bt.k
+    gz = gx.copy()
+    # dĝ/dθ = β (π/2) cos θ / c², d log t_e/dθ = −(γ/2) (π/2) cos θ (c = cos φ)
+    dphi = (0.5 * math.pi) * np.cos(th)
+    gl = gx[:, :nb] @ bt.Rsel.T
+    gz[:, nb:] = np.where(clamp, 0.0, dphi * (gs[:, None] * gx[:, nb:] / (c * c) - 0.5 * gam * gl))
+    return fval, gz, lam1
+
+
 def _bfgs_batch(
     bt: _Batch,
     Mp: np.ndarray,
@@ -1327,12 +1395,13 @@ def _bfgs_batch(
     rtol: float,
     fresh: np.ndarray,
     max_ls: int = 25,
+    gs: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """_bfgs on every row at once; rows drop out as they finish. Returns (H, best λ₁, its x,
-    evaluations per row)."""
+    evaluations per row). ``gs`` given: X is in the bounded coordinates of _f_batch_z."""
     m, nx = X0.shape
     X = X0.copy()
-    fx, gx, l1 = _f_batch(bt, Mp, X, tau)
+    fx, gx, l1 = _f_batch_z(bt, Mp, X, tau, gs)
     best_l, best_x = l1.copy(), X.copy()
     nev = np.ones(m, int)
     act = np.isfinite(fx) & (best_l > target)
@@ -1391,11 +1460,12 @@ def _bfgs_batch(
                 )
             nk = tk.shape[1]
             xk = X[idx[j]][:, None, :] + tk[:, :, None] * d[j][:, None, :]
-            fk, gk, lk = _f_batch(
+            fk, gk, lk = _f_batch_z(
                 bt,
                 np.repeat(Mi[j], nk, axis=0),
                 xk.reshape(-1, nx),
                 np.repeat(taui[j], nk),
+                None if gs is None else np.repeat(gs[idx[j]], nk),
             )
             fk, gk, lk = fk.reshape(-1, nk), gk.reshape(-1, nk, nx), lk.reshape(-1, nk)
             nev[idx[j]] += nk
@@ -1497,10 +1567,37 @@ def _upper_batch(
     settled), settled: the row reached its target or its last stage stopped improving
     (_STAGE_EXIT)."""
     m = Mp.shape[0]
+    nb = bt.k
+    # μ(cM) = |c| μ(M): optimise on M / ‖M‖_F per row (Ĝ scales like M, log T not), so the
+    # optimiser's absolute thresholds (gradient norm, first step length) mean the same at
+    # every frequency. Unnormalised, rows in the roll-off (‖M‖ ~ 1e-5, λ₁ ~ 1e-10) took
+    # steps of ~1e-10, stalled at once and relied on the later guards (once 5× loose).
+    # Only with real blocks: complex structures keep their earlier path exactly, since
+    # D-K is sensitive to which (equally good) D scalings a sweep returns (the benchmark
+    # design's μ moved 1.0417 -> 1.0520 with normalised complex sweeps).
+    nrm = np.ones(m)
+    if bt.nreal:
+        nrm = np.sqrt(np.einsum("mij,mij->m", Mp.conj(), Mp).real)
+        nrm = np.where(np.isfinite(nrm) & (nrm > 0), nrm, 1.0)
+    Mp = Mp / nrm[:, None, None]
+    X0 = X0.copy()
+    X0[:, nb:] /= nrm[:, None]
+    lower = lower / nrm
     no_real = bt.nreal == 0
     target = np.where(lower > 0, (lower * (1.0 + rtol)) ** 2, -math.inf if no_real else 0.0)
     _, _, best_l = _f_batch(bt, Mp, X0, None)
+    gs = None
     best_x = X0.copy()
+    if bt.nreal:
+        # ĝ = β γ in the bounded coordinates: β the row's current bound (or a fallback)
+        gs = np.sqrt(np.where(np.isfinite(best_l), np.maximum(best_l, 0.0), 0.0))
+        gs = np.maximum(gs, 1e-3)
+        best_x = _x_to_z(bt, X0, gs)
+        # the round trip is exact except where X0's ĝ lies beyond the clamp (|ĝ| > β/
+        # _YND_CMIN for this row's β): start from the value of the point actually
+        # represented, and return X0 itself wherever nothing better is found
+        l_x0 = best_l
+        best_l = _f_batch_z(bt, Mp, best_x, None, gs)[2]
     fresh = np.ones(m, bool) if H is None else np.zeros(m, bool)
     if H is None:
         H = np.broadcast_to(np.eye(bt.nx), (m, bt.nx, bt.nx)).copy()
@@ -1523,6 +1620,7 @@ def _upper_batch(
             rtol=max(rtol * 1e-2, 1e-12, _stage_frac(bt.s) / kappa),
             fresh=fresh[idx],
             max_ls=max_ls,
+            gs=None if gs is None else gs[idx],
         )
         fresh[idx] = False
         H[idx] = Hn
@@ -1531,8 +1629,13 @@ def _upper_batch(
         best_x[idx[better]] = bx[better]
         if k >= 1:  # as _upper: a stage that no longer moves the bound ends the row
             live[idx[prev - best_l[idx] <= _STAGE_EXIT * rtol * np.abs(prev)]] = False
+    if gs is not None:
+        best_x = _z_to_x(bt, best_x, gs)[0]
+        keep = ~(best_l < l_x0)
+        best_x[keep], best_l[keep] = X0[keep], l_x0[keep]
     settled = ~live | (best_l <= target)
-    return best_l, best_x, H, settled
+    best_x[:, nb:] *= nrm[:, None]
+    return best_l * nrm**2, best_x, H, settled
 
 
 def _power_batch(
@@ -1628,10 +1731,18 @@ def _q_batch(bt: _Batch, a: np.ndarray, w: np.ndarray) -> np.ndarray:
     return Q
 
 
-def _verify_batch(bt: _Batch, M: np.ndarray, delta: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+def _verify_batch(
+    bt: _Batch,
+    M: np.ndarray,
+    delta: np.ndarray,
+    tol: float = 1e-9,
+    smax: np.ndarray | None = None,
+) -> np.ndarray:
     """1/σ̄(Δ) where I − MΔ is singular to ``tol`` (as _verify), else 0; Δ structured by
-    construction (block-diagonal, scalar blocks multiples of I, real blocks real)."""
-    smax = np.linalg.svd(delta, compute_uv=False)[:, 0]
+    construction (block-diagonal, scalar blocks multiples of I, real blocks real).
+    ``smax``: σ̄(Δ) when the caller has it (else an SVD per row)."""
+    if smax is None:
+        smax = np.linalg.svd(delta, compute_uv=False)[:, 0]
     MD = M @ delta
     nMD = np.linalg.svd(MD, compute_uv=False)[:, 0]
     smin = np.linalg.svd(np.eye(MD.shape[1]) - MD, compute_uv=False)[:, -1]
@@ -1788,12 +1899,27 @@ def _lower_batch(
         if has_real:  # real blocks exactly real: Qb = I there and f, λ real
             Qd[:, d0[bt.real_e], d0[bt.real_e]] = Qd[:, d0[bt.real_e], d0[bt.real_e]].real
         delta = Qd[:, s.row_idx][:, :, s.col_idx]
-        v = _verify_batch(bt, M[r], delta)
-        # several candidates per frequency: keep each frequency's best (sort by row, then
-        # by decreasing bound; the first of each row wins)
-        order = np.lexsort((-v, r))
-        _, first = np.unique(r[order], return_index=True)
-        sel = order[first]
+        # several candidates per frequency: keep each frequency's best verified one. The
+        # bound a candidate would certify, 1/σ̄(Δ), needs no SVD of Δ (block diagonal:
+        # σ̄ is its largest block norm), so only each frequency's best is checked
+        # (σ_min(I − MΔ)), then the next best where that check fails: the choice of
+        # checking them all, with a fraction of the SVDs (~20 % of the lower bound's time)
+        sq = np.max(np.abs(Qd[:, d0[~bt.full_e], d0[~bt.full_e]]), axis=1, initial=0.0)
+        for i in bt.full_blocks:
+            sl = s.slc(i)
+            sq = np.maximum(sq, np.linalg.norm(Qd[:, sl, sl], 2, axis=(1, 2)))
+        est = np.where(sq > 0, 1.0 / np.where(sq > 0, sq, 1.0), 0.0)
+        order = np.lexsort((-est, r))
+        left = est[order] > lb[r[order]]
+        v = np.zeros(r.size)
+        while left.any():
+            cand = order[left]
+            _, first = np.unique(r[cand], return_index=True)
+            pick = cand[first]
+            v[pick] = _verify_batch(bt, M[r[pick]], delta[pick], smax=sq[pick])
+            done_r = r[pick[v[pick] > 0]]
+            left &= ~np.isin(r[order], done_r) & ~np.isin(order, pick)
+        sel = np.flatnonzero(v > 0)
         sel = sel[v[sel] > lb[r[sel]]]
         rb = r[sel]
         lb[rb] = v[sel]
@@ -1821,6 +1947,26 @@ def _lower_batch(
         qd = Q[:, s.start, s.start]  # block values (real blocks: complex-iteration q)
         Qb = Q.copy()
         Qb[:, d0[bt.real_e], d0[bt.real_e]] = 1.0
+        # a start whose iteration converged to the same Q (and β) as an earlier start at
+        # that frequency is the same candidate: refined once (on the benchmark's sweep
+        # the random start lands on the singular-vector start's fixed point at 50-100 %
+        # of the frequencies; its refinement is ~half the lower bound's time)
+        keep = np.ones(m * ns, bool)
+        for k in range(1, ns):
+            cur = slice(k * m, (k + 1) * m)
+            for j in range(k):
+                prv = slice(j * m, (j + 1) * m)
+                same = np.abs(Q[cur] - Q[prv]).max(axis=(1, 2)) <= 1e-9
+                same &= np.abs(beta[cur] - beta[prv]) <= 1e-9 * beta[prv]
+                keep[cur] &= ~same
+        Qb, qd, a, y0, beta, rows_s = (
+            Qb[keep],
+            qd[keep],
+            a[keep],
+            y0[keep],
+            beta[keep],
+            rows_s[keep],
+        )
         fs = [
             np.where(bt.isreal_b, fr, 1.0).astype(complex)
             for fr in (np.sign(qd.real) + (qd.real == 0), qd.real)
@@ -1873,6 +2019,51 @@ def _adopt_neighbours(
     return best_l, best_x, changed
 
 
+# A real parameter that decouples has its optimum at G → ∞, D → 0 (θ = ±π/2 in the
+# bounded coordinates), where the bound is flat to O(1/γ): the optimiser stops at some
+# γ ~ 1e3..1e7 and D ratios up to ~e^9 whose last digits buy nothing, yet D-K and D-G-K
+# fit them and pose LMIs on D M D⁻¹ (badly conditioned with such D: min_norm_dg's
+# certificates failed by 0.5 %). So afterwards each such entry (|γ| > _PULL_GAMMA) is
+# pulled back along its YND path (cos φ multiplied by one of _PULL_STEPS, capped at
+# |γ| = _PULL_GAMMA), the largest pull whose certified λ₁ stays within _PULL_TOL
+# (relative; 5e-5 on μ) of the optimum. On the benchmark's sweep this brings the worst
+# D ratio from e^8.8 to e^5.3 and |ĝ| from ~5e6 to ≤ 5e3 (before the bounded coordinates:
+# e^4.2 and ~250), the bound staying ≤ 4e-5 above the LMI's at all 200 frequencies.
+_PULL_GAMMA = 10.0
+_PULL_TOL = 1e-4
+_PULL_STEPS = (1e4, 1e3, 1e2, 1e1, 3.0)
+
+
+def _pull_back(
+    bt: _Batch, Mp: np.ndarray, best_l: np.ndarray, best_x: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Moderate the D-G scalings of decoupled real parameters (see _PULL_GAMMA)."""
+    nb = bt.k
+    best_l, best_x = best_l.copy(), best_x.copy()
+    cmax = 1.0 / math.sqrt(1.0 + _PULL_GAMMA**2)
+    for e in range(bt.nreal):  # one real entry at a time (entry e is in block blk_e)
+        blk_e = int(np.argmax(bt.Rsel[e]))
+        beta = np.sqrt(np.maximum(best_l, 0.0))
+        ok = np.isfinite(best_l) & (beta > 0)
+        gam = best_x[:, nb + e] / np.where(ok, beta, 1.0)
+        rows = np.flatnonzero(ok & (np.abs(gam) > _PULL_GAMMA))
+        if rows.size == 0:
+            continue
+        c = 1.0 / np.sqrt(1.0 + gam[rows] ** 2)
+        for rho in _PULL_STEPS:  # the largest pull that keeps the bound wins
+            if rows.size == 0:
+                break
+            cn = np.minimum(rho * c, cmax)
+            X = best_x[rows].copy()
+            X[:, nb + e] = np.sign(gam[rows]) * beta[rows] * np.sqrt(1.0 / cn**2 - 1.0)
+            X[:, blk_e] += 0.5 * np.log(cn / c)
+            lam = _f_batch(bt, Mp[rows], X, None)[2]
+            acc = lam <= best_l[rows] * (1.0 + _PULL_TOL)
+            best_l[rows[acc]], best_x[rows[acc]] = lam[acc], X[acc]
+            rows, c = rows[~acc], c[~acc]
+    return best_l, best_x
+
+
 def _sweep_batch(Ms: np.ndarray, s: BlockStructure, rtol: float, iters: int) -> list[MuBounds]:
     """Bounds at all frequencies with stacked arrays (scalar-D structures)."""
     bt = _Batch(s)
@@ -1884,22 +2075,28 @@ def _sweep_batch(Ms: np.ndarray, s: BlockStructure, rtol: float, iters: int) -> 
     X0 = np.zeros((m, bt.nx))
     X0[:, :nb] = _osborne_batch(bt, Mp)
     X0 = X0 + 1e-2 * np.random.default_rng(12345).standard_normal(bt.nx)
-    # (its 'settled' flag is not used as a guard: a row stuck in a failed line search
-    # also stops improving, so only the gap to the lower bound is trusted below)
-    best_l, best_x, H, _ = _upper_batch(
+    best_l, best_x, H, settled = _upper_batch(
         bt, Mp, X0, lb, rtol, _SWEEP_KAPPAS, _SWEEP_MAXITER, max_ls=_SWEEP_LS
     )
     # Guard against a start that landed in a poor region or a row that stopped early:
     # (1) every point takes the best of its own and its neighbours' scalings (the bound is
     # continuous in ω almost everywhere, so a good region propagates along the grid);
-    # (2) points whose bound a neighbour's scalings improved, or that are still loose
-    # (above the lower bound by more than _POLISH_GAP, or no lower bound), get one more
-    # batched pass with the per-point optimiser's warm schedule (more iterations, a full
-    # line search, a fresh H). Points that pass still improves by more than the gap were
-    # not converged: _polish re-solves them alone.
+    # (2) points whose bound a neighbour's scalings improved, or whose continuation had
+    # not settled (its last stage still improving), get one more batched pass with the
+    # per-point optimiser's warm schedule (more iterations, a full line search, a fresh
+    # H). Points that pass still improves by more than _POLISH_GAP were not converged:
+    # _polish re-solves them alone. (With real blocks: until the rows were normalised and
+    # G bounded, see _upper_batch, every point more than _POLISH_GAP above its lower
+    # bound took pass (2), in the mid band nearly all, since the mixed lower bound is weak
+    # there: ~40 % of the sweep's time. With both, skipping it for settled points changed
+    # no bound by more than 3e-5 relative on 24 random 12-state sweeps of four scalar-D
+    # structures with real blocks.)
     best_l, best_x, adopted = _adopt_neighbours(bt, Mp, best_l, best_x, rounds=2)
-    loose = (best_l > (lb * (1.0 + _POLISH_GAP)) ** 2) | (lb <= 0) | adopted
-    sus = np.flatnonzero(loose & np.isfinite(best_l))
+    if bt.nreal:
+        again = adopted | ~settled
+    else:  # complex structures: the earlier guard, unchanged (see _upper_batch on D-K)
+        again = (best_l > (lb * (1.0 + _POLISH_GAP)) ** 2) | (lb <= 0) | adopted
+    sus = np.flatnonzero(again & np.isfinite(best_l))
     moved = np.zeros(m, bool)
     if sus.size:
         bl, bx, Hn, _ = _upper_batch(
@@ -1911,6 +2108,7 @@ def _sweep_batch(Ms: np.ndarray, s: BlockStructure, rtol: float, iters: int) -> 
         best_x[sus[better]] = bx[better]
         H[sus[better]] = Hn[better]
         best_l, best_x, _ = _adopt_neighbours(bt, Mp, best_l, best_x, rounds=1)
+    best_l, best_x = _pull_back(bt, Mp, best_l, best_x)
     # store the clipped parameters actually certified
     lt = np.clip(best_x[:, :nb] - best_x[:, nb - 1 : nb], -_LT_CLIP, _LT_CLIP)
     best_x = np.concatenate([lt, best_x[:, nb:]], axis=1)
@@ -1947,7 +2145,9 @@ def _sweep_batch(Ms: np.ndarray, s: BlockStructure, rtol: float, iters: int) -> 
                 delta=Dbest[i] if lb[i] > 0 else None,
                 scalings=sc,
                 q=Qbest[i] if lb[i] > 0 else None,
-                hess=H[i],
+                # (H is in the batch's bounded, normalised coordinates, not those of
+                # mussv's per-point problem: no warm-start Hessian for it)
+                hess=None,
             )
         )
     return _polish(Ms, s, out, rtol, moved)
@@ -2037,11 +2237,15 @@ def mu_sweep(
     Structures whose D scalings are scalars (1×1 real/complex scalars and full blocks, e.g.
     the paper's) are solved for all frequencies at once on stacked arrays: a cold Osborne
     start everywhere, then a guard that re-optimises any point whose bound improves with a
-    neighbour's scalings, and one that re-solves points whose bound stays more than 0.1 %
-    above their lower bound (a batched pass with the per-point schedule, then point by point
-    where that pass still moved the bound); the lower bound propagates neighbours'
-    destabilising Δ. Other
-    structures are swept point by point, each warm-started from the previous one.
+    neighbour's scalings or whose optimisation had not settled (a batched pass with the
+    per-point schedule, then point by point where that pass still moved the bound by more
+    than 0.1 %); the lower bound propagates neighbours' destabilising Δ. With real blocks,
+    each frequency is normalised to ‖M‖_F = 1 and their G scalings are optimised in
+    bounded (Young-Newlin-Doyle) coordinates, in which a real parameter that decouples
+    (G → ∞) is a finite, smooth optimum; such scalings are then pulled back to moderate
+    values wherever that costs at most 5e-5 (relative) of the bound. (Complex structures
+    guard instead every point more than 0.1 % above its lower bound.) Other structures
+    are swept point by point, each warm-started from the previous one.
 
     Parameters
     ----------
