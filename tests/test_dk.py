@@ -283,31 +283,21 @@ def _check_design_dir(out: Path) -> None:
         assert (out / f"{fig}.png").stat().st_size > 1000
 
 
+def _cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    """``python -m extender.cli ARGS`` with its output captured."""
+    cmd = [sys.executable, "-m", "extender.cli", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+
+
 def test_design_cli_shortened(tmp_path):
     """CI's shortened design: the H∞ step only (0 D-K iterations), 12 frequencies,
     reduced to 6 states; all files exist and the controllers re-verify."""
     out = tmp_path / "d"
-    cmd = [sys.executable, "-m", "extender.cli", "design", "--out", str(out)]
-    cmd += ["--iterations", "0", "--order", "6", "--omega", "0.01", "1e5", "12"]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    grid = ["--omega", "0.01", "1e5", "12"]
+    res = _cli("design", "--out", str(out), "--iterations", "0", "--order", "6", *grid)
     assert res.returncode == 0, res.stderr
     _check_design_dir(out)
-    ana = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "extender.cli",
-            "analyze",
-            str(out / "controller_reduced.json"),
-            "--omega",
-            "0.01",
-            "1e5",
-            "12",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    ana = _cli("analyze", str(out / "controller_reduced.json"), *grid)
     assert ana.returncode == 0, ana.stderr
     assert "closed loop stable: True" in ana.stdout
 
@@ -316,9 +306,10 @@ def test_design_cli_shortened(tmp_path):
 def test_design_cli_one_iteration(tmp_path):
     """One D-K iteration on a 30-point grid (slow: ~1 min on 2 cores)."""
     out = tmp_path / "d"
-    cmd = [sys.executable, "-m", "extender.cli", "design", "--out", str(out)]
-    cmd += ["--iterations", "1", "--omega", "0.01", "1e5", "30"]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    res = _cli(
+        "design", "--out", str(out), "--iterations", "1", "--omega", "0.01", "1e5", "30",
+        timeout=900,
+    )  # fmt: skip
     assert res.returncode == 0, res.stderr
     _check_design_dir(out)
     h = json.loads((out / "design.json").read_text())["history"]
@@ -432,28 +423,14 @@ def test_analyze_uses_the_files_own_problem(tmp_path):
 
     out = tmp_path / "d"
     example = Path(__file__).resolve().parents[1] / "examples" / "real_environment.toml"
-    cmd = [sys.executable, "-m", "extender.cli", "design", "--out", str(out), "--no-figures"]
-    cmd += ["--config", str(example), "--mixed", "--disturbance", "human"]
-    cmd += ["--iterations", "0", "--order", "6", "--omega", "0.01", "1e5", "12"]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    grid = ["--omega", "0.01", "1e5", "12"]
+    res = _cli(
+        "design", "--out", str(out), "--no-figures", "--config", str(example), "--mixed",
+        "--disturbance", "human", "--iterations", "0", "--order", "6", *grid,
+    )  # fmt: skip
     assert res.returncode == 0, res.stderr
     path = out / "controller_reduced.json"
-    ana = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "extender.cli",
-            "analyze",
-            str(path),
-            "--omega",
-            "0.01",
-            "1e5",
-            "12",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    ana = _cli("analyze", str(path), *grid)
     assert ana.returncode == 0, ana.stderr
     assert "mu (mixed)" in ana.stdout
     K = control.ss(*load_controller(path).continuous)
