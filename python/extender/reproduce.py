@@ -1,10 +1,12 @@
 """Reproduce the paper end to end: design → identification → 1 kHz experiments → claims.
 
-:func:`reproduce` runs every stage and writes, under ``out``: the design
-(``design/``: both controllers, design.json, Figs. 13-17), the identification
-(Table 1, Figs. 9 and 11), the spring and wire experiments (Figs. 19-22), a
-robustness sweep beyond the paper, a run of the ``extender-rt`` binary, and
-``claims.md`` / ``summary.json`` putting the paper's numbers beside ours.
+:func:`reproduce` runs every stage and writes, under ``out``: the three designs of
+:data:`DESIGNS` (``design/``, ``design_human/``, ``design_real/``: full and reduced
+controllers, design.json, Figs. 13-17), the identification (Table 1, Figs. 9 and 11),
+the spring and wire experiments for each design (Figs. 19-22), the error against the
+intention's frequency, a robustness sweep beyond the paper, a run of the
+``extender-rt`` binary, and ``claims.md`` / ``summary.json`` putting the paper's numbers
+beside ours.
 
 It is resumable: a finished design is reused unless ``fresh=True``, and an
 interrupted D-K iteration resumes from its checkpoint.
