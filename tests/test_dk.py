@@ -440,3 +440,16 @@ def test_analyze_uses_the_files_own_problem(tmp_path):
     complex_, _ = analyze_controller(K, ExtenderProblem(), **kw)
     assert f"upper peak {mixed.peak_upper:.4f}" in ana.stdout
     assert abs(mixed.peak_upper - complex_.peak_upper) > 1e-3 * complex_.peak_upper
+
+
+def test_analyze_rejects_an_unknown_problem_field(tmp_path):
+    """A file whose stored problem has a field this version does not know is refused
+    with a message naming the field, not a bare TypeError."""
+    from extender.export import export_controller
+
+    path = tmp_path / "k.json"
+    s = control.tf("s")
+    export_controller(0.03 * (s + 5) / s * 100 / (s + 100), path, problem={"k_wobble": 1.0})
+    ana = _cli("analyze", str(path), "--omega", "0.01", "1e5", "6")
+    assert ana.returncode != 0
+    assert "metadata.problem has fields ['k_wobble']" in ana.stderr

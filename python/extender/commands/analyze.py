@@ -41,6 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def run(args: argparse.Namespace) -> int:
     """Run ``extender analyze``."""
+    import dataclasses
+
     import control
     import numpy as np
 
@@ -61,7 +63,15 @@ def run(args: argparse.Namespace) -> int:
     if args.config:
         problem = ExtenderProblem.from_toml(args.config)
     elif isinstance(meta.get("problem"), dict):
-        problem = ExtenderProblem(**meta["problem"])  # the problem the file was designed for
+        # the problem the file was designed for (write_design stores it)
+        known = {f.name for f in dataclasses.fields(ExtenderProblem)}
+        unknown = sorted(set(meta["problem"]) - known)
+        if unknown:
+            raise ValueError(
+                f"{args.controller}: metadata.problem has fields {unknown}; expected those of "
+                "ExtenderProblem (pass --config to analyse against another problem)"
+            )
+        problem = ExtenderProblem(**meta["problem"])
     else:
         problem = ExtenderProblem()
     # a design made with mixed μ (real parameters kept real) is analysed the same way
