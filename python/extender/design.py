@@ -335,6 +335,7 @@ def _metadata(result: DesignResult, sweep: MuSweep, stable: bool) -> dict[str, A
         "measurement": result.measurement,
         "disturbance": result.disturbance,
         "history": [asdict(h) for h in result.synthesis.history],
+        "stopped": result.synthesis.stopped,
         "problem": asdict(result.problem),
     }
 

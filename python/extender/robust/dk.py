@@ -500,7 +500,8 @@ def _gscaled(
     Minimum-norm G per frequency at β = (1 + G_LEVEL_MARGIN) × peak (``min_norm_dg``),
     each real block's phase atan(ĝ_i/β) fitted by a stable minimum-phase m_i(s)
     (weighted towards the frequencies near the peak), the plant transformed by
-    ``psi_plant``; the D-step then fits the complex D scales of that plant's loop.
+    ``psi_plant``; the D-step then fits the complex D scales of that plant's loop. Below
+    β = 1 the transformation is redone at β = 1 if it added unstable modes (see below).
     """
     from .dgfit import fit_phase, min_norm_dg, psi_plant, real_channels
 
