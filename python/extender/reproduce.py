@@ -408,10 +408,7 @@ def _holds_up_to(sweep: dict[str, Any], name: str) -> float:
 def _filter_gap(omega: float) -> float:
     """|Fs(jω) − E_f(jω)|: what the two measurement filters alone leave between matched forces."""
     p = ExtenderProblem()
-    s = 1j * omega
-    fs = np.polyval(p.Fs_num, s) / np.polyval(p.Fs_den, s)
-    ef = np.polyval(p.Ef_num, s) / np.polyval(p.Ef_den, s)
-    return float(abs(fs - ef))
+    return float(abs(complex(p.tf("Fs")(1j * omega)) - complex(p.tf("Ef")(1j * omega))))
 
 
 def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[str, Any]]:

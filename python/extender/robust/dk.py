@@ -425,26 +425,15 @@ def _fit_block_scalings(
             # misses the tolerance gets the full search (refining alone, never searching,
             # cost the one-measurement design 1.040 -> 1.055-1.062 over 3 grids)
             data = d[:, i] / d[:, -1]
-            fit = None
-            if r > 0:
-                fit = fit_dscale(
-                    omega,
-                    data,
-                    weights=weights,
-                    max_order=dscale_order,
-                    tol=fit_tol,
-                    margin_decades=FIT_MARGIN_DECADES,
-                    init=prev_round[i],
-                )
+            kw = {
+                "weights": weights,
+                "max_order": dscale_order,
+                "tol": fit_tol,
+                "margin_decades": FIT_MARGIN_DECADES,
+            }
+            fit = fit_dscale(omega, data, init=prev_round[i], **kw) if r > 0 else None
             if fit is None or not fit.converged:
-                fit = fit_dscale(
-                    omega,
-                    data,
-                    weights=weights,
-                    max_order=dscale_order,
-                    tol=fit_tol,
-                    margin_decades=FIT_MARGIN_DECADES,
-                )
+                fit = fit_dscale(omega, data, **kw)
             fits.append(fit)
         prev_round = fits
         fits.append(None)
