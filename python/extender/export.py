@@ -13,7 +13,6 @@ import json
 import math
 import os
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import control
@@ -21,6 +20,7 @@ import numpy as np
 import scipy.signal
 
 from . import _core
+from .fileio import atomic_write_text
 
 __all__ = ["METHODS", "discretize", "export_controller", "load_controller", "as_statespace"]
 
@@ -228,10 +228,7 @@ def export_controller(
         },
         "design": design,
     }
-    path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, path)  # atomic: a reader never sees half a file
+    path = atomic_write_text(path, json.dumps(doc, indent=1))  # a reader never sees half a file
     return load_controller(path)
 
 

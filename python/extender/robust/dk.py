@@ -85,6 +85,7 @@ import control
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from ..fileio import atomic_write_text
 from . import hinf as _hinf
 from .dfit import DScaleFit, fit_dscale
 from .hinf import _lft as lft
@@ -340,9 +341,8 @@ def _fit_from_json(d: dict[str, Any] | None) -> DScaleFit | None:
 
 
 def _save(path: Path, state: dict[str, Any]) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(state))
-    os.replace(tmp, path)  # atomic: an interrupted write leaves the last good checkpoint
+    # atomic: an interrupted write leaves the last good checkpoint
+    atomic_write_text(path, json.dumps(state))
 
 
 #: D-fit corners are kept within this many decades of the μ grid: beyond it the data

@@ -1,0 +1,58 @@
+"""Safe file writes: atomic replace through an exclusively created temporary file.
+
+Why not ``path.with_suffix(".tmp").write_text(...)``: a predictable temporary name is a
+symlink trap (the write follows a planted ``K.json.tmp -> ~/.bashrc`` and overwrites the
+target), and two writers share it. Here the temporary file is created with ``O_EXCL``
+(``tempfile.mkstemp``: a random name, never an existing file or link) in the target's own
+directory, so the final :func:`os.replace` is a same-filesystem atomic rename: a reader
+sees the old file or the new one, never half of either.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["atomic_write_text"]
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8") -> Path:
+    """Write ``text`` to ``path`` atomically; return the path.
+
+    Raises
+    ------
+    IsADirectoryError
+        ``path`` is an existing directory (nothing is left behind).
+    FileNotFoundError
+        The parent directory does not exist.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> _ = atomic_write_text(d / "a.json", "{}")
+    >>> (d / "a.json").read_text(), sorted(p.name for p in d.iterdir())
+    ('{}', ['a.json'])
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{path} is a directory; expected a file path to write")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise FileNotFoundError(f"directory {parent} does not exist (writing {path})")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
+    try:
+        with os.fdopen(fd, "w", encoding=encoding) as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        # never leave the temporary file behind, whatever failed
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
