@@ -28,6 +28,8 @@ import control
 import numpy as np
 import slycot
 
+from .norms import hinfnorm
+
 __all__ = ["HinfError", "hinfnorm", "hinfsyn"]
 
 
@@ -46,49 +48,6 @@ def _as_ss(sys: Any, name: str) -> control.StateSpace:
         if not np.all(np.isfinite(np.asarray(getattr(sys, m), float))):
             raise ValueError(f"{name}.{m} has non-finite entries; expected finite numbers")
     return sys
-
-
-def hinfnorm(sys: Any, *, tol: float = 1e-10) -> tuple[float, float]:
-    """H∞ norm of a stable continuous system and the frequency of its peak.
-
-    Parameters
-    ----------
-    sys : control.StateSpace
-        Continuous-time system.
-    tol : float
-        Relative accuracy passed to SLICOT AB13DD.
-
-    Returns
-    -------
-    norm : float
-        sup_ω σ̄(G(jω)) (units of output / input); ``inf`` if ``sys`` has a pole with
-        Re ≥ 0 (the H∞ norm is then not finite).
-    omega_peak : float
-        Frequency of the peak (rad/s); ``inf`` if the peak is at ω → ∞, ``nan`` for
-        unstable systems.
-
-    Examples
-    --------
-    >>> import control
-    >>> G = control.ss([[-1.0]], [[1.0]], [[2.0]], [[0.0]])  # 2/(s+1): peak 2 at DC
-    >>> nrm, w = hinfnorm(G)
-    >>> bool(abs(nrm - 2.0) < 1e-8 and w < 1e-6)
-    True
-    """
-    sys = _as_ss(sys, "sys")
-    A = np.asarray(sys.A, float)
-    B = np.asarray(sys.B, float)
-    C = np.asarray(sys.C, float)
-    D = np.asarray(sys.D, float)
-    n = A.shape[0]
-    if n and np.max(np.linalg.eigvals(A).real) >= 0:
-        return math.inf, math.nan
-    if n == 0 or B.size == 0 or C.size == 0:
-        return (float(np.linalg.norm(D, 2)) if D.size else 0.0), 0.0
-    gpeak, fpeak = slycot.ab13dd(
-        "C", "I", "S", "D", n, B.shape[1], C.shape[0], A, np.eye(n), B, C, D, tol
-    )
-    return float(gpeak), float(fpeak)
 
 
 def _rank_tol(M: np.ndarray) -> float:

@@ -1,0 +1,379 @@
+"""The H∞ norm, verified: SLICOT AB13DD, checked by direct evaluation, with a fallback.
+
+Why not AB13DD alone: on an ill-conditioned realization it can be wrong without saying so.
+One D-K closed loop of the extender (122 states, ‖A‖ = 1e12, cond(A) = 1e17) gets
+1.1917 "at ω = 0" from AB13DD with its own equilibration, while σ̄(G(0)) evaluated directly
+is 1.0253 and the true peak is 1.0803 near 5.1 rad/s; python-control's ``linfnorm`` calls
+the same routine and returns the same wrong value. Every controller that ``hinfsyn``
+verifies goes through this norm, so a wrong norm changes which controllers D-K accepts.
+
+The method (:func:`hinfnorm`):
+
+1. **Candidates.** AB13DD on the TB01ID-balanced realization (exact: TB01ID scales by
+   powers of 2) with and without its own equilibration, each giving a frequency.
+2. **Check.** σ̄(G(jω)) evaluated directly (SLICOT TB05AD: Hessenberg form, one O(n²)
+   solve per frequency) at those frequencies, at 0 and ∞, at every pole's natural and
+   damped frequency (so a ζ = 1e-5 resonance is never stepped over) and on a log grid
+   spanning the poles. AB13DD's answer stands when it matches its own frequency's σ̄ and
+   nothing on the grid exceeds it, both to ``rtol``.
+3. **Fallback** (the answer failed the check): local maximisation of σ̄ from the grid's
+   best points, then Boyd-Balakrishnan / Bruinsma-Steinbuch level-set iterations on the
+   balanced realization: the imaginary eigenvalues of the Hamiltonian H(γ) at
+   γ = (1 + rtol)·best are the frequencies where some σ_i(G(jω)) = γ; σ̄ is evaluated at
+   them and at the midpoints between them, and any value above the best raises it. The
+   iteration ends when H(γ) has no crossing that an evaluation confirms. Every number it
+   returns is a σ̄ evaluated at a frequency, so a spurious eigenvalue can cost time but
+   never inflate the norm.
+
+Discrete systems (dt > 0) are mapped to continuous time by the bilinear map
+s = (z − 1)/(z + 1), which carries the unit circle onto the imaginary axis and keeps the
+norm; values are re-evaluated on the original realization at z = e^{jθ}, and the peak is
+returned as θ/dt (rad/s).
+
+Hand-written because neither SLICOT, python-control nor scipy offers a norm that checks
+itself; the level-set iteration is the textbook one (Boyd, Balakrishnan & Kabamba 1989;
+Bruinsma & Steinbuch 1990).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+import slycot
+
+__all__ = ["hinfnorm", "statespace_data"]
+
+#: relative agreement required between AB13DD's value and the directly evaluated σ̄, and
+#: the level-set iteration's stopping tolerance
+RTOL = 1e-7
+
+
+def statespace_data(sys: Any, name: str = "sys") -> tuple[np.ndarray, ...]:
+    """(A, B, C, D, dt) of a python-control system or an (A, B, C, D[, dt]) tuple.
+
+    ``dt`` is 0.0 for continuous time; ``None`` (python-control's "unspecified") counts as
+    continuous. Non-finite entries and inconsistent shapes raise ValueError naming
+    ``name``.
+    """
+    import control
+
+    if isinstance(sys, control.TransferFunction):
+        dt = sys.dt
+        sys = control.tf2ss(sys)
+        sys.dt = dt
+    if isinstance(sys, control.StateSpace):
+        mats = [np.asarray(getattr(sys, m), float) for m in "ABCD"]
+        dt = sys.dt
+    elif isinstance(sys, tuple | list) and len(sys) in (4, 5):
+        mats = [np.atleast_2d(np.asarray(x, float)) for x in sys[:4]]
+        dt = sys[4] if len(sys) == 5 else 0.0
+    else:
+        raise TypeError(
+            f"{name} is {type(sys).__name__}; expected a control.StateSpace, "
+            "control.TransferFunction or an (A, B, C, D[, dt]) tuple"
+        )
+    A, B, C, D = mats
+    n = A.shape[0] if A.size else 0
+    A = A.reshape(n, n)
+    m = D.shape[1] if D.ndim == 2 else B.shape[1]
+    p = D.shape[0] if D.ndim == 2 else C.shape[0]
+    B = B.reshape(n, m)
+    C = C.reshape(p, n)
+    D = D.reshape(p, m)
+    for lbl, M in zip("ABCD", (A, B, C, D), strict=True):
+        if not np.all(np.isfinite(M)):
+            raise ValueError(f"{name}.{lbl} has non-finite entries; expected finite numbers")
+    if dt is None or dt is True:
+        dt = 0.0 if dt is None else 1.0
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt >= 0.0):
+        raise ValueError(f"{name}.dt = {dt!r}; expected 0 (continuous) or a sample time > 0 s")
+    return A, B, C, D, np.float64(dt)
+
+
+def hinfnorm(sys: Any, *, tol: float = 1e-10) -> tuple[float, float]:
+    """H∞ norm of a stable system and the frequency of its peak, verified.
+
+    Parameters
+    ----------
+    sys : control.StateSpace, control.TransferFunction or (A, B, C, D[, dt])
+        Continuous (dt = 0) or discrete (dt > 0, s) system, any realization however
+        ill-conditioned.
+    tol : float
+        Relative accuracy passed to SLICOT AB13DD. The returned norm is within
+        ``max(tol, 1e-7)`` relative of sup_ω σ̄(G(jω)) as evaluated directly.
+
+    Returns
+    -------
+    norm : float
+        sup_ω σ̄(G(jω)) (units of output / input); ``inf`` if ``sys`` is unstable (a pole
+        with Re ≥ 0, or |z| ≥ 1 for discrete systems), where the H∞ norm is not finite.
+    omega_peak : float
+        Frequency of the peak, rad/s (for discrete systems θ/dt, θ ∈ [0, π]); ``inf`` if
+        the peak is at ω → ∞ (continuous), ``nan`` for unstable systems.
+
+    Examples
+    --------
+    >>> import control
+    >>> G = control.ss([[-1.0]], [[1.0]], [[2.0]], [[0.0]])  # 2/(s+1): peak 2 at DC
+    >>> nrm, w = hinfnorm(G)
+    >>> bool(abs(nrm - 2.0) < 1e-8 and w < 1e-6)
+    True
+    >>> Gd = control.c2d(G, 0.1)  # discrete: same DC gain, peak at θ = 0
+    >>> round(hinfnorm(Gd)[0], 8)
+    2.0
+    """
+    if not (math.isfinite(tol) and 0 < tol < 1):
+        raise ValueError(f"tol = {tol!r}; expected a relative accuracy in (0, 1)")
+    A, B, C, D, dt_ = statespace_data(sys)
+    dt = float(dt_)
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    dnorm = float(np.linalg.norm(D, 2)) if D.size else 0.0
+    if n and _unstable(A, dt):
+        return math.inf, math.nan
+    if n == 0 or m == 0 or p == 0:
+        return dnorm, 0.0
+    rtol = max(tol, RTOL)
+    prob = _Problem(A, B, C, D, dt)
+    best, w_best = prob.check_ab13dd(tol, rtol)
+    if best is None:
+        best, w_best = prob.level_set(rtol)
+    return prob.report(best, w_best)
+
+
+def _unstable(A: np.ndarray, dt: float) -> bool:
+    ev = np.linalg.eigvals(A)
+    return bool(np.max(np.abs(ev)) >= 1.0) if dt > 0 else bool(np.max(ev.real) >= 0.0)
+
+
+def _balance(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """TB01ID balancing of [A B; C 0]: a diagonal similarity by powers of 2, so the
+    transfer function is unchanged to the last bit."""
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    try:
+        _, Ab, Bb, Cb, _ = slycot.tb01id(n, m, p, 10.0, A.copy(), B.copy(), C.copy(), job="A")
+    except Exception:  # noqa: BLE001 - balancing is an optimisation; the original is valid
+        return A, B, C
+    return Ab, Bb, Cb
+
+
+class _Problem:
+    """One norm computation: a balanced continuous-time realization for AB13DD and the
+    Hamiltonian, and σ̄ evaluated on the original realization (at jω, or at z = e^{jθ}
+    for a discrete system, θ = 2 atan(ω) on the bilinear axis)."""
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, dt: float):
+        self.dt = dt
+        self.dnorm = float(np.linalg.norm(D, 2))
+        if dt > 0:
+            # bilinear map s = (z - 1)/(z + 1): |z| = 1 <-> s = j tan(θ/2); z = -1 is not a
+            # pole (the system is stable), so A + I is invertible
+            n = A.shape[0]
+            F = np.linalg.inv(A + np.eye(n))
+            Ac, Bc = F @ (A - np.eye(n)), math.sqrt(2.0) * F @ B
+            Cc, Dc = math.sqrt(2.0) * C @ F, D - C @ F @ B
+        else:
+            Ac, Bc, Cc, Dc = A, B, C, D
+        self.Ac, self.Bc, self.Cc = _balance(Ac, Bc, Cc)
+        self.Dc = Dc
+        self.poles = np.linalg.eigvals(self.Ac)
+        self._fast, self._precise = _evaluators(A, B, C, D, dt, self.poles)
+
+    # -- evaluation --------------------------------------------------------------------
+    def _lam(self, w: float) -> complex:
+        if self.dt > 0:
+            return complex(np.exp(1j * (math.pi if not math.isfinite(w) else 2 * math.atan(w))))
+        return 1j * w
+
+    def sigma(self, w: float) -> float:
+        """σ̄ at the search frequency w ≥ 0, by the fast evaluator (for locating peaks)."""
+        if not math.isfinite(w) and self.dt == 0:
+            return self.dnorm
+        return _smax(self._fast(self._lam(w)))
+
+    def sigma_precise(self, w: float) -> float:
+        """σ̄ at w by LU with refinement: the value reported."""
+        if not math.isfinite(w) and self.dt == 0:
+            return self.dnorm
+        return _smax(self._precise(self._lam(w)))
+
+    def report(self, g: float, w: float) -> tuple[float, float]:
+        if self.dt > 0:
+            theta = math.pi if not math.isfinite(w) else 2.0 * math.atan(w)
+            return float(g), float(theta / self.dt)
+        return float(g), float(w)
+
+    # -- steps 1 and 2: AB13DD, checked -----------------------------------------------
+    def grid(self, per_decade: int) -> np.ndarray:
+        """0, the poles' natural and damped frequencies, and a log grid over the poles."""
+        mags = np.abs(self.poles)
+        mags = mags[mags > 0]
+        lo = float(mags.min()) / 100 if mags.size else 1e-3
+        hi = float(mags.max()) * 100 if mags.size else 1e3
+        decades = max(1.0, math.log10(hi / lo))
+        log = np.logspace(math.log10(lo), math.log10(hi), int(per_decade * decades) + 1)
+        special = np.concatenate([mags, np.abs(self.poles.imag)])
+        pts = np.unique(np.concatenate([[0.0], log, special[special > 0]]))
+        # drop points within 1e-4 relative of the previous one (pole pairs, repeats)
+        keep = np.concatenate([[True], np.diff(pts) > 1e-4 * pts[1:]])
+        return pts[keep]
+
+    def check_ab13dd(self, tol: float, rtol: float) -> tuple[float | None, float]:
+        """AB13DD's answer when direct evaluation confirms it, else (None, nan); the grid's
+        values are kept for the fallback."""
+        n, m, p = self.Ac.shape[0], self.Bc.shape[1], self.Cc.shape[0]
+        cands: list[tuple[float, float]] = []
+        for equil in ("N", "S"):
+            try:
+                g, f = slycot.ab13dd(
+                    "C", "I", equil, "D", n, m, p, self.Ac, np.eye(n), self.Bc, self.Cc,
+                    self.Dc, tol,
+                )  # fmt: skip
+            except Exception:  # noqa: BLE001 - a failed candidate is just not a candidate
+                continue
+            if math.isfinite(g) and g >= 0:
+                cands.append((float(g), float(f)))
+        grid = self.grid(10)
+        vals = np.array([self.sigma(w) for w in grid])
+        self._grid, self._vals = grid, vals
+        top = max(float(vals.max()), self.dnorm)
+        for g, f in sorted(cands, reverse=True):
+            s = self.sigma_precise(f)
+            if abs(s - g) <= rtol * max(g, 1e-300) and top <= g * (1.0 + rtol):
+                return g, f
+        return None, math.nan
+
+    # -- step 3: local maxima and level sets -----------------------------------------
+    def _refine(self, a: float, b: float) -> tuple[float, float]:
+        """Local maximum of σ̄ on [a, b] (in log ω)."""
+        if a <= 0.0:
+            a = b * 1e-6 if b > 0 else 1e-12
+        if not math.isfinite(b):
+            b = a * 1e6
+        res = scipy.optimize.minimize_scalar(
+            lambda x: -self.sigma(math.exp(x)),
+            bounds=(math.log(a), math.log(b)),
+            method="bounded",
+            options={"xatol": 1e-10},
+        )
+        return float(-res.fun), float(math.exp(res.x))
+
+    def _hamiltonian_crossings(self, gamma: float) -> np.ndarray:
+        """ω ≥ 0 with jω an eigenvalue of H(γ), i.e. where some σ_i(G(jω)) = γ (γ > σ̄(D))."""
+        A, B, C, D = self.Ac, self.Bc, self.Cc, self.Dc
+        p, m = D.shape
+        Ri = np.linalg.inv(D.T @ D - gamma**2 * np.eye(m))
+        Si = np.linalg.inv(D @ D.T - gamma**2 * np.eye(p))
+        H = np.block(
+            [
+                [A - B @ Ri @ D.T @ C, -gamma * B @ Ri @ B.T],
+                [gamma * C.T @ Si @ C, -A.T + C.T @ D @ Ri @ B.T],
+            ]
+        )
+        ev = np.linalg.eigvals(H)
+        # generous: a spurious near-axis eigenvalue only costs an evaluation
+        on_axis = np.abs(ev.real) <= 1e-6 * np.maximum(1.0, np.abs(ev))
+        return np.unique(np.abs(ev[on_axis].imag))
+
+    def level_set(self, rtol: float) -> tuple[float, float]:
+        grid, vals = self._grid, self._vals
+        best, w_best = float(vals.max()), float(grid[int(vals.argmax())])
+        if self.dnorm > best:
+            best, w_best = self.dnorm, math.inf
+        # the grid's local maxima, best first, each refined
+        last = len(grid) - 1
+        idx = [
+            i
+            for i in range(len(grid))
+            if (i == 0 or vals[i] >= vals[i - 1]) and (i == last or vals[i] >= vals[i + 1])
+        ]
+        idx.sort(key=lambda i: -vals[i])
+        for i in idx[:6]:
+            a = grid[i - 1] if i > 0 else 0.0
+            b = grid[i + 1] if i < last else grid[i] * 10
+            g, w = self._refine(a, b)
+            if g > best:
+                best, w_best = g, w
+        for _ in range(50):
+            gamma = best * (1.0 + rtol)
+            if gamma <= self.dnorm:
+                break
+            ws = self._hamiltonian_crossings(gamma)
+            if ws.size == 0:
+                break
+            pts = np.concatenate([ws, 0.5 * (ws[1:] + ws[:-1]), np.sqrt(ws[1:] * ws[:-1])])
+            vals_ls = np.array([self.sigma(float(w)) for w in pts])
+            if not np.any(vals_ls > best * (1.0 + rtol)):
+                break  # no crossing confirmed by an evaluation: best is the sup
+            for w in pts[vals_ls > best * (1.0 + rtol)]:
+                j = int(np.searchsorted(ws, w))
+                a = float(ws[j - 1]) if j > 0 else 0.0
+                b = float(ws[j]) if j < len(ws) and ws[j] > w else float(w) * 1.1
+                g, wr = self._refine(a, b)
+                g, wr = (g, wr) if g > self.sigma(float(w)) else (self.sigma(float(w)), float(w))
+                if g > best:
+                    best, w_best = g, wr
+        return self.sigma_precise(w_best), w_best
+
+
+def _smax(G: np.ndarray) -> float:
+    return float(np.linalg.svd(G, compute_uv=False)[0])
+
+
+def _evaluators(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, dt: float, poles: np.ndarray
+) -> tuple[Callable[[complex], np.ndarray], Callable[[complex], np.ndarray]]:
+    """(fast, precise) evaluators of G(λ) = C (λI - A)⁻¹ B + D on the given realization.
+
+    precise: LU with partial pivoting and one step of iterative refinement whose residual
+    is in extended precision; on the 122-state loop of the module docstring it takes
+    σ̄(G(0)) from 3e-7 to 1e-10 relative of 40-digit arithmetic (mpmath).
+
+    fast: TB05AD (Hessenberg form computed once, O(n²) per λ) when it agrees with
+    ``precise`` to 1e-9 at 0, 1 and across the poles' frequencies, else plain LU. The
+    orthogonal reduction mixes the scales of a badly scaled, non-normal A: on that loop
+    TB05AD gets σ̄(G(0)) 16 % wrong."""
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    Bc = B.astype(complex)
+    Bl = B.astype(np.clongdouble)
+    eye = np.eye(n)
+
+    def lu(lam: complex) -> np.ndarray:
+        fac = scipy.linalg.lu_factor(lam * eye - A, check_finite=False)
+        return C @ scipy.linalg.lu_solve(fac, Bc, check_finite=False) + D
+
+    def precise(lam: complex) -> np.ndarray:
+        M = lam * eye - A
+        fac = scipy.linalg.lu_factor(M, check_finite=False)
+        x = scipy.linalg.lu_solve(fac, Bc, check_finite=False)
+        r = Bl - M.astype(np.clongdouble) @ x.astype(np.clongdouble)
+        x = x + scipy.linalg.lu_solve(fac, r.astype(complex), check_finite=False)
+        return C @ x + D
+
+    try:
+        At, Bt, Ct, _, _, _ = slycot.tb05ad(n, m, p, 1j, A.copy(), B.copy(), C.copy(), job="NG")
+    except Exception:  # noqa: BLE001 - no fast path; LU is always valid
+        return lu, precise
+
+    def hess(lam: complex) -> np.ndarray:
+        try:
+            g, _, _ = slycot.tb05ad(n, m, p, lam, At, Bt, Ct, job="NH")
+        except Exception:  # noqa: BLE001 - λ too close to a pole for TB05AD's estimate
+            return lu(lam)
+        return np.asarray(g) + D
+
+    mags = np.abs(poles[np.abs(poles) > 0])
+    probe = [0.0, 1.0] + (list(np.quantile(mags, [0.0, 0.25, 0.5, 0.75, 1.0])) if mags.size else [])
+    for w in probe:
+        lam = complex(np.exp(1j * 2.0 * math.atan(w))) if dt > 0 else 1j * w
+        g1, g2 = hess(lam), precise(lam)
+        if float(np.abs(g1 - g2).max()) > 1e-9 * max(float(np.abs(g2).max()), 1e-300):
+            return lu, precise
+    return hess, precise
