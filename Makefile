@@ -6,18 +6,42 @@ PIP := $(VENV)/bin/pip
 OUT ?= out
 export PYTHONHASHSEED := 0
 
-.PHONY: all setup build test test-rust test-python demo bench lint fmt clean
+.PHONY: all setup lock check-newest build test test-rust test-python demo readme bench lint fmt clean
 
 all: test
 
+LOCK := requirements.lock
+EXTRAS := test,dev,dgk,sweep
+
 $(PY):
 	python3 -m venv $(VENV)
-	$(PIP) install --quiet --upgrade pip
 
-# Editable install: maturin builds extender._core (release) into python/extender/.
+# Every Python package at the exact version and hash of the lock (pip and maturin
+# included), then the project itself, built by the locked maturin without build isolation
+# so that nothing unpinned enters. Editable: maturin builds extender._core (release) into
+# python/extender/.
 setup: $(PY)
-	$(PIP) install --quiet maturin
-	$(PIP) install --quiet -e '.[test,dev]'
+	$(PIP) install --quiet --require-hashes -r $(LOCK)
+	$(PIP) install --quiet --no-deps --no-build-isolation -e .
+	$(PIP) check
+
+# Re-resolve every dependency (pyproject.toml and requirements/tools.in) to the newest
+# versions and rewrite the lock, hashes included.
+lock:
+	python3 -m venv .lock-venv
+	.lock-venv/bin/pip install --quiet pip-tools==7.7.0
+	.lock-venv/bin/pip-compile --upgrade --all-extras --generate-hashes --allow-unsafe \
+		--strip-extras --quiet --output-file $(LOCK) pyproject.toml requirements/tools.in
+
+# The same reproduction with the newest packages instead of the lock, compared with the
+# locked run in $(OUT): same status for every claim, figures within 5 %.
+NEWEST ?= .venv-newest
+check-newest: build
+	python3 -m venv $(NEWEST)
+	$(NEWEST)/bin/pip install --quiet --upgrade pip maturin
+	$(NEWEST)/bin/pip install --quiet --upgrade -e '.[dgk]'
+	$(NEWEST)/bin/python -m extender.cli reproduce --out $(OUT)-newest --fresh
+	$(PY) -m extender.results compare $(OUT)/summary.json $(OUT)-newest/summary.json
 
 build: setup
 	cargo build --release --bin extender-rt
@@ -36,7 +60,6 @@ demo: build
 	$(PY) -m extender.cli reproduce --out $(OUT)
 
 bench: setup
-	$(PIP) install --quiet -e '.[test,dev,bench]'
 	cargo bench --workspace
 	for f in benches/bench_*.py; do $(PY) $$f || exit 1; done
 

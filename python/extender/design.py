@@ -24,6 +24,7 @@ from threadpoolctl import threadpool_limits
 
 from .export import export_controller
 from .models import ExtenderProblem
+from .provenance import provenance
 from .robust.dk import MusynResult, default_omega, musyn
 from .robust.hinf import _lft as lft
 from .robust.mu import MuSweep, mu_sweep
@@ -49,6 +50,16 @@ __all__ = [
 OMEGA_MIN: dict[str, float] = {"one": 1e-2, "two": 5e-2}
 #: Period of the runtime the designs are exported for, s (1 kHz, CONTROLLER_FORMAT.md).
 RUNTIME_DT = 1e-3
+
+#: Fastest unstable controller pole a K-step may return, rad/s: the force sensor's 50 rad/s
+#: Butterworth corner (Sec. 4.2.5), the fastest the measured loop can act. The runtime
+#: clamps u to ±10 V, and while it is clamped the loop is open and an unstable controller
+#: mode grows as e^{σt} with nothing to pull it back. Near γ_opt the central H∞ controller
+#: grows such modes (its Riccati coupling ρ(X∞Y∞) → γ²): one d = human design had a pair
+#: at +143 ± 111j rad/s (10× growth in 16 ms), stable in the linear 1 kHz loop and ending
+#: in a fault at the first saturation of both experiments. The paper-reading controllers'
+#: slow unstable poles (~3 rad/s) stay allowed: μ designs often have them.
+MAX_UNSTABLE_CONTROLLER_POLE = 50.0
 
 
 @dataclass
@@ -270,8 +281,12 @@ def design(
     )[0]
 
     def implementable(K: control.StateSpace) -> bool:
-        # what the runtime realises: the 1 kHz sampled loop (ZOH plant, Tustin K) must be
+        # what the runtime realises: no fast unstable controller mode (see
+        # MAX_UNSTABLE_CONTROLLER_POLE), and the 1 kHz sampled loop (ZOH plant, Tustin K)
         # stable too, not only the continuous one hinfsyn verified
+        ev = np.linalg.eigvals(np.asarray(K.A, float)) if K.nstates else np.zeros(0)
+        if np.any((ev.real > 0) & (np.abs(ev) > MAX_UNSTABLE_CONTROLLER_POLE)):
+            return False
         return sampled_loop_spectral_radius(P_loop, K, nmeas, ncon, RUNTIME_DT) < 1.0
 
     syn = musyn(
@@ -432,6 +447,7 @@ def write_design(
         "iteration_upper": [u.tolist() for u in syn.upper],
         "iteration_lower": [v.tolist() for v in syn.lower],
         "problem": asdict(result.problem),
+        "provenance": provenance(),
     }
     files["design"] = out / "design.json"
     files["design"].write_text(json.dumps(summary, indent=1, default=_json_default))

@@ -21,6 +21,7 @@ import scipy.signal
 
 from . import _core
 from .fileio import atomic_write_text
+from .provenance import provenance
 
 __all__ = ["METHODS", "discretize", "export_controller", "load_controller", "as_statespace"]
 
@@ -198,6 +199,7 @@ def export_controller(
     design = {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "extender_version": __version__,
+        "provenance": provenance(),
         **_jsonable(metadata),
     }
     doc = {

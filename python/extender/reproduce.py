@@ -30,6 +30,7 @@ import numpy as np
 
 from .export import load_controller
 from .models import ExtenderProblem
+from .provenance import provenance
 
 __all__ = [
     "DESIGNS",
@@ -625,7 +626,7 @@ def reproduce(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    summary: dict[str, Any] = {"config": config.__dict__}
+    summary: dict[str, Any] = {"config": config.__dict__, "provenance": provenance()}
     for key in DESIGNS:
         summary[key] = _trim(_design_stage(out, config, fresh, progress, key))
     summary["identification"] = _ident_stage(out, config)

@@ -212,39 +212,46 @@ class _Problem:
 
     # -- steps 1 and 2: AB13DD, checked -----------------------------------------------
     def grid(self, per_decade: int) -> np.ndarray:
-        """0, the poles' natural and damped frequencies, and a log grid over the poles."""
+        """0, a log grid over the poles, and the natural and damped frequencies of every
+        lightly damped pole (ζ < 0.5: only those make peaks narrower than the grid)."""
         mags = np.abs(self.poles)
-        mags = mags[mags > 0]
-        lo = float(mags.min()) / 100 if mags.size else 1e-3
-        hi = float(mags.max()) * 100 if mags.size else 1e3
+        nz = mags > 0
+        lo = float(mags[nz].min()) / 100 if nz.any() else 1e-3
+        hi = float(mags[nz].max()) * 100 if nz.any() else 1e3
         decades = max(1.0, math.log10(hi / lo))
         log = np.logspace(math.log10(lo), math.log10(hi), int(per_decade * decades) + 1)
-        special = np.concatenate([mags, np.abs(self.poles.imag)])
+        light = nz & (np.abs(self.poles.real) < 0.5 * np.where(nz, mags, 1.0))
+        special = np.concatenate([mags[light], np.abs(self.poles.imag[light])])
         pts = np.unique(np.concatenate([[0.0], log, special[special > 0]]))
         # drop points within 1e-4 relative of the previous one (pole pairs, repeats)
         keep = np.concatenate([[True], np.diff(pts) > 1e-4 * pts[1:]])
         return pts[keep]
 
+    def _ab13dd(self, equil: str, tol: float) -> tuple[float, float] | None:
+        n, m, p = self.Ac.shape[0], self.Bc.shape[1], self.Cc.shape[0]
+        try:
+            g, f = slycot.ab13dd(
+                "C", "I", equil, "D", n, m, p, self.Ac, np.eye(n), self.Bc, self.Cc,
+                self.Dc, tol,
+            )  # fmt: skip
+        except Exception:  # noqa: BLE001 - a failed candidate is just not a candidate
+            return None
+        return (float(g), float(f)) if math.isfinite(g) and g >= 0 else None
+
     def check_ab13dd(self, tol: float, rtol: float) -> tuple[float | None, float]:
         """AB13DD's answer when direct evaluation confirms it, else (None, nan); the grid's
-        values are kept for the fallback."""
-        n, m, p = self.Ac.shape[0], self.Bc.shape[1], self.Cc.shape[0]
-        cands: list[tuple[float, float]] = []
-        for equil in ("N", "S"):
-            try:
-                g, f = slycot.ab13dd(
-                    "C", "I", equil, "D", n, m, p, self.Ac, np.eye(n), self.Bc, self.Cc,
-                    self.Dc, tol,
-                )  # fmt: skip
-            except Exception:  # noqa: BLE001 - a failed candidate is just not a candidate
-                continue
-            if math.isfinite(g) and g >= 0:
-                cands.append((float(g), float(f)))
+        values are kept for the fallback. AB13DD runs on the balanced realization without
+        its own equilibration first (that equilibration produced the wrong 1.19 of the
+        module docstring), then with it."""
         grid = self.grid(10)
         vals = np.array([self.sigma(w) for w in grid])
         self._grid, self._vals = grid, vals
         top = max(float(vals.max()), self.dnorm)
-        for g, f in sorted(cands, reverse=True):
+        for equil in ("N", "S"):
+            cand = self._ab13dd(equil, tol)
+            if cand is None:
+                continue
+            g, f = cand
             s = self.sigma_precise(f)
             if abs(s - g) <= rtol * max(g, 1e-300) and top <= g * (1.0 + rtol):
                 return g, f
@@ -337,7 +344,7 @@ def _evaluators(
     σ̄(G(0)) from 3e-7 to 1e-10 relative of 40-digit arithmetic (mpmath).
 
     fast: TB05AD (Hessenberg form computed once, O(n²) per λ) when it agrees with
-    ``precise`` to 1e-9 at 0, 1 and across the poles' frequencies, else plain LU. The
+    ``precise`` to 1e-9 at 0, 1 and across the poles' frequencies, else ``precise``. The
     orthogonal reduction mixes the scales of a badly scaled, non-normal A: on that loop
     TB05AD gets σ̄(G(0)) 16 % wrong."""
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
@@ -345,28 +352,29 @@ def _evaluators(
     Bl = B.astype(np.clongdouble)
     eye = np.eye(n)
 
-    def lu(lam: complex) -> np.ndarray:
-        fac = scipy.linalg.lu_factor(lam * eye - A, check_finite=False)
-        return C @ scipy.linalg.lu_solve(fac, Bc, check_finite=False) + D
-
     def precise(lam: complex) -> np.ndarray:
         M = lam * eye - A
+        Ml = M.astype(np.clongdouble)
         fac = scipy.linalg.lu_factor(M, check_finite=False)
         x = scipy.linalg.lu_solve(fac, Bc, check_finite=False)
-        r = Bl - M.astype(np.clongdouble) @ x.astype(np.clongdouble)
-        x = x + scipy.linalg.lu_solve(fac, r.astype(complex), check_finite=False)
+        for _ in range(3):  # refinement: stop once the correction is at rounding level
+            r = Bl - Ml @ x.astype(np.clongdouble)
+            dx = scipy.linalg.lu_solve(fac, r.astype(complex), check_finite=False)
+            x = x + dx
+            if float(np.abs(dx).max()) <= 1e-14 * max(float(np.abs(x).max()), 1e-300):
+                break
         return C @ x + D
 
     try:
         At, Bt, Ct, _, _, _ = slycot.tb05ad(n, m, p, 1j, A.copy(), B.copy(), C.copy(), job="NG")
     except Exception:  # noqa: BLE001 - no fast path; LU is always valid
-        return lu, precise
+        return precise, precise
 
     def hess(lam: complex) -> np.ndarray:
         try:
             g, _, _ = slycot.tb05ad(n, m, p, lam, At, Bt, Ct, job="NH")
         except Exception:  # noqa: BLE001 - λ too close to a pole for TB05AD's estimate
-            return lu(lam)
+            return precise(lam)
         return np.asarray(g) + D
 
     mags = np.abs(poles[np.abs(poles) > 0])
@@ -375,5 +383,5 @@ def _evaluators(
         lam = complex(np.exp(1j * 2.0 * math.atan(w))) if dt > 0 else 1j * w
         g1, g2 = hess(lam), precise(lam)
         if float(np.abs(g1 - g2).max()) > 1e-9 * max(float(np.abs(g2).max()), 1e-300):
-            return lu, precise
+            return precise, precise
     return hess, precise
