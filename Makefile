@@ -58,6 +58,12 @@ test: setup test-rust test-python
 # runtime, a real-time extender-rt run, figures, out/claims.md and out/summary.json.
 demo: build
 	$(PY) -m extender.cli reproduce --out $(OUT)
+	-$(PY) -m extender.results compare docs/results/summary.json $(OUT)/summary.json
+
+# Publish the run in $(OUT) (a full locked `make demo`): docs/results/summary.json, the
+# README's claims table (between its markers) and docs/figures.
+readme: setup
+	$(PY) -m extender.results readme $(OUT)/summary.json
 
 bench: setup
 	cargo bench --workspace

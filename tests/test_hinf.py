@@ -176,14 +176,15 @@ def _dk_iteration4() -> tuple[control.StateSpace, control.StateSpace]:
 
 
 def test_dk_plant_gamma_not_worse_than_known_controller() -> None:
-    """Regression (D-K iteration 4): the known controller K3 gives ‖F_l(Ps, K3)‖∞ = 1.078
-    (AB13DD, independent of the synthesis), so γ_opt <= 1.078; the old search returned
+    """Regression (D-K iteration 4): the known controller K3 gives ‖F_l(Ps, K3)‖∞ = 1.0803
+    (the verified norm: AB13DD alone said 1.078 or 1.19 depending on its equilibration,
+    tests/test_norms.py), so γ_opt <= 1.0803; the old search returned
     5.3e7 (SB10AD fails erratically at feasible γ there). Also the plant's P12 zeros at
     s = -0.199 and -35.4 ± 35.4j (far from the axis relative to |s|) must not be refused
     as jω-axis zeros. Bound: K3's norm (1 + gamma_tol)."""
     Ps, K3 = _dk_iteration4()
     bound = hinfnorm(_lft(Ps, K3, 1, 1))[0]
-    assert bound == pytest.approx(1.078, abs=1e-3)
+    assert bound == pytest.approx(1.080325, abs=2e-6)
     K, CL, gam = hinfsyn(Ps, 1, 1, gamma_tol=1e-3)
     assert gam <= bound * (1 + 1e-3)
     assert np.max(CL.poles().real) < 0

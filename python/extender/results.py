@@ -140,8 +140,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     PUBLISHED.parent.mkdir(parents=True, exist_ok=True)
     PUBLISHED.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
     changed = update_readme(summary, args.readme)
-    print(f"{PUBLISHED} written; {args.readme} {'updated' if changed else 'unchanged'}")
+    n = publish_figures(args.summary.parent, ROOT / "docs" / "figures")
+    print(
+        f"{PUBLISHED} written; {args.readme} {'updated' if changed else 'unchanged'}; "
+        f"{n} figures copied to docs/figures"
+    )
     return 0
+
+
+def publish_figures(out: Path, dest: Path) -> int:
+    """Copy a run's PNGs into ``dest``: out/*.png as they are, each design's figures with
+    the design's suffix (out/design_real/fig15_mu_iterations.png → fig15_mu_iterations_real.png)."""
+    import shutil
+
+    from .reproduce import DESIGNS, _suffix
+
+    dest.mkdir(parents=True, exist_ok=True)
+    n = 0
+    for png in sorted(out.glob("*.png")):
+        shutil.copyfile(png, dest / png.name)
+        n += 1
+    for key in DESIGNS:
+        for png in sorted((out / key).glob("fig*.png")):
+            shutil.copyfile(png, dest / f"{png.stem}{_suffix(key)}.png")
+            n += 1
+    return n
 
 
 def _env(p: dict[str, Any]) -> str:

@@ -16,7 +16,11 @@ The method (:func:`hinfnorm`):
    damped frequency (so a ζ = 1e-5 resonance is never stepped over) and on a log grid
    spanning the poles. AB13DD's answer stands when it matches its own frequency's σ̄ and
    nothing on the grid exceeds it, both to ``rtol``.
-3. **Fallback** (the answer failed the check): local maximisation of σ̄ from the grid's
+3. **Truncation** (the answer failed the check, or TB05AD disagrees with LU so the grid
+   would be slow): square-root balanced truncation (AB09AD) of the states with Hankel
+   singular values below 1e-14 σ₁, whose realization is well conditioned: it locates the
+   peaks cheaply (TB05AD), and each is then maximised on the original.
+4. **Fallback** (no usable truncation): local maximisation of σ̄ from the grid's
    best points, then Boyd-Balakrishnan / Bruinsma-Steinbuch level-set iterations on the
    balanced realization: the imaginary eigenvalues of the Hamiltonian H(γ) at
    γ = (1 + rtol)·best are the frequencies where some σ_i(G(jω)) = γ; σ̄ is evaluated at
@@ -140,7 +144,12 @@ def hinfnorm(sys: Any, *, tol: float = 1e-10) -> tuple[float, float]:
         return dnorm, 0.0
     rtol = max(tol, RTOL)
     prob = _Problem(A, B, C, D, dt)
-    best, w_best = prob.check_ab13dd(tol, rtol)
+    best: float | None = None
+    w_best = math.nan
+    if prob.trusted:
+        best, w_best = prob.check_ab13dd(tol, rtol)
+    if best is None:
+        best, w_best = prob.via_truncation(tol)
     if best is None:
         best, w_best = prob.level_set(rtol)
     return prob.report(best, w_best)
@@ -181,10 +190,14 @@ class _Problem:
             Cc, Dc = math.sqrt(2.0) * C @ F, D - C @ F @ B
         else:
             Ac, Bc, Cc, Dc = A, B, C, D
+        self._unbalanced = (Ac, Bc, Cc)
         self.Ac, self.Bc, self.Cc = _balance(Ac, Bc, Cc)
         self.Dc = Dc
         self.poles = np.linalg.eigvals(self.Ac)
         self._fast, self._precise = _evaluators(A, B, C, D, dt, self.poles)
+        self.trusted = getattr(self._fast, "__name__", "") == "hess"
+        self._grid = np.zeros(0)
+        self._vals = np.zeros(0)
 
     # -- evaluation --------------------------------------------------------------------
     def _lam(self, w: float) -> complex:
@@ -257,15 +270,71 @@ class _Problem:
                 return g, f
         return None, math.nan
 
-    # -- step 3: local maxima and level sets -----------------------------------------
-    def _refine(self, a: float, b: float) -> tuple[float, float]:
+    # -- step 3: a well-conditioned realization ------------------------------------------
+    def via_truncation(self, tol: float) -> tuple[float | None, float]:
+        """Locate the peak on a well-conditioned truncation, value it on the original.
+
+        Square-root balanced truncation (SLICOT AB09AD, without its equilibration) of the
+        states whose Hankel singular values are below 1e-14 σ₁ gives G_r, within
+        2 Σ_tail σ_i of G in exact arithmetic and well conditioned (on the loop of the
+        module docstring: 98 of 122 states, TB05AD trusted). AB09AD's own rounding on a
+        realization with cond(A) = 1e17 still moves G_r by up to ~1e-4 relative (at DC on
+        one D-K loop), so G_r only says where the peaks are: its AB13DD frequency and the
+        local maxima of its grid within 1e-3 of its peak. Each is then maximised locally on
+        the original (LU with refinement), and the largest value is the norm."""
+        sub = None
+        # the balanced realization first, then the one given: either can be the one whose
+        # truncation TB05AD evaluates faithfully (the loop above: only the given one)
+        for Ax, Bx, Cx in ((self.Ac, self.Bc, self.Cc), self._unbalanced):
+            n, m, p = Ax.shape[0], Bx.shape[1], Cx.shape[0]
+            try:
+                nr, Ar, Br, Cr, _ = slycot.ab09ad(
+                    "C", "B", "N", n, m, p, Ax.copy(), Bx.copy(), Cx.copy(),
+                    nr=None, tol=1e-14,
+                )  # fmt: skip
+            except Exception:  # noqa: BLE001 - no truncation: try the next, then step 4
+                continue
+            if nr == 0:
+                continue
+            cand = _Problem(Ar[:nr, :nr], Br[:nr], Cr[:, :nr], self.Dc, 0.0)
+            if cand.trusted:
+                sub = cand
+                break
+        if sub is None:
+            return None, math.nan
+        sub.check_ab13dd(tol, RTOL)  # fills sub's grid
+        grid, vals = sub._grid, sub._vals
+        top = float(vals.max())
+        cands = [int(i) for i in _local_maxima(vals) if vals[i] >= (1.0 - 1e-3) * top]
+        found = sub._ab13dd("N", tol)
+        best, w_best = self.dnorm, math.inf
+        windows = [(grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)], grid[i]) for i in cands]
+        if found is not None and math.isfinite(found[1]):
+            f = found[1]
+            windows.append((f * 0.98, f * 1.02, f))
+        for lo, hi, w0 in windows:
+            s0 = self.sigma(float(w0))
+            if s0 > best:
+                best, w_best = s0, float(w0)
+            if hi <= 0.0:
+                continue
+            g, w = self._refine(float(lo), float(hi))
+            if g > best:
+                best, w_best = g, w
+        if math.isfinite(w_best):
+            best = max(best, self.sigma_precise(w_best))
+        return best, w_best
+
+    # -- step 4: local maxima and level sets -----------------------------------------
+    def _refine(self, a: float, b: float, *, precise: bool = False) -> tuple[float, float]:
         """Local maximum of σ̄ on [a, b] (in log ω)."""
+        sig = self.sigma_precise if precise else self.sigma
         if a <= 0.0:
             a = b * 1e-6 if b > 0 else 1e-12
         if not math.isfinite(b):
             b = a * 1e6
         res = scipy.optimize.minimize_scalar(
-            lambda x: -self.sigma(math.exp(x)),
+            lambda x: -sig(math.exp(x)),
             bounds=(math.log(a), math.log(b)),
             method="bounded",
             options={"xatol": 1e-10},
@@ -290,18 +359,16 @@ class _Problem:
         return np.unique(np.abs(ev[on_axis].imag))
 
     def level_set(self, rtol: float) -> tuple[float, float]:
+        if self._grid.size == 0:
+            self._grid = self.grid(10)
+            self._vals = np.array([self.sigma(w) for w in self._grid])
         grid, vals = self._grid, self._vals
         best, w_best = float(vals.max()), float(grid[int(vals.argmax())])
         if self.dnorm > best:
             best, w_best = self.dnorm, math.inf
         # the grid's local maxima, best first, each refined
         last = len(grid) - 1
-        idx = [
-            i
-            for i in range(len(grid))
-            if (i == 0 or vals[i] >= vals[i - 1]) and (i == last or vals[i] >= vals[i + 1])
-        ]
-        idx.sort(key=lambda i: -vals[i])
+        idx = sorted(_local_maxima(vals), key=lambda i: -vals[i])
         for i in idx[:6]:
             a = grid[i - 1] if i > 0 else 0.0
             b = grid[i + 1] if i < last else grid[i] * 10
@@ -330,6 +397,15 @@ class _Problem:
         return self.sigma_precise(w_best), w_best
 
 
+def _local_maxima(vals: np.ndarray) -> list[int]:
+    last = len(vals) - 1
+    return [
+        i
+        for i in range(len(vals))
+        if (i == 0 or vals[i] >= vals[i - 1]) and (i == last or vals[i] >= vals[i + 1])
+    ]
+
+
 def _smax(G: np.ndarray) -> float:
     return float(np.linalg.svd(G, compute_uv=False)[0])
 
@@ -344,7 +420,9 @@ def _evaluators(
     σ̄(G(0)) from 3e-7 to 1e-10 relative of 40-digit arithmetic (mpmath).
 
     fast: TB05AD (Hessenberg form computed once, O(n²) per λ) when it agrees with
-    ``precise`` to 1e-9 at 0, 1 and across the poles' frequencies, else ``precise``. The
+    ``precise`` to 1e-9 at 0, 1 and across the poles' frequencies, else plain LU (about
+    1e-6 relative on that loop: good enough to locate peaks, which ``precise`` then
+    values). The
     orthogonal reduction mixes the scales of a badly scaled, non-normal A: on that loop
     TB05AD gets σ̄(G(0)) 16 % wrong."""
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
@@ -357,24 +435,26 @@ def _evaluators(
         Ml = M.astype(np.clongdouble)
         fac = scipy.linalg.lu_factor(M, check_finite=False)
         x = scipy.linalg.lu_solve(fac, Bc, check_finite=False)
-        for _ in range(3):  # refinement: stop once the correction is at rounding level
-            r = Bl - Ml @ x.astype(np.clongdouble)
-            dx = scipy.linalg.lu_solve(fac, r.astype(complex), check_finite=False)
-            x = x + dx
-            if float(np.abs(dx).max()) <= 1e-14 * max(float(np.abs(x).max()), 1e-300):
-                break
+        # one step of refinement, the residual in extended precision (a residual in double
+        # precision leaves the 1e-6 error; a second step gains nothing measurable)
+        r = Bl - Ml @ x.astype(np.clongdouble)
+        x = x + scipy.linalg.lu_solve(fac, r.astype(complex), check_finite=False)
         return C @ x + D
+
+    def lu(lam: complex) -> np.ndarray:
+        fac = scipy.linalg.lu_factor(lam * eye - A, check_finite=False)
+        return C @ scipy.linalg.lu_solve(fac, Bc, check_finite=False) + D
 
     try:
         At, Bt, Ct, _, _, _ = slycot.tb05ad(n, m, p, 1j, A.copy(), B.copy(), C.copy(), job="NG")
     except Exception:  # noqa: BLE001 - no fast path; LU is always valid
-        return precise, precise
+        return lu, precise
 
     def hess(lam: complex) -> np.ndarray:
         try:
             g, _, _ = slycot.tb05ad(n, m, p, lam, At, Bt, Ct, job="NH")
         except Exception:  # noqa: BLE001 - λ too close to a pole for TB05AD's estimate
-            return precise(lam)
+            return lu(lam)
         return np.asarray(g) + D
 
     mags = np.abs(poles[np.abs(poles) > 0])
@@ -383,5 +463,5 @@ def _evaluators(
         lam = complex(np.exp(1j * 2.0 * math.atan(w))) if dt > 0 else 1j * w
         g1, g2 = hess(lam), precise(lam)
         if float(np.abs(g1 - g2).max()) > 1e-9 * max(float(np.abs(g2).max()), 1e-300):
-            return precise, precise
+            return lu, precise
     return hess, precise
