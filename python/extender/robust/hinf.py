@@ -28,7 +28,7 @@ import control
 import numpy as np
 import slycot
 
-from .norms import hinfnorm
+from .norms import hinfnorm, statespace_data
 
 __all__ = ["HinfError", "hinfnorm", "hinfsyn"]
 
@@ -38,16 +38,15 @@ class HinfError(ValueError):
 
 
 def _as_ss(sys: Any, name: str) -> control.StateSpace:
-    if isinstance(sys, control.TransferFunction):
-        sys = control.tf2ss(sys)
-    if not isinstance(sys, control.StateSpace):
-        raise ValueError(f"{name} is {type(sys).__name__}; expected a control.StateSpace")
-    if sys.dt not in (0, None):
-        raise ValueError(f"{name}.dt is {sys.dt}; expected a continuous-time system (dt = 0)")
-    for m in "ABCD":
-        if not np.all(np.isfinite(np.asarray(getattr(sys, m), float))):
-            raise ValueError(f"{name}.{m} has non-finite entries; expected finite numbers")
-    return sys
+    """A continuous StateSpace from a StateSpace, TransferFunction or (A, B, C, D) tuple."""
+    A, B, C, D, dt = statespace_data(sys, name)
+    if dt != 0:
+        raise ValueError(
+            f"{name}.dt is {float(dt):g}; expected a continuous-time system (dt = 0): SB10AD "
+            "synthesises in continuous time (design continuously, then export_controller "
+            "discretises)"
+        )
+    return control.ss(A, B, C, D)
 
 
 def _rank_tol(M: np.ndarray) -> float:
