@@ -76,12 +76,12 @@ def render_table(summary: dict[str, Any]) -> str:
 
     cfg = ReproduceConfig(**{k: _tuple(v) for k, v in summary["config"].items()})
     text, _ = _claims(summary, cfg)
-    rows = [ln for ln in text.splitlines() if ln.startswith("| claim |") or ln.startswith("|")]
-    # the claims table is the first table of claims.md; Table 1 follows it
+    lines = text.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("| claim |"))
     table: list[str] = []
-    for ln in rows:
-        if table and ln.startswith("| parameter |"):
-            break
+    for ln in lines[start:]:
+        if not ln.startswith("|"):
+            break  # the claims table ends at the first non-table line
         table.append(ln)
     return "\n".join(table)
 
@@ -130,11 +130,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         for line in problems:
             print("  " + line)
         n = len(figures(a))
-        print(
-            f"{'AGREE' if not problems else 'DIFFER'}: {len(a.get('claims', {}))} claims, "
-            f"{n} figures within {100 * args.rel:g} %"
-            + ("" if not problems else f"; {len(problems)} differences")
-        )
+        claims = len(a.get("claims", {}))
+        if problems:
+            print(f"DIFFER: {len(problems)} differences over {claims} claims and {n} figures")
+        else:
+            print(f"AGREE: {claims} claims the same, {n} figures within {100 * args.rel:g} %")
         return 0 if not problems else 1
     summary = json.loads(args.summary.read_text())
     PUBLISHED.parent.mkdir(parents=True, exist_ok=True)
