@@ -4,6 +4,7 @@
 //! dependency tree, so the real-time binary links nothing it does not need):
 //!
 //! - [`format`]: the controller file (format 1), parsed and validated;
+//!   [`bounded_read`]: reading user-named files with a hard size cap;
 //! - [`controller`]: the discrete state-space controller stepped at 1 kHz;
 //! - [`rls`], [`estimator`], [`plant`], [`integrate`]: Potter RLS, the force
 //!   estimator of Eqs. 4-8, the link of Eq. 2 and its fixed-step integrator;
@@ -13,6 +14,7 @@
 //! Design happens in Python (`python/extender`); the controller file is the only
 //! contract between the two halves.
 
+pub mod bounded_read;
 pub mod controller;
 pub mod estimator;
 pub mod filters;

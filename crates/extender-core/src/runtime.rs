@@ -73,6 +73,10 @@ pub enum IoError {
         /// The OS error.
         source: std::io::Error,
     },
+    /// The plant reported a fault or stopped answering (UDP bridge): the loop
+    /// trips on it like on any I/O error.
+    #[error(transparent)]
+    Plant(#[from] crate::udp::PlantFailure),
 }
 
 /// The plant as the loop sees it: frames in, voltages out.

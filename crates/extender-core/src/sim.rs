@@ -306,10 +306,20 @@ impl HumanProfile {
             },
             ("table", n) if n >= 2 => {
                 let path = &spec["table:".len()..];
-                let text = std::fs::read_to_string(path).map_err(|e| SimError::Spec {
+                // Capped read of a regular file: a FIFO or /dev/zero is refused at once.
+                let bytes = crate::bounded_read::read_capped(
+                    std::path::Path::new(path),
+                    crate::format::MAX_FILE_BYTES,
+                )
+                .map_err(|e| SimError::Spec {
                     field: "--human",
                     value: format!("{spec} ({e})"),
-                    expected: "a readable CSV file of rows `t,u_n`",
+                    expected: "a readable CSV file of rows `t,u_n` (at most 64 MiB)",
+                })?;
+                let text = String::from_utf8(bytes).map_err(|e| SimError::Spec {
+                    field: "--human",
+                    value: format!("{spec} (not UTF-8 text: {e})"),
+                    expected: "a CSV file of rows `t,u_n`",
                 })?;
                 let (mut t, mut u) = (Vec::new(), Vec::new());
                 for (i, line) in text.lines().enumerate() {

@@ -1,12 +1,16 @@
 //! `extender-rt`: the 1 kHz loop of the extender (read → estimate → control →
 //! safety → write) against the simulator or hardware over UDP, and the
-//! simulator served over UDP for hardware-in-the-loop tests on loopback.
+//! simulator served over UDP for hardware-in-the-loop tests (protocol version 2,
+//! `docs/udp-protocol.md`: session-bound, HMAC-SHA256 with `--key FILE`, which
+//! is required off loopback).
 //!
 //! ```text
 //! extender-rt run --controller K.json --plant sim --env spring:4000 --alpha 0.1 \
 //!     --human sine:20:6 --duration 10 --log run.csv [--realtime] [--spin-us 400] \
 //!     [--rt-priority 50 --cpu 1 --mlock] [--json] [--baseline-sleep]
-//! extender-rt plant-server --listen 127.0.0.1:9000 --env spring:4000 --human sine:20:6
+//! extender-rt plant-server --listen 127.0.0.1:9000 --env spring:4000 --human sine:20:6 \
+//!     [--key plant.key]
+//! extender-rt run --controller K.json --plant udp:127.0.0.1:9000 [--key plant.key]
 //! ```
 
 use clap::{Args, Parser, Subcommand};
@@ -21,11 +25,11 @@ use extender_core::sim::{
     Environment, ExtenderSimConfig, HumanParams, HumanProfile, SimIo, Simulator,
 };
 use extender_core::timing::{self, BaselineStats, Percentiles, Setup};
-use extender_core::udp::{bind_server, serve, ServeOptions, UdpIo};
+use extender_core::udp::{bind_server, serve, Auth, ServeOptions, UdpConfig, UdpIo, UdpStats};
 use extender_core::{Controller, ControllerFile};
 use std::io::Write as _;
 use std::net::{SocketAddr, ToSocketAddrs};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
@@ -45,7 +49,7 @@ struct Cli {
 enum Cmd {
     /// Run the loop against a plant and print timing and safety statistics.
     Run(RunArgs),
-    /// Serve the simulator over UDP (loopback only) for hardware-in-the-loop tests.
+    /// Serve the simulator over UDP (loopback, or authenticated with --key) for hardware-in-the-loop tests.
     PlantServer(ServeArgs),
     /// Measure only the naive thread::sleep(1 ms) loop.
     BaselineSleep {
@@ -182,13 +186,31 @@ struct RunArgs {
     /// Without --realtime, how long a UDP read waits for a frame, ms.
     #[arg(long, default_value_t = 20.0)]
     udp_wait_ms: f64,
+    /// Pre-shared key file for HMAC-SHA256 over every UDP datagram (at least 32
+    /// bytes; required when the plant is not on loopback).
+    #[arg(long)]
+    key: Option<PathBuf>,
+    /// A UDP plant silent for this long is taken as dead: the run trips and
+    /// stops waiting, ms.
+    #[arg(long, default_value_t = 1000.0)]
+    udp_dead_ms: f64,
 }
 
 #[derive(Debug, Args)]
 struct ServeArgs {
-    /// Address to listen on (loopback only), e.g. 127.0.0.1:9000 (port 0: any free port).
+    /// Address to listen on, e.g. 127.0.0.1:9000 (port 0: any free port); off
+    /// loopback only with --key.
     #[arg(long)]
     listen: String,
+    /// Pre-shared key file for HMAC-SHA256 over every datagram (at least 32 bytes).
+    #[arg(long)]
+    key: Option<PathBuf>,
+    /// A session silent for this long may be taken over by a new hello, ms.
+    #[arg(long, default_value_t = 1000.0)]
+    session_timeout_ms: f64,
+    /// Set the status fault bit in every frame after this many commands (fault tests).
+    #[arg(long)]
+    fault_after: Option<u64>,
     #[command(flatten)]
     sim: SimArgs,
     /// Fraction of sensor frames dropped (0..1).
@@ -247,6 +269,15 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
     for w in &file.warnings {
         eprintln!("extender-rt: warning: controller file: {w}");
     }
+    // Before any work: a bad --log must not cost a run, nor overwrite an input.
+    let log_file = match &a.log {
+        Some(path) => Some(open_log(path, &a.controller, a.key.as_deref())?),
+        None => None,
+    };
+    let auth = match &a.key {
+        Some(path) => Auth::from_file(path).map_err(|e| e.to_string())?,
+        None => Auth::none(),
+    };
     let controller = Controller::from_file(&file);
     let dt = 1e-3;
     let cfg = PipelineConfig {
@@ -302,6 +333,7 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
     } else {
         None
     };
+    let mut udp: Option<(UdpStats, Option<String>)> = None;
     let stats = if a.plant == "sim" {
         let mut io = SimIo::new(Simulator::new(sim_cfg).map_err(|e| e.to_string())?);
         run_loop(&mut io, &mut pipeline, &lcfg, logref, stop)
@@ -318,12 +350,23 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
             }
             Duration::from_secs_f64(a.udp_wait_ms / 1000.0)
         };
-        let mut io = UdpIo::connect(peer, wait).map_err(|e| e.to_string())?;
-        if a.realtime {
-            // Let the hello's answer (frame 0) arrive before the first deadline.
-            std::thread::sleep(Duration::from_millis(5));
+        if !(a.udp_dead_ms > 0.0 && a.udp_dead_ms <= 60_000.0) {
+            return Err(format!(
+                "--udp-dead-ms is {}; expected a bound in (0, 60000] ms",
+                a.udp_dead_ms
+            ));
         }
+        let ucfg = UdpConfig {
+            wait,
+            auth,
+            dead_after: Duration::from_secs_f64(a.udp_dead_ms / 1000.0),
+            ..Default::default()
+        };
+        // The handshake (hello, retried) completes before the loop starts, so
+        // frame 0 is there for the first deadline.
+        let mut io = UdpIo::connect(peer, ucfg).map_err(|e| format!("--plant: {e}"))?;
         let st = run_loop(&mut io, &mut pipeline, &lcfg, logref, stop);
+        udp = Some((*io.stats(), io.failure().map(|f| f.to_string())));
         drop_io(io);
         st
     } else {
@@ -340,21 +383,47 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
         None
     };
     // Flush the log even after a stop request.
-    if let Some(path) = &a.log {
-        let f =
-            std::fs::File::create(path).map_err(|e| format!("--log `{}`: {e}", path.display()))?;
+    if let (Some(path), Some(f)) = (&a.log, log_file) {
         let mut w = std::io::BufWriter::new(f);
         write_csv(&mut w, &log).map_err(|e| format!("--log `{}`: {e}", path.display()))?;
     }
     if a.json {
         println!(
             "{}",
-            json_summary(&stats, baseline.as_ref(), &setup, a.realtime)
+            json_summary(&stats, baseline.as_ref(), &setup, a.realtime, udp.as_ref())
         );
     } else {
-        print_summary(&stats, baseline.as_ref(), a.realtime);
+        print_summary(&stats, baseline.as_ref(), a.realtime, udp.as_ref());
     }
     Ok(())
+}
+
+/// Checks `--log` before the run and opens it: not a directory, not the
+/// controller's (or the key's) own file (same device and inode, so links and
+/// `./K.json` spellings are caught), in an existing directory.
+fn open_log(path: &Path, controller: &Path, key: Option<&Path>) -> Result<std::fs::File, String> {
+    use std::os::unix::fs::MetadataExt as _;
+    let shown = path.display();
+    if let Ok(m) = std::fs::metadata(path) {
+        if m.is_dir() {
+            return Err(format!(
+                "--log `{shown}` is a directory; expected a file path for the CSV log"
+            ));
+        }
+        let inputs = [("--controller", Some(controller)), ("--key", key)];
+        for (flag, input) in inputs {
+            let Some(input) = input else { continue };
+            if let Ok(im) = std::fs::metadata(input) {
+                if (im.dev(), im.ino()) == (m.dev(), m.ino()) {
+                    return Err(format!(
+                        "--log `{shown}` is the same file as {flag} `{}`; expected another path (the log would overwrite it)",
+                        input.display()
+                    ));
+                }
+            }
+        }
+    }
+    std::fs::File::create(path).map_err(|e| format!("--log `{shown}`: {e}"))
 }
 
 fn drop_io<P: PlantIo>(io: P) {
@@ -374,6 +443,7 @@ fn json_summary(
     b: Option<&BaselineStats>,
     setup: &[Setup],
     realtime: bool,
+    udp: Option<&(UdpStats, Option<String>)>,
 ) -> String {
     let f = &s.faults;
     let mut v = serde_json::json!({
@@ -399,6 +469,20 @@ fn json_summary(
         "stopped": s.stopped,
         "setup": setup.iter().map(|x| x.to_string()).collect::<Vec<_>>(),
     });
+    if let Some((u, failure)) = udp {
+        v["udp"] = serde_json::json!({
+            "frames": u.frames,
+            "bad_datagrams": u.bad_datagrams,
+            "bad_auth": u.bad_auth,
+            "wrong_session": u.wrong_session,
+            "stale": u.stale,
+            "out_of_window": u.out_of_window,
+            "resyncs": u.resyncs,
+            "hellos": u.hellos,
+            "plant_fault_frames": u.plant_fault_frames,
+            "plant_failure": failure,
+        });
+    }
     if let Some(b) = b {
         v["baseline_sleep"] = serde_json::json!({
             "cycles": b.cycles,
@@ -410,7 +494,12 @@ fn json_summary(
     v.to_string()
 }
 
-fn print_summary(s: &RunStats, b: Option<&BaselineStats>, realtime: bool) {
+fn print_summary(
+    s: &RunStats,
+    b: Option<&BaselineStats>,
+    realtime: bool,
+    udp: Option<&(UdpStats, Option<String>)>,
+) {
     let j = s.jitter.percentiles();
     let c = s.compute.percentiles();
     let f = &s.faults;
@@ -455,6 +544,16 @@ fn print_summary(s: &RunStats, b: Option<&BaselineStats>, realtime: bool) {
         "events         sensor_invalid {} watchdog {} over_force {} controller_nonfinite {} io {} stale {} saturated {} slew_limited {} safe_output {}",
         f.sensor_invalid, f.watchdog, f.over_force, f.controller_nonfinite, f.io, f.stale, f.saturated, f.slew_limited, f.safe_output
     );
+    if let Some((u, failure)) = udp {
+        let _ = writeln!(
+            o,
+            "udp            frames {} bad_datagrams {} bad_auth {} wrong_session {} stale {} out_of_window {} resyncs {} hellos {} plant_fault_frames {}",
+            u.frames, u.bad_datagrams, u.bad_auth, u.wrong_session, u.stale, u.out_of_window, u.resyncs, u.hellos, u.plant_fault_frames
+        );
+        if let Some(why) = failure {
+            let _ = writeln!(o, "plant failure  {why}");
+        }
+    }
     if let Some(b) = b {
         let p = b.period_error_us;
         let _ = writeln!(
@@ -487,7 +586,7 @@ fn cmd_baseline(duration: f64, json: bool) -> Result<(), String> {
 fn cmd_serve(a: ServeArgs) -> Result<(), String> {
     let listen: SocketAddr = a.listen.parse().map_err(|_| {
         format!(
-            "--listen is `{}`; expected a loopback IP:PORT such as 127.0.0.1:9000",
+            "--listen is `{}`; expected IP:PORT such as 127.0.0.1:9000",
             a.listen
         )
     })?;
@@ -503,8 +602,18 @@ fn cmd_serve(a: ServeArgs) -> Result<(), String> {
             a.delay_ms
         ));
     }
+    if !(a.session_timeout_ms > 0.0 && a.session_timeout_ms <= 3_600_000.0) {
+        return Err(format!(
+            "--session-timeout-ms is {}; expected a timeout in (0, 3600000] ms",
+            a.session_timeout_ms
+        ));
+    }
+    let auth = match &a.key {
+        Some(path) => Auth::from_file(path).map_err(|e| e.to_string())?,
+        None => Auth::none(),
+    };
     let cfg = a.sim.config()?;
-    let (sock, local) = bind_server(listen).map_err(|e| e.to_string())?;
+    let (sock, local) = bind_server(listen, auth.is_keyed()).map_err(|e| e.to_string())?;
     // The port line is how scripts find a port-0 server.
     println!("listening on {local}");
     let _ = std::io::stdout().flush();
@@ -513,13 +622,27 @@ fn cmd_serve(a: ServeArgs) -> Result<(), String> {
         delay_ns: (a.delay_ms * 1e6) as u64,
         seed: a.drop_seed,
         silence_after: a.silence_after,
+        fault_after: a.fault_after,
         once: a.once,
+        auth,
+        session_timeout_ns: (a.session_timeout_ms * 1e6) as u64,
+        ..Default::default()
     };
     let stop = install_stop_handler();
     let st = serve(&sock, &cfg, &opts, stop).map_err(|e| e.to_string())?;
     println!(
-        "served {} session(s): {} commands, {} frames sent, {} dropped, {} bad datagrams",
-        st.sessions, st.commands, st.sent, st.dropped, st.bad
+        "served {} session(s): {} commands, {} frames sent, {} dropped, {} bad datagrams, \
+         {} bad tags, {} hellos refused, {} wrong session, {} stale, {} out of window",
+        st.sessions,
+        st.commands,
+        st.sent,
+        st.dropped,
+        st.bad,
+        st.bad_auth,
+        st.hello_refused,
+        st.wrong_session,
+        st.stale,
+        st.out_of_window
     );
     Ok(())
 }

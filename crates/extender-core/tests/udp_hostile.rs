@@ -1,0 +1,462 @@
+//! Hostile clients against the UDP bridge, on 127.0.0.1 only, bounded to seconds.
+//!
+//! The oracle for "the plant is never driven by the attacker" is the lock-step
+//! property: every frame the legitimate host receives must equal, bit for bit,
+//! an in-process simulator driven by the legitimate commands alone. One applied
+//! attacker command (+10 V) would shift every later frame.
+
+use extender_core::format::{Matrix, StateSpaceMatrices};
+use extender_core::runtime::{
+    run_loop, IoError, LoopConfig, NoEstimator, Pipeline, PipelineConfig, PlantIo, SensorFrame,
+};
+use extender_core::safety::Fault;
+use extender_core::sim::{Environment, ExtenderSimConfig, HumanProfile, Simulator};
+use extender_core::udp::{
+    bind_server, serve, Auth, ConnectError, Packet, PlantFailure, ServeOptions, ServeStats,
+    UdpConfig, UdpIo, PACKET_LEN, STATUS_FAULT,
+};
+use extender_core::Controller;
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+const KEY: &[u8] = b"0123456789abcdef0123456789abcdef";
+
+fn sim_cfg() -> ExtenderSimConfig {
+    ExtenderSimConfig {
+        env: Environment::Spring {
+            k: 4000.0,
+            c: 0.0,
+            x0: 0.0,
+        },
+        profile: HumanProfile::Sine {
+            amp: 10.0,
+            omega: 6.0,
+        },
+        noise_std: 0.5,
+        ..Default::default()
+    }
+}
+
+fn start_server(opts: ServeOptions) -> (SocketAddr, Arc<AtomicBool>, JoinHandle<ServeStats>) {
+    let (sock, addr) = bind_server("127.0.0.1:0".parse().unwrap(), false).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s2 = stop.clone();
+    let h = std::thread::spawn(move || serve(&sock, &sim_cfg(), &opts, &s2).unwrap());
+    (addr, stop, h)
+}
+
+fn socket(to: SocketAddr) -> UdpSocket {
+    let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+    s.connect(to).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+    s
+}
+
+fn recv_frame(s: &UdpSocket, auth: &Auth) -> (u64, SensorFrame, u32) {
+    let mut b = [0u8; 128];
+    let n = s.recv(&mut b).expect("a frame within 2 s");
+    match Packet::decode(&b[..n], auth).unwrap() {
+        Packet::Sensor {
+            session,
+            frame,
+            status,
+        } => (session, frame, status),
+        p => panic!("expected a sensor frame, got {p:?}"),
+    }
+}
+
+fn command(session: u64, cmd_seq: u64, u: f64) -> Packet {
+    Packet::Command {
+        session,
+        seq: cmd_seq,
+        t_ns: 0,
+        u,
+        cmd_seq,
+        flags: 1,
+    }
+}
+
+/// A legitimate host (by hand, to replay its own datagrams) runs 200 lock-step
+/// samples while an attacker tries every trick; the frames match the
+/// legitimate-only reference bit for bit and each attack is counted.
+fn attack_the_server(keyed: bool) {
+    let auth = if keyed {
+        Auth::with_key(KEY).unwrap()
+    } else {
+        Auth::none()
+    };
+    let wrong = Auth::with_key(b"another key, another key, another").unwrap();
+    let (addr, _stop, server) = start_server(ServeOptions {
+        once: true,
+        auth: auth.clone(),
+        ..Default::default()
+    });
+    let host = socket(addr);
+    let attacker = socket(addr);
+    // With a key the attacker cannot seal; without one it seals like anyone can.
+    let attacker_auth = if keyed { wrong.clone() } else { Auth::none() };
+    let session = 0x5eed_0000_0000_0001u64;
+    host.send(&Packet::Hello { session }.encode(&auth)).unwrap();
+    let (s, mut f, _) = recv_frame(&host, &auth);
+    assert_eq!(s, session);
+    let mut reference = Simulator::new(sim_cfg()).unwrap();
+    let mut sent = Vec::new();
+    for k in 0..200u64 {
+        assert_eq!(f, reference.frame(), "sample {k}");
+        let u = 0.5 * (k as f64 * 0.05).sin();
+        let d = command(session, k, u).encode(&auth);
+        host.send(&d).unwrap();
+        sent.push(d);
+        reference.step(u);
+        if k == 50 {
+            // A second hello from another port: must not take the live session.
+            attacker
+                .send(&Packet::Hello { session: 99 }.encode(&attacker_auth))
+                .unwrap();
+            // The right session id from the wrong address, and a wrong id.
+            attacker
+                .send(&command(session, 1000, 10.0).encode(&attacker_auth))
+                .unwrap();
+            attacker
+                .send(&command(99, 1000, 10.0).encode(&attacker_auth))
+                .unwrap();
+            // From the host's own address (as a spoofed source would be): a
+            // replayed command, a jump to 2^64−1, a forged tag, garbage.
+            host.send(&sent[10]).unwrap();
+            host.send(&command(session, u64::MAX, 10.0).encode(&auth))
+                .unwrap();
+            let mut forged = command(session, k + 1, 10.0).encode(&auth);
+            forged[PACKET_LEN - 1] ^= 0x55;
+            host.send(&forged).unwrap();
+            host.send(b"garbage").unwrap();
+            let mut magic = [0u8; PACKET_LEN];
+            magic[..4].copy_from_slice(b"EXT1");
+            host.send(&magic).unwrap();
+        }
+        let (s, frame, status) = recv_frame(&host, &auth);
+        assert_eq!((s, status), (session, 0));
+        f = frame;
+    }
+    host.send(&Packet::Bye { session }.encode(&auth)).unwrap();
+    let st = server.join().unwrap();
+    assert_eq!((st.sessions, st.commands), (1, 200), "{st:?}");
+    assert_eq!((st.stale, st.out_of_window, st.bad), (1, 1, 2), "{st:?}");
+    if keyed {
+        // Everything the attacker sealed with the wrong key fails the tag.
+        assert_eq!(
+            (st.bad_auth, st.hello_refused, st.wrong_session),
+            (4, 0, 0),
+            "{st:?}"
+        );
+    } else {
+        assert_eq!(
+            (st.bad_auth, st.hello_refused, st.wrong_session),
+            (1, 1, 2),
+            "{st:?}"
+        );
+    }
+}
+
+#[test]
+fn server_is_never_driven_by_an_attacker_unkeyed() {
+    attack_the_server(false);
+}
+
+#[test]
+fn server_is_never_driven_by_an_attacker_keyed() {
+    attack_the_server(true);
+}
+
+#[test]
+fn new_hello_takes_over_only_after_the_session_timed_out() {
+    let (addr, _stop, server) = start_server(ServeOptions {
+        once: true,
+        session_timeout_ns: 150_000_000,
+        ..Default::default()
+    });
+    let auth = Auth::none();
+    let (a, b) = (socket(addr), socket(addr));
+    a.send(&Packet::Hello { session: 1 }.encode(&auth)).unwrap();
+    recv_frame(&a, &auth);
+    a.send(&command(1, 0, 0.0).encode(&auth)).unwrap();
+    recv_frame(&a, &auth);
+    b.send(&Packet::Hello { session: 2 }.encode(&auth)).unwrap();
+    b.set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let mut buf = [0u8; 128];
+    assert!(
+        b.recv(&mut buf).is_err(),
+        "refused while A's session is live"
+    );
+    std::thread::sleep(Duration::from_millis(200));
+    b.send(&Packet::Hello { session: 2 }.encode(&auth)).unwrap();
+    b.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+    let (s, f, _) = recv_frame(&b, &auth);
+    assert_eq!((s, f.seq), (2, 0), "a fresh simulator for the new session");
+    // A's session is over: its commands no longer drive anything.
+    a.send(&command(1, 1, 10.0).encode(&auth)).unwrap();
+    b.send(&Packet::Bye { session: 2 }.encode(&auth)).unwrap();
+    let st = server.join().unwrap();
+    assert_eq!(
+        (st.sessions, st.commands, st.hello_refused, st.wrong_session),
+        (2, 1, 1, 1),
+        "{st:?}"
+    );
+}
+
+/// The test is the plant: it drops the first hello (the host retries), then
+/// sends forged frames from the plant's own address before the genuine one.
+fn forge_frames_to_the_host(keyed: bool) {
+    let auth = if keyed {
+        Auth::with_key(KEY).unwrap()
+    } else {
+        Auth::none()
+    };
+    let plant = UdpSocket::bind("127.0.0.1:0").unwrap();
+    plant
+        .set_read_timeout(Some(Duration::from_secs(2)))
+        .unwrap();
+    let addr = plant.local_addr().unwrap();
+    let pa = auth.clone();
+    let fake = std::thread::spawn(move || {
+        let mut b = [0u8; 128];
+        let (_, _) = plant.recv_from(&mut b).unwrap(); // first hello: "lost"
+        let (n, host) = plant.recv_from(&mut b).unwrap();
+        let Packet::Hello { session } = Packet::decode(&b[..n], &pa).unwrap() else {
+            panic!("expected a hello")
+        };
+        let frame = |seq: u64, f_h: f64| SensorFrame {
+            seq,
+            t_ns: 0,
+            q: 0.0,
+            f_h,
+        };
+        let sensor = |session: u64, seq: u64, f_h: f64, status: u32, a: &Auth| {
+            Packet::Sensor {
+                session,
+                frame: frame(seq, f_h),
+                status,
+            }
+            .encode(a)
+        };
+        let f0 = sensor(session, 0, 0.0, 0, &pa);
+        plant.send_to(&f0, host).unwrap();
+        plant.recv_from(&mut b).unwrap(); // command 0
+        let mut bad_tag = sensor(session, 1, 300.0, 0, &pa);
+        bad_tag[60] ^= 1;
+        for d in [
+            sensor(session ^ 1, 1, 300.0, 0, &pa), // another session
+            bad_tag,
+            sensor(session, u64::MAX, 300.0, 0, &pa), // seq 2^64−1
+            f0,                                       // replay
+            Packet::Hello { session }.encode(&pa),    // not a sensor frame
+        ] {
+            plant.send_to(&d, host).unwrap();
+        }
+        plant.send_to(b"garbage!!", host).unwrap();
+        plant
+            .send_to(&sensor(session, 1, 1.0, 0, &pa), host)
+            .unwrap();
+        plant.recv_from(&mut b).unwrap(); // command 1
+        plant
+            .send_to(&sensor(session, 2, 1.0, STATUS_FAULT, &pa), host)
+            .unwrap();
+    });
+    let cfg = UdpConfig {
+        wait: Duration::from_secs(2),
+        auth,
+        hello_interval: Duration::from_millis(50),
+        ..Default::default()
+    };
+    let mut io = UdpIo::connect(addr, cfg).unwrap();
+    let f = io.read().unwrap().expect("frame 0");
+    assert_eq!((f.seq, f.f_h), (0, 0.0));
+    io.write(0.0, 0).unwrap();
+    let f = io.read().unwrap().expect("frame 1");
+    assert_eq!(
+        (f.seq, f.f_h),
+        (1, 1.0),
+        "the forged 300 N never reaches the loop"
+    );
+    io.write(0.0, 1).unwrap();
+    let e = loop {
+        match io.read() {
+            Ok(None) => continue,
+            Ok(Some(f)) => panic!("a faulted frame was delivered: {f:?}"),
+            Err(e) => break e,
+        }
+    };
+    assert!(
+        matches!(
+            e,
+            IoError::Plant(PlantFailure::StatusFault {
+                status: STATUS_FAULT,
+                seq: 2
+            })
+        ),
+        "{e}"
+    );
+    assert!(io.read().is_err(), "the failure is latched");
+    let s = *io.stats();
+    fake.join().unwrap();
+    assert_eq!(
+        (
+            s.hellos,
+            s.wrong_session,
+            s.bad_auth,
+            s.out_of_window,
+            s.stale,
+            s.bad_datagrams
+        ),
+        (2, 1, 1, 1, 1, 2),
+        "{s:?}"
+    );
+    assert_eq!((s.frames, s.plant_fault_frames), (3, 1));
+}
+
+#[test]
+fn host_rejects_forged_frames_unkeyed() {
+    forge_frames_to_the_host(false);
+}
+
+#[test]
+fn host_rejects_forged_frames_keyed() {
+    forge_frames_to_the_host(true);
+}
+
+#[test]
+fn a_dead_plant_fails_the_hello_in_bounded_time() {
+    let mute = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let t0 = Instant::now();
+    let cfg = UdpConfig {
+        hello_interval: Duration::from_millis(20),
+        hello_attempts: 5,
+        ..Default::default()
+    };
+    let e = UdpIo::connect(mute.local_addr().unwrap(), cfg).unwrap_err();
+    let took = t0.elapsed();
+    assert!(
+        matches!(e, ConnectError::NoAnswer { attempts: 5, .. }),
+        "{e}"
+    );
+    assert!(e.to_string().contains("did not answer 5 hello(s)"), "{e}");
+    assert!(
+        took >= Duration::from_millis(100) && took < Duration::from_secs(2),
+        "{took:?}"
+    );
+    // All five hellos reached the (mute) plant, then a bye for the abandoned session.
+    mute.set_nonblocking(true).unwrap();
+    let mut b = [0u8; 128];
+    let mut kinds = Vec::new();
+    while let Ok(n) = mute.recv(&mut b) {
+        kinds.push(match Packet::decode(&b[..n], &Auth::none()).unwrap() {
+            Packet::Hello { .. } => 'h',
+            Packet::Bye { .. } => 'b',
+            p => panic!("{p:?}"),
+        });
+    }
+    assert_eq!(kinds.iter().collect::<String>(), "hhhhhb");
+}
+
+fn gain_pipeline() -> Pipeline<NoEstimator> {
+    let m = |rows, cols, data| Matrix { rows, cols, data };
+    let ss = StateSpaceMatrices {
+        a: m(0, 0, vec![]),
+        b: m(0, 1, vec![]),
+        c: m(1, 0, vec![]),
+        d: m(1, 1, vec![0.01]),
+    };
+    let cfg = PipelineConfig {
+        alpha: 0.0,
+        ..Default::default()
+    };
+    Pipeline::new(
+        cfg,
+        Controller::new(&ss, 1e-3, &[]),
+        NoEstimator::new(50.0, 1e-3),
+    )
+    .unwrap()
+}
+
+fn loop_cfg(samples: u64) -> LoopConfig {
+    LoopConfig {
+        samples,
+        realtime: false,
+        spin_ns: 0,
+        period_ns: 1_000_000,
+    }
+}
+
+/// Lock-step against a plant that goes silent: 20 ms waits over 2000 samples
+/// would take 40 s; the dead-plant bound (0.2 s, shorter than the watchdog's
+/// 20 samples × 20 ms here) ends the waiting and trips the loop.
+#[test]
+fn a_plant_dying_mid_run_ends_the_run_in_bounded_time() {
+    let (addr, stop, server) = start_server(ServeOptions {
+        silence_after: Some(50),
+        ..Default::default()
+    });
+    let cfg = UdpConfig {
+        wait: Duration::from_millis(20),
+        dead_after: Duration::from_millis(200),
+        ..Default::default()
+    };
+    let mut io = UdpIo::connect(addr, cfg).unwrap();
+    let mut p = gain_pipeline();
+    let t0 = Instant::now();
+    let st = run_loop(
+        &mut io,
+        &mut p,
+        &loop_cfg(2000),
+        None,
+        &AtomicBool::new(false),
+    );
+    let took = t0.elapsed();
+    assert_eq!(st.samples, 2000);
+    assert!(took < Duration::from_secs(3), "{took:?}");
+    assert_eq!(st.latched.map(|(f, _)| f), Some(Fault::Io));
+    assert!(
+        st.faults.io > 1900,
+        "every read after the bound fails at once"
+    );
+    assert!(matches!(
+        io.failure(),
+        Some(PlantFailure::Silent { bound_ms: 200, .. })
+    ));
+    drop(io);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    server.join().unwrap();
+}
+
+#[test]
+fn the_plant_status_fault_bit_trips_the_runtime() {
+    let (addr, stop, server) = start_server(ServeOptions {
+        fault_after: Some(100),
+        ..Default::default()
+    });
+    let cfg = UdpConfig {
+        wait: Duration::from_secs(2),
+        ..Default::default()
+    };
+    let mut io = UdpIo::connect(addr, cfg).unwrap();
+    let mut p = gain_pipeline();
+    let st = run_loop(
+        &mut io,
+        &mut p,
+        &loop_cfg(300),
+        None,
+        &AtomicBool::new(false),
+    );
+    // Frame 100 (after 100 commands) carries the bit; it is read in sample 100.
+    assert_eq!(st.latched, Some((Fault::Io, 100)), "{:?}", st.latched);
+    assert!(matches!(
+        io.failure(),
+        Some(PlantFailure::StatusFault { seq: 100, .. })
+    ));
+    drop(io);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    server.join().unwrap();
+}
