@@ -1,7 +1,7 @@
 """Discretise a continuous controller and write the controller file (format 1).
 
 The file is the one contract between design (Python) and the 1 kHz runtime
-(Rust); see ``shared/design/CONTROLLER_FORMAT.md``. Every file written is read
+(Rust); see ``docs/controller-format.md``. Every file written is read
 back through the Rust loader before this function returns, so a file that the
 runtime would reject is never left behind silently.
 """
@@ -233,10 +233,18 @@ def export_controller(
 
 
 def load_controller(path: str | os.PathLike[str]) -> _core.Controller:
-    """Load a controller file through the Rust loader (raises ControllerFileError).
+    """Load a controller file through the Rust loader.
 
-    Every field is validated by ``extender-core``'s loader (CONTROLLER_FORMAT.md); an
-    error names the field, the value and what was expected.
+    Every field is validated by ``extender-core``'s loader (``docs/controller-format.md``);
+    an error names the field, the value and what was expected.
+
+    Raises
+    ------
+    FileNotFoundError, PermissionError, IsADirectoryError
+        ``path`` cannot be opened as a file; the message and ``.filename`` name it.
+    ControllerFileError
+        The file was refused: not a regular file (FIFO, device), larger than 64 MiB,
+        not JSON, a duplicate or unknown key, or a bad field.
 
     Examples
     --------

@@ -1,12 +1,18 @@
-//! The controller file, format 1 (`shared/design/CONTROLLER_FORMAT.md`).
+//! The controller file, format 1 (`docs/controller-format.md`).
 //!
 //! JSON, UTF-8. The file is parsed into a generic JSON tree first and every field
 //! is then checked by hand, so that each rejection names the field, the value and
 //! what was expected (a derived serde struct would report only "invalid type").
-//! Sizes are capped before anything proportional to them is allocated: the file
-//! size is checked before it is read, and each matrix's row and column counts are
-//! checked against [`MAX_ORDER`] / [`MAX_CHANNELS`] before its entries are copied.
+//! Sizes are capped before anything proportional to them is allocated: at most
+//! [`MAX_FILE_BYTES`] are ever read (whatever the metadata says; FIFOs and devices
+//! are refused), the tree is built by [`crate::strict_json`], which stops at
+//! [`MAX_JSON_VALUES`] values and refuses duplicate keys, and each matrix's row
+//! and column counts are checked against [`MAX_ORDER`] / [`MAX_CHANNELS`] before
+//! its entries are copied. Unknown keys are refused (outside `design`, which is
+//! free-form), so a misspelt `"contnuous"` is an error and not silently ignored.
 
+use crate::bounded_read::{read_capped, ReadError};
+use crate::strict_json::{self, StrictJsonError};
 use serde_json::{Map, Value};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -22,6 +28,35 @@ pub const MAX_ORDER: usize = 512;
 pub const MAX_CHANNELS: usize = 16;
 /// Largest file accepted, in bytes (an order-512 controller is about 15 MB).
 pub const MAX_FILE_BYTES: u64 = 64 * 1024 * 1024;
+/// Largest number of JSON values (numbers, strings, arrays, objects, ...) in a
+/// file: two full systems at the caps (discrete and continuous, each
+/// n² + 2·n·m + m² entries and their rows) plus 65,536 for `design` metadata and
+/// channels. It bounds the parse's memory (~50 bytes a value) whatever the file.
+pub const MAX_JSON_VALUES: usize = 2
+    * (MAX_ORDER * MAX_ORDER
+        + 2 * MAX_ORDER * MAX_CHANNELS
+        + MAX_CHANNELS * MAX_CHANNELS
+        + 2 * (MAX_ORDER + MAX_CHANNELS))
+    + 65_536;
+/// Keys of the top-level object.
+pub const ROOT_KEYS: &[&str] = &[
+    "format",
+    "version",
+    "name",
+    "dt",
+    "discretization",
+    "inputs",
+    "outputs",
+    "A",
+    "B",
+    "C",
+    "D",
+    "continuous",
+    "design",
+];
+const SYSTEM_KEYS: &[&str] = &["A", "B", "C", "D"];
+const INPUT_KEYS: &[&str] = &["name", "unit"];
+const OUTPUT_KEYS: &[&str] = &["name", "unit", "min", "max"];
 
 /// Why a controller file was rejected.
 #[derive(Debug, Error)]
@@ -34,7 +69,23 @@ pub enum FormatError {
         /// The underlying error.
         source: std::io::Error,
     },
-    /// The file is larger than [`MAX_FILE_BYTES`].
+    /// The path is not a regular file (directory, FIFO, device).
+    #[error("controller file `{path}` is {kind}; expected a regular file")]
+    NotRegular {
+        /// The path given.
+        path: String,
+        /// What it is, e.g. "a directory".
+        kind: &'static str,
+    },
+    /// The file holds more than [`MAX_FILE_BYTES`] (found by reading at most one byte more).
+    #[error("controller file `{path}` is larger than {max} bytes; expected at most {max} bytes")]
+    FileTooLarge {
+        /// The path given.
+        path: String,
+        /// Cap, in bytes.
+        max: u64,
+    },
+    /// The text is larger than [`MAX_FILE_BYTES`].
     #[error("controller file is {size} bytes; expected at most {max} bytes")]
     TooLarge {
         /// Size found, in bytes.
@@ -53,6 +104,28 @@ pub enum FormatError {
         near: String,
         /// serde_json's description.
         message: String,
+    },
+    /// A key appears twice in one object (JSON parsers disagree on which one wins).
+    #[error("controller file has the key `{key}` twice in {at} (line {line}, column {column}); expected each key once")]
+    DuplicateKey {
+        /// The key.
+        key: String,
+        /// Where, e.g. `(root)`, `continuous`, `outputs[0]`.
+        at: String,
+        /// 1-based line of the second occurrence.
+        line: usize,
+        /// 1-based column just after it.
+        column: usize,
+    },
+    /// More JSON values than [`MAX_JSON_VALUES`].
+    #[error("controller file holds more than {max} JSON values (passed at line {line}, column {column}); expected at most {max} (an order-{MAX_ORDER} controller with {MAX_CHANNELS} channels, twice, and its metadata)")]
+    TooManyValues {
+        /// The cap.
+        max: usize,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
     },
     /// A field is missing or has a wrong value.
     #[error("field `{field}` is {value}; expected {expected}")]
@@ -167,21 +240,14 @@ pub struct ControllerFile {
 impl ControllerFile {
     /// Reads and validates a controller file.
     ///
-    /// The size is checked before the file is read.
+    /// Only regular files are read, and never more than [`MAX_FILE_BYTES`] + 1
+    /// bytes, whatever the metadata says (`/dev/zero`, a FIFO, a growing file).
     pub fn from_path(path: impl AsRef<Path>) -> Result<Self, FormatError> {
-        let path = path.as_ref();
-        let io = |source| FormatError::Io {
-            path: path.display().to_string(),
-            source,
-        };
-        let size = std::fs::metadata(path).map_err(io)?.len();
-        if size > MAX_FILE_BYTES {
-            return Err(FormatError::TooLarge {
-                size,
-                max: MAX_FILE_BYTES,
-            });
-        }
-        let bytes = std::fs::read(path).map_err(io)?;
+        let bytes = read_capped(path.as_ref(), MAX_FILE_BYTES).map_err(|e| match e {
+            ReadError::Io { path, source } => FormatError::Io { path, source },
+            ReadError::NotRegular { path, kind } => FormatError::NotRegular { path, kind },
+            ReadError::TooLarge { path, cap } => FormatError::FileTooLarge { path, max: cap },
+        })?;
         Self::from_bytes(&bytes)
     }
 
@@ -193,7 +259,23 @@ impl ControllerFile {
                 max: MAX_FILE_BYTES,
             });
         }
-        let value: Value = serde_json::from_slice(bytes).map_err(|e| json_error(bytes, &e))?;
+        let value = strict_json::parse(bytes, MAX_JSON_VALUES).map_err(|e| match e {
+            StrictJsonError::Syntax(e) => json_error(bytes, &e),
+            StrictJsonError::DuplicateKey {
+                key,
+                at,
+                line,
+                column,
+            } => FormatError::DuplicateKey {
+                key,
+                at,
+                line,
+                column,
+            },
+            StrictJsonError::TooManyValues { max, line, column } => {
+                FormatError::TooManyValues { max, line, column }
+            }
+        })?;
         Self::from_value(&value)
     }
 
@@ -208,6 +290,7 @@ impl ControllerFile {
         let root = value
             .as_object()
             .ok_or_else(|| FormatError::invalid("(root)", describe(value), "a JSON object"))?;
+        known_keys(root, "", ROOT_KEYS)?;
 
         let format = req(root, "format")?;
         if format.as_str() != Some(FORMAT_TAG) {
@@ -255,6 +338,7 @@ impl ControllerFile {
         let continuous = match root.get("continuous") {
             None | Some(Value::Null) => None,
             Some(Value::Object(obj)) => {
+                known_keys(obj, "continuous.", SYSTEM_KEYS)?;
                 let ss = state_space(obj, "continuous.")?;
                 if (ss.order(), ss.inputs(), ss.outputs()) != (n, p, m) {
                     return Err(FormatError::invalid(
@@ -309,6 +393,18 @@ impl ControllerFile {
             design_json,
             warnings,
         })
+    }
+}
+
+/// Refuses a key not in `allowed`, naming it (the first in key order).
+fn known_keys(obj: &Map<String, Value>, prefix: &str, allowed: &[&str]) -> Result<(), FormatError> {
+    match obj.keys().find(|k| !allowed.contains(&k.as_str())) {
+        None => Ok(()),
+        Some(k) => Err(FormatError::invalid(
+            format!("{prefix}{k}"),
+            "an unknown key",
+            format!("one of {}", allowed.join(", ")),
+        )),
     }
 }
 
@@ -508,6 +604,11 @@ fn channels(
         let obj = ch.as_object().ok_or_else(|| {
             FormatError::invalid(&field, describe(ch), "an object with name and unit")
         })?;
+        known_keys(
+            obj,
+            &format!("{field}."),
+            if limits { OUTPUT_KEYS } else { INPUT_KEYS },
+        )?;
         let text = |k: &str| -> Result<String, FormatError> {
             match obj.get(k) {
                 None => Ok(String::new()),
@@ -666,6 +767,88 @@ mod tests {
         let text = GOOD.replace("[[0.5,0.1],[0.0,0.2]]", &format!("[{rows}]"));
         let err = ControllerFile::from_str(&text).unwrap_err();
         assert!(err.to_string().contains("at most 512 rows"), "{err}");
+    }
+
+    #[test]
+    fn duplicate_keys_are_refused_by_name() {
+        for (text, key, at) in [
+            (
+                GOOD.replace("\"dt\":0.001,", "\"dt\":0.001,\"dt\":0.002,"),
+                "dt",
+                "(root)",
+            ),
+            (
+                GOOD.replace("\"min\":-10", "\"min\":-10,\"min\":-1"),
+                "min",
+                "outputs[0]",
+            ),
+            (
+                GOOD.replace("\"format\"", "\"design\":{\"a\":1,\"a\":2},\"format\""),
+                "a",
+                "design",
+            ),
+        ] {
+            match ControllerFile::from_str(&text).unwrap_err() {
+                FormatError::DuplicateKey { key: k, at: a, .. } => {
+                    assert_eq!((k.as_str(), a.as_str()), (key, at));
+                }
+                e => panic!("{e}"),
+            }
+        }
+    }
+
+    #[test]
+    fn unknown_keys_are_refused_by_name() {
+        for (text, field) in [
+            (
+                GOOD.replace("\"dt\"", "\"contnuous\":{},\"dt\""),
+                "contnuous",
+            ),
+            (
+                GOOD.replace(
+                    "\"dt\"",
+                    "\"continuous\":{\"A\":[],\"B\":[],\"C\":[],\"D\":[],\"E\":[]},\"dt\"",
+                ),
+                "continuous.E",
+            ),
+            (
+                GOOD.replace("\"unit\":\"V\"", "\"unit\":\"V\",\"limit\":3"),
+                "outputs[0].limit",
+            ),
+        ] {
+            let e = ControllerFile::from_str(&text).unwrap_err();
+            assert!(e.to_string().contains("an unknown key"), "{e}");
+            assert_eq!(field_of(e), field);
+        }
+        // `design` is free-form.
+        let text = GOOD.replace("\"dt\"", "\"design\":{\"anything\":[1,{}]},\"dt\"");
+        assert!(ControllerFile::from_str(&text).is_ok());
+    }
+
+    /// One 1.4 MB row of zeros (the 63 MiB case, scaled down): refused once the
+    /// value cap passes, without building the row.
+    #[test]
+    fn a_huge_row_stops_at_the_value_cap() {
+        let row = vec!["0"; MAX_JSON_VALUES + 1].join(",");
+        let text = GOOD.replace("[[1.0,2.0]]", &format!("[[{row}]]"));
+        let e = ControllerFile::from_str(&text).unwrap_err();
+        assert!(matches!(e, FormatError::TooManyValues { .. }), "{e}");
+    }
+
+    #[test]
+    fn non_regular_paths_are_refused_at_once() {
+        let e = ControllerFile::from_path("/dev/zero").unwrap_err();
+        assert!(matches!(e, FormatError::NotRegular { .. }), "{e}");
+        let e = ControllerFile::from_path("/").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "controller file `/` is a directory; expected a regular file"
+        );
+        let e = ControllerFile::from_path("/nonexistent/k.json").unwrap_err();
+        assert!(
+            e.to_string().starts_with("cannot read controller file"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -4,7 +4,8 @@
 //! dependency tree, so the real-time binary links nothing it does not need):
 //!
 //! - [`format`]: the controller file (format 1), parsed and validated;
-//!   [`bounded_read`]: reading user-named files with a hard size cap;
+//!   [`bounded_read`], [`strict_json`]: capped reads of user-named files and a
+//!   bounded JSON reader that refuses duplicate keys;
 //! - [`controller`]: the discrete state-space controller stepped at 1 kHz;
 //! - [`rls`], [`estimator`], [`plant`], [`integrate`]: Potter RLS, the force
 //!   estimator of Eqs. 4-8, the link of Eq. 2 and its fixed-step integrator;
@@ -25,6 +26,7 @@ pub mod rls;
 pub mod runtime;
 pub mod safety;
 pub mod sim;
+pub mod strict_json;
 pub mod timing;
 pub mod udp;
 

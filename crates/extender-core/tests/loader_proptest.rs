@@ -1,7 +1,13 @@
 //! The controller-file loader never panics: random bytes, random JSON, and
 //! random mutations of a good file either load or return a `FormatError`.
+//!
+//! The text mutators work on the serialized good file, as a clumsy editor or a
+//! bit rot would: byte flips, truncation, a duplicated `"key": value`, huge and
+//! non-finite number text spliced over a number. Every outcome must be a
+//! controller that steps to finite outputs, or an error whose message names
+//! what was wrong. Case counts keep the whole file to a few seconds.
 
-use extender_core::format::ControllerFile;
+use extender_core::format::{ControllerFile, FormatError};
 use extender_core::Controller;
 use proptest::prelude::*;
 use serde_json::{json, Value};
@@ -31,6 +37,133 @@ fn arb_json() -> impl Strategy<Value = Value> {
     })
 }
 
+/// A good file, pretty-printed so that mutations hit keys, numbers and layout.
+fn good_text() -> String {
+    let mut doc = good();
+    doc["inputs"] = json!([{"name": "force_error", "unit": "N"}]);
+    doc["continuous"] = json!({"A": [[-1.0, 0.0], [0.0, -2.0]], "B": [[1.0], [0.5]],
+                               "C": [[1.0, 1.0]], "D": [[0.0]]});
+    doc["design"] = json!({"mu": [0.9, 1.1], "note": "x"});
+    serde_json::to_string_pretty(&doc).unwrap()
+}
+
+/// Loading must give a controller that steps finitely, or an error that says
+/// what was wrong (a field, a key, a position or a size).
+fn check_outcome(res: Result<ControllerFile, FormatError>) -> Result<(), TestCaseError> {
+    match res {
+        Ok(file) => {
+            let mut k = Controller::from_file(&file);
+            let y = vec![1.0; k.inputs()];
+            for _ in 0..3 {
+                let u = k.step(&y).map(<[f64]>::to_vec);
+                prop_assert!(u.is_ok_and(|u| u.iter().all(|x| x.is_finite())));
+            }
+        }
+        Err(e) => {
+            let msg = e.to_string();
+            let named = match &e {
+                FormatError::Invalid { field, .. } => !field.is_empty(),
+                FormatError::DuplicateKey { key, .. } => msg.contains(key.as_str()),
+                FormatError::Json { line, .. } => *line > 0 || msg.contains("EOF"),
+                _ => true,
+            };
+            prop_assert!(
+                named && msg.contains("expected") || matches!(e, FormatError::Json { .. }),
+                "{}",
+                msg
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Number text that JSON (or our caps) must refuse or survive: huge, tiny,
+/// non-finite spellings, overlong digit strings.
+fn arb_number_text() -> impl Strategy<Value = String> {
+    prop_oneof![
+        Just("NaN".to_string()),
+        Just("Infinity".to_string()),
+        Just("-inf".to_string()),
+        Just("1e999".to_string()),
+        Just("-1e308".to_string()),
+        Just("1e-400".to_string()),
+        Just("18446744073709551616".to_string()),
+        Just("-9223372036854775809".to_string()),
+        Just("0x10".to_string()),
+        Just("1.".to_string()),
+        "[0-9]{300,400}",
+        any::<f64>().prop_map(|x| format!("{x:e}")),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(1000))]
+
+    #[test]
+    fn byte_flips_of_a_good_file(flips in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..6)) {
+        let mut bytes = good_text().into_bytes();
+        for (at, x) in flips {
+            let i = at.index(bytes.len());
+            bytes[i] ^= x.max(1);
+        }
+        check_outcome(ControllerFile::from_bytes(&bytes))?;
+    }
+
+    #[test]
+    fn truncations_and_extensions(cut in any::<prop::sample::Index>(), tail in "[\\]\\[{},:\"0-9a-z ]{0,8}") {
+        let text = good_text();
+        let cut = cut.index(text.len() + 1);
+        let mutated = format!("{}{tail}", &text.as_bytes()[..cut].iter().map(|b| *b as char).collect::<String>());
+        check_outcome(ControllerFile::from_bytes(mutated.as_bytes()))?;
+    }
+
+    #[test]
+    fn duplicated_keys_are_refused(pick in any::<prop::sample::Index>()) {
+        // Duplicate one `"key": value` line (pretty-printed: scalar entries sit on one line).
+        let text = good_text();
+        let lines: Vec<&str> = text.lines().collect();
+        let scalar: Vec<usize> = (0..lines.len())
+            .filter(|&i| {
+                let l = lines[i].trim();
+                l.starts_with('"') && l.contains("\": ") && !l.ends_with('[') && !l.ends_with('{')
+            })
+            .collect();
+        let i = scalar[pick.index(scalar.len())];
+        let line = lines[i].trim().trim_end_matches(',');
+        let mut out = lines.clone();
+        let dup = format!("{line},");
+        out.insert(i, &dup);
+        let key = line.split('"').nth(1).unwrap().to_string();
+        match ControllerFile::from_str(&out.join("\n")) {
+            Err(FormatError::DuplicateKey { key: k, .. }) => prop_assert_eq!(k, key),
+            other => prop_assert!(false, "{:?}", other.map(|_| ())),
+        }
+    }
+
+    #[test]
+    fn number_text_spliced_over_a_number(which in any::<prop::sample::Index>(), num in arb_number_text()) {
+        let text = good_text();
+        // Byte offsets of the numbers in the text.
+        let bytes = text.as_bytes();
+        let mut spans = Vec::new();
+        let mut i = 0;
+        while i < bytes.len() {
+            if bytes[i].is_ascii_digit() || (bytes[i] == b'-' && i + 1 < bytes.len() && bytes[i + 1].is_ascii_digit()) {
+                let start = i;
+                while i < bytes.len() && (bytes[i].is_ascii_alphanumeric() || b".-+".contains(&bytes[i])) {
+                    i += 1;
+                }
+                spans.push((start, i));
+            } else {
+                i += 1;
+            }
+        }
+        let (a, b) = spans[which.index(spans.len())];
+        let mutated = format!("{}{num}{}", &text[..a], &text[b..]);
+        check_outcome(ControllerFile::from_str(&mutated))?;
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(2000))]
 
@@ -51,12 +184,7 @@ proptest! {
     ) {
         let mut doc = good();
         doc[key] = v;
-        if let Ok(file) = ControllerFile::from_value(&doc) {
-            let mut k = Controller::from_file(&file);
-            let y = vec![0.0; k.inputs()];
-            let u = k.step(&y).map(<[f64]>::to_vec);
-            prop_assert!(u.is_ok_and(|u| u.iter().all(|x| x.is_finite())));
-        }
+        check_outcome(ControllerFile::from_value(&doc))?;
     }
 
     #[test]

@@ -3,7 +3,10 @@
 use extender_core::controller::ControllerError;
 use extender_core::format::FormatError;
 use pyo3::create_exception;
-use pyo3::exceptions::{PyException, PyOSError, PyValueError};
+use pyo3::exceptions::{
+    PyException, PyFileNotFoundError, PyIsADirectoryError, PyOSError, PyPermissionError,
+    PyValueError,
+};
 use pyo3::prelude::*;
 
 create_exception!(
@@ -38,14 +41,43 @@ impl From<CoreError> for PyErr {
     }
 }
 
+/// An OSError subclass chosen by the OS error kind, built as Python's own
+/// `OSError(errno, strerror, filename)` so `.errno` and `.filename` are set.
+fn os_error(kind: std::io::ErrorKind, errno: i32, message: String, path: &str) -> PyErr {
+    let args = (errno, message, path.to_owned());
+    match kind {
+        std::io::ErrorKind::NotFound => PyFileNotFoundError::new_err(args),
+        std::io::ErrorKind::PermissionDenied => PyPermissionError::new_err(args),
+        std::io::ErrorKind::IsADirectory => PyIsADirectoryError::new_err(args),
+        _ => PyOSError::new_err(args),
+    }
+}
+
 impl From<FormatError> for CoreError {
     fn from(e: FormatError) -> Self {
         CoreError(match &e {
-            FormatError::Io { .. } => PyOSError::new_err(e.to_string()),
+            FormatError::Io { path, source } => os_error(
+                source.kind(),
+                source.raw_os_error().unwrap_or(0),
+                e.to_string(),
+                path,
+            ),
+            FormatError::NotRegular {
+                path,
+                kind: "a directory",
+            } => os_error(
+                std::io::ErrorKind::IsADirectory,
+                EISDIR,
+                e.to_string(),
+                path,
+            ),
             _ => ControllerFileError::new_err(e.to_string()),
         })
     }
 }
+
+/// EISDIR (21 on Linux and the BSDs; the PyO3 crate does not depend on libc).
+const EISDIR: i32 = 21;
 
 impl From<ControllerError> for CoreError {
     fn from(e: ControllerError) -> Self {
