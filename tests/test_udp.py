@@ -113,9 +113,9 @@ def test_key_mismatch_fails_the_hello_with_a_clear_error(
     finally:
         served = server.close()
     assert res.returncode != 0
-    assert "did not answer 10 hello(s)" in res.stderr and "same --key" in res.stderr, res.stderr
-    assert took < 10.0  # 10 hellos 100 ms apart, not a hang
-    assert "11 bad tags" in served, served  # 10 hellos and the bye, all refused
+    assert "did not answer 20 hello(s)" in res.stderr and "same --key" in res.stderr, res.stderr
+    assert took < 15.0  # 20 hellos 100 ms apart, not a hang
+    assert "21 bad tags" in served, served  # 20 hellos and the bye, all refused
 
 
 def test_unkeyed_host_against_a_keyed_plant_is_refused(

@@ -195,6 +195,17 @@ impl Auth {
     /// (a hex line written by `xxd -p` works as is).
     pub fn from_file(path: &Path) -> Result<Self, KeyError> {
         let bytes = read_capped(path, MAX_KEY_BYTES)?;
+        if let Ok(m) = std::fs::metadata(path) {
+            use std::os::unix::fs::PermissionsExt as _;
+            if m.permissions().mode() & 0o077 != 0 {
+                // Not refused (a CI secret may arrive with loose modes), but said.
+                eprintln!(
+                    "extender-rt: warning: --key `{}` is readable by other users (mode {:o}); expected chmod 600",
+                    path.display(),
+                    m.permissions().mode() & 0o777
+                );
+            }
+        }
         let key = bytes.trim_ascii();
         if key.len() < MIN_KEY_BYTES {
             return Err(KeyError::Short {
@@ -511,7 +522,9 @@ impl Default for UdpConfig {
             wait: Duration::ZERO,
             auth: Auth::none(),
             hello_interval: Duration::from_millis(100),
-            hello_attempts: 10,
+            // 2 s of retries: longer than the server's default 1 s session
+            // timeout, so a host restarted after a crash (no bye) gets back in.
+            hello_attempts: 20,
             dead_after: Duration::from_secs(1),
             max_seq_jump: MAX_SEQ_JUMP,
         }

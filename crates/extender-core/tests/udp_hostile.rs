@@ -460,3 +460,42 @@ fn the_plant_status_fault_bit_trips_the_runtime() {
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     server.join().unwrap();
 }
+
+/// A host that crashed (no bye) and restarts at once: its hellos are refused
+/// while the old session is live, the retries outlast the timeout, and the new
+/// session starts from a fresh simulator.
+#[test]
+fn a_restarted_host_gets_back_in_by_retrying_the_hello() {
+    let (addr, stop, server) = start_server(ServeOptions {
+        session_timeout_ns: 300_000_000,
+        ..Default::default()
+    });
+    let cfg = || UdpConfig {
+        wait: Duration::from_secs(2),
+        hello_interval: Duration::from_millis(50),
+        ..Default::default()
+    };
+    let mut old = UdpIo::connect(addr, cfg()).unwrap();
+    for k in 0..10 {
+        let f = old.read().unwrap().expect("frame");
+        old.write(0.1, f.seq).unwrap();
+        assert_eq!(f.seq, k);
+    }
+    std::mem::forget(old); // crashed: no bye
+    let t0 = Instant::now();
+    let mut new = UdpIo::connect(addr, cfg()).unwrap();
+    let took = t0.elapsed();
+    let f = new.read().unwrap().expect("frame 0 of the new session");
+    assert_eq!(f, Simulator::new(sim_cfg()).unwrap().frame());
+    let hellos = new.stats().hellos;
+    assert!((4..=20).contains(&hellos), "{hellos} hellos");
+    assert!(
+        took >= Duration::from_millis(150) && took < Duration::from_secs(2),
+        "{took:?}"
+    );
+    drop(new);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let st = server.join().unwrap();
+    assert_eq!(st.sessions, 2);
+    assert_eq!(st.hello_refused, hellos - 1);
+}
