@@ -196,3 +196,12 @@ def test_human_table_from_a_device_or_fifo_is_refused(
         res = _run(rt_bin, "run", "--controller", str(k_path), "--duration", "0.05",
                    "--human", f"table:{path}")  # fmt: skip
         assert res.returncode != 0 and what in res.stderr, res.stderr
+
+
+def test_log_onto_the_human_table_is_refused(rt_bin: Path, k_path: Path, tmp_path: Path) -> None:
+    table = tmp_path / "u_n.csv"
+    table.write_text("t,u_n\n0,0\n1,5\n")
+    res = _run(rt_bin, "run", "--controller", str(k_path), "--duration", "0.05",
+               "--human", f"table:{table}", "--log", str(table))  # fmt: skip
+    assert res.returncode != 0 and "same file as --human table:" in res.stderr, res.stderr
+    assert table.read_text() == "t,u_n\n0,0\n1,5\n"

@@ -271,9 +271,20 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
     }
     // Before any work: a bad --log must not cost a run, nor overwrite an input.
     let log_file = match &a.log {
-        Some(path) => Some(open_log(path, &a.controller, a.key.as_deref())?),
+        Some(path) => {
+            let table = a.sim.human.strip_prefix("table:").map(Path::new);
+            let inputs = [
+                ("--controller", Some(a.controller.as_path())),
+                ("--key", a.key.as_deref()),
+                ("--human table:", table),
+            ];
+            Some(open_log(path, &inputs)?)
+        }
         None => None,
     };
+    if a.key.is_some() && !a.plant.starts_with("udp:") {
+        eprintln!("extender-rt: warning: --key is used only with --plant udp:HOST:PORT");
+    }
     let auth = match &a.key {
         Some(path) => Auth::from_file(path).map_err(|e| e.to_string())?,
         None => Auth::none(),
@@ -398,10 +409,10 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
     Ok(())
 }
 
-/// Checks `--log` before the run and opens it: not a directory, not the
-/// controller's (or the key's) own file (same device and inode, so links and
-/// `./K.json` spellings are caught), in an existing directory.
-fn open_log(path: &Path, controller: &Path, key: Option<&Path>) -> Result<std::fs::File, String> {
+/// Checks `--log` before the run and opens it: not a directory, not one of the
+/// run's input files (same device and inode, so links and `./K.json` spellings
+/// are caught), in an existing directory.
+fn open_log(path: &Path, inputs: &[(&str, Option<&Path>)]) -> Result<std::fs::File, String> {
     use std::os::unix::fs::MetadataExt as _;
     let shown = path.display();
     if let Ok(m) = std::fs::metadata(path) {
@@ -410,8 +421,7 @@ fn open_log(path: &Path, controller: &Path, key: Option<&Path>) -> Result<std::f
                 "--log `{shown}` is a directory; expected a file path for the CSV log"
             ));
         }
-        let inputs = [("--controller", Some(controller)), ("--key", key)];
-        for (flag, input) in inputs {
+        for &(flag, input) in inputs {
             let Some(input) = input else { continue };
             if let Ok(im) = std::fs::metadata(input) {
                 if (im.dev(), im.ino()) == (m.dev(), m.ino()) {
