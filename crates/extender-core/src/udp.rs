@@ -737,7 +737,11 @@ impl PlantIo for UdpIo {
         if let Some(f) = self.failure {
             return Err(IoError::Plant(f));
         }
-        let mut f = self.pending.take().or(self.drain()?);
+        // The handshake's frame, unless newer ones arrived since (the window only
+        // accepts increasing numbers, so a drained frame is always the newer).
+        let drained = self.drain()?;
+        let mut f = drained.or(self.pending.take());
+        self.pending = None;
         let wait_ns = self.cfg.wait.as_nanos().min(u64::MAX as u128) as u64;
         if f.is_none() && wait_ns > 0 {
             let deadline = now_ns() + wait_ns;
@@ -954,7 +958,7 @@ pub fn serve(
                     if ours(id) {
                         // A retried hello (the answer was lost): answer again
                         // while nothing has been applied; never reset a live run.
-                        let s = session.expect("ours");
+                        let Some(s) = session else { continue };
                         if s.applied == 0 {
                             queue.clear();
                             enqueue(&sim, &s, &mut queue, &mut stats);
@@ -987,7 +991,7 @@ pub fn serve(
                     flags,
                     ..
                 } if ours(id) => {
-                    let s = session.as_mut().expect("ours");
+                    let Some(s) = session.as_mut() else { continue };
                     match s.cmds.check(cmd_seq) {
                         SeqVerdict::Stale => {
                             stats.stale += 1;
