@@ -15,10 +15,18 @@ controller order, closed-loop stability, time and the time ratio (target ≥ 10�
 at no worse μ). μ of both controllers is recomputed with ``mu_sweep`` on the same grid,
 so the comparison does not depend on either tool's own μ report.
 
+Part 0, the field's standard D-K benchmark (Skogestad & Postlethwaite 1st ed. §8.12.4,
+``extender.robust.textbook.distillation_dk``: 61 frequencies, 4th-order fits,
+``--distillation-iterations`` D-K steps, default 6): per iteration MATLAB musyn's
+breakdown (γ of the K-step, μ with the exact per-frequency D, μ with the fitted D on the
+grid and its continuous-frequency bound, the fit's loss), against S&P's own script and
+the book, and issue 13's targets (≤ 1.021 after 2 D-fits, ≤ 1.000 within 6).
+
 Part 3 (``--mixed-band LO``): D-G-K against D-K with the mixed bound's D only, one
 measurement, on [LO, 1e5] rad/s, both re-measured as mixed μ of the analysis loop.
 
-Run: ``.venv/bin/python benches/bench_dk.py [--iterations 4] [--skip-dkpy] [--mixed-band 0.2]``.
+Run: ``.venv/bin/python benches/bench_dk.py [--iterations 4] [--skip-dkpy] [--mixed-band 0.2]
+[--distillation-iterations 6] [--skip-distillation]``.
 """
 
 from __future__ import annotations
@@ -33,6 +41,57 @@ from extender.design import design
 from extender.robust import mu_sweep
 from extender.robust.dk import musyn
 from extender.robust.hinf import _lft
+
+#: μ after k D-fits: S&P's own script (issue 13's table) and the book (1st ed.)
+_SP_SCRIPT = (1.1798, 1.0275, 1.0207, 1.0130, 0.9998)
+_SP_BOOK = (1.1818, 1.0238, 1.019)
+
+
+def part0(iterations: int) -> None:
+    """S&P's distillation DK benchmark with the per-iteration breakdown."""
+    from extender.robust.textbook import distillation_dk
+
+    P, blk, ny, nu, w = distillation_dk()
+    print(f"== S&P distillation (§8.12.4): {iterations} iterations, order-4 fits, 61 w ==")
+    t0 = time.perf_counter()
+    r = musyn(
+        P,
+        blk,
+        ny,
+        nu,
+        iterations=iterations,
+        dscale_order=4,
+        omega=w,
+        progress=False,
+        stop_tol=0.0,
+        patience=max(iterations, 1),
+    )
+    dt = time.perf_counter() - t0
+
+    def ref(tab: tuple[float, ...], k: int) -> str:
+        return f"{tab[k]:.4f}" if k < len(tab) else "-"
+
+    print(
+        f"{'it':>2} {'gamma':>7} {'mu':>7} {'mu fitD':>7} {'fit Hinf':>8} {'loss %':>6} "
+        f"{'orders':>8} {'S&P':>6} {'book':>6} {'K s':>5} {'mu s':>5} {'fit s':>5}"
+    )
+    for x in r.history:
+        mf = "-" if x.mu_fit_peak is None else f"{x.mu_fit_peak:.4f}"
+        fb = "-" if x.fit_bound is None else f"{x.fit_bound:.4f}"
+        fl = "-" if x.fit_loss is None else f"{100 * x.fit_loss:.2f}"
+        print(
+            f"{x.index:>2} {x.gamma:>7.4f} {x.mu_upper_peak:>7.4f} {mf:>7} {fb:>8} {fl:>6} "
+            f"{str(x.fit_orders[:-1]):>8} {ref(_SP_SCRIPT, x.index):>6} "
+            f"{ref(_SP_BOOK, x.index):>6} {x.time_k:>5.2f} {x.time_mu:>5.2f} {x.time_fit:>5.2f}"
+        )
+    mu = [x.mu_upper_peak for x in r.history]
+    after2 = mu[2] if len(mu) > 2 else float("nan")
+    print(
+        f"distillation: {dt:.1f} s; after 2 D-fits {after2:.4f} (target <= 1.021: "
+        f"{'met' if after2 <= 1.021 else 'NOT met'}); best within {len(mu) - 1} "
+        f"{min(mu):.4f} (target <= 1.000: {'met' if min(mu) <= 1.0 else 'NOT met'}; "
+        f"goal 0.985)"
+    )
 
 
 def part1(iterations: int) -> None:
@@ -166,11 +225,13 @@ def part3(iterations: int, lo: float) -> None:
 
 
 def main() -> None:
-    """Run both parts."""
+    """Run the parts."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=4)
     ap.add_argument("--skip-dkpy", action="store_true", help="skip the dkpy baseline")
     ap.add_argument("--skip-extender", action="store_true", help="skip part 1")
+    ap.add_argument("--distillation-iterations", type=int, default=6)
+    ap.add_argument("--skip-distillation", action="store_true", help="skip part 0")
     ap.add_argument(
         "--mixed-band",
         type=float,
@@ -178,6 +239,8 @@ def main() -> None:
         help="also run part 3 (D-G-K vs mixed D-only) on [MIXED_BAND, 1e5] rad/s",
     )
     a = ap.parse_args()
+    if not a.skip_distillation:
+        part0(a.distillation_iterations)
     if not a.skip_extender:
         part1(a.iterations)
     part2(a.skip_dkpy)

@@ -453,3 +453,111 @@ def test_analyze_rejects_an_unknown_problem_field(tmp_path):
     ana = _cli("analyze", str(path), "--omega", "0.01", "1e5", "6")
     assert ana.returncode != 0
     assert "metadata.problem has fields ['k_wobble']" in ana.stderr
+
+
+def test_breakdown_per_iteration(small, tmp_path):
+    """MATLAB musyn's breakdown per iteration, checked against an independent evaluation:
+    with a checkpoint the fits made after the last iteration are stored, so "μ with the
+    fitted D" is recomputed here as max_ω σ̄(D_fit M D_fit⁻¹) from the fits' transfer
+    functions and the closed loop's own frequency response (python-control, not the
+    sweep's), to 1e-9 relative; the fit cannot beat the exact per-frequency D (complex
+    scalar blocks: the D bound is convex in log D, so the sweep's D is optimal to its
+    1e-6 tolerance), and its grid peak cannot exceed its continuous-frequency bound."""
+    from extender.robust.dk_checkpoint import fit_from_json
+    from extender.robust.hinf import _lft
+
+    ck = tmp_path / "ck.json"
+    r = musyn(
+        small, BLK, 1, 1, iterations=1, dscale_order=3, omega=OMEGA, progress=False,
+        band_weight=None, checkpoint=ck, stop_tol=0.0,
+    )  # fmt: skip
+    assert r.mu_kind == "complex"
+    state = json.loads(ck.read_text())
+    last = r.history[-1]
+    assert last.mu_fit_peak is not None and last.fit_bound is not None
+    fit = fit_from_json(state["fits"][0])
+    K = control.ss(*(np.asarray(state["best_K"][m]) for m in "ABCD"))
+    assert r.best == 1
+    CL = _lft(small, K, 1, 1)
+    peak = 0.0
+    for wk in OMEGA:
+        d = complex(fit.tf(1j * wk))
+        Mk = np.asarray(CL(1j * wk))
+        Ms = np.diag([d, 1.0]) @ Mk @ np.diag([1 / d, 1.0])
+        peak = max(peak, float(np.linalg.norm(Ms, 2)))
+    assert last.mu_fit_peak == pytest.approx(peak, rel=1e-9)
+    assert last.fit_loss == pytest.approx(peak / last.mu_upper_peak - 1, rel=1e-9, abs=1e-12)
+    assert last.fit_loss >= -1e-6
+    assert last.mu_fit_peak <= last.fit_bound * (1 + 1e-6)
+    # the D-K chain: iteration k's controller certifies γ_{k+1} <= ‖D_k M_k D_k⁻¹‖∞
+    first = r.history[0]
+    assert r.history[1].gamma <= first.fit_bound * (1 + 2e-3)
+
+
+def test_distillation_first_d_fits():
+    """S&P's distillation DK benchmark (Multivariable Feedback Control §8.12.4), two
+    iterations (a few seconds). Independent references: the H∞ design's μ is 1.1798 in
+    S&P's own script and 1.1818 in the book (1e-3 relative: γ tolerance and grid). After
+    the first D-fit the references reach 1.0275 (script) and 1.0238 (book); this
+    implementation reaches 1.0352 (issue 13's table), so the bound here, 1.037, guards the
+    measured level rather than the target (see the slow test below for the targets)."""
+    from extender.robust.textbook import distillation_dk
+
+    P, blk, ny, nu, w = distillation_dk()
+    r = musyn(
+        P, blk, ny, nu, iterations=2, dscale_order=4, omega=w, progress=False,
+        stop_tol=0.0, patience=2,
+    )  # fmt: skip
+    mu = [h.mu_upper_peak for h in r.history]
+    assert mu[0] == pytest.approx(1.1798, rel=1e-3)
+    assert mu[1] <= 1.037
+    assert mu[2] <= 1.032
+    for h in r.history:
+        assert h.mu_lower_peak >= 0.99 * h.mu_upper_peak  # exact μ on this problem
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 13 targets not reached yet: 1.0312 after 2 D-fits, 1.0190 after 6",
+)
+def test_distillation_targets():
+    """Issue 13's targets on S&P's distillation benchmark: μ <= 1.021 after 2 D-fits and
+    <= 1.000 within 6 iterations (S&P's own script: 1.0207 and 0.9998). Strict xfail: it
+    reports when a change reaches them."""
+    from extender.robust.textbook import distillation_dk
+
+    P, blk, ny, nu, w = distillation_dk()
+    r = musyn(
+        P, blk, ny, nu, iterations=6, dscale_order=4, omega=w, progress=False,
+        stop_tol=0.0, patience=6,
+    )  # fmt: skip
+    mu = [h.mu_upper_peak for h in r.history]
+    assert mu[2] <= 1.021
+    assert min(mu) <= 1.000
+
+
+def test_distillation_plant_against_its_transfer_functions():
+    """textbook.distillation_dk's state space against the book's transfer functions
+    evaluated directly at several s, against C (sI − A)⁻¹ B + D by one dense solve (1e-9
+    relative: two exact evaluations; python-control's own ``P(s)`` is not used, it loses
+    ~6 digits at s = 1e-3 j on this plant)."""
+    from extender.robust.textbook import distillation_dk
+
+    P, _, _, _, _ = distillation_dk()
+    g0 = np.array([[87.8, -86.4], [108.2, -109.6]])
+    for s in (1e-3j, 0.1j, 1j, 3 + 2j, 50j):
+        G = g0 / (75 * s + 1)
+        wi = (s + 0.2) / (0.5 * s + 1)
+        wp = (s / 2 + 0.05) / (s + 1e-4)
+        eye, zero = np.eye(2), np.zeros((2, 2))
+        ref = np.block(
+            [
+                [zero, zero, wi * eye],
+                [wp * G, wp * eye, wp * G],
+                [-G, -eye, -G],
+            ]
+        )
+        A, B, C, D = (np.asarray(m, float) for m in (P.A, P.B, P.C, P.D))
+        Ps = C @ np.linalg.solve(s * np.eye(A.shape[0]) - A, B) + D
+        np.testing.assert_allclose(Ps, ref, rtol=1e-9, atol=1e-12)

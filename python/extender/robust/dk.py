@@ -85,9 +85,17 @@ import control
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ..fileio import atomic_write_text
 from . import hinf as _hinf
 from .dfit import DScaleFit, fit_dscale
+from .dk_checkpoint import (
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_VERSION,
+    load_checkpoint,
+    save_checkpoint,
+)
+from .dk_checkpoint import fit_json as _fit_json
+from .dk_checkpoint import ss_from_json as _ss_from_json
+from .dk_checkpoint import ss_json as _ss_json
 from .hinf import _lft as lft
 from .hinf import hinfnorm, hinfsyn
 from .mu import MuSweep, freqresp, mu_sweep, parse_blk
@@ -100,9 +108,6 @@ __all__ = [
     "musyn",
     "scale_plant",
 ]
-
-CHECKPOINT_FORMAT = "extender.musyn-checkpoint"
-CHECKPOINT_VERSION = 1
 
 
 def default_omega(n: int = 200, lo: float = 1e-2, hi: float = 1e5) -> np.ndarray:
@@ -172,6 +177,17 @@ class DKIteration:
         Wall time of the K-, μ- and D-steps, s.
     accepted : bool
         Whether K passed musyn's ``accept`` (always True without one).
+    mu_fit_peak : float or None
+        "μ with the fitted D" (MATLAB ``musyn``'s *DG Fit*): the grid peak of
+        σ̄(D_fit M D_fit⁻¹) of this iteration's closed loop with the D fits made after
+        it, on the loop the fits were made for (band-weighted once the low-edge weight
+        is on; the G-transformed loop in D-G-K). None when no fit was made.
+    fit_bound : float or None
+        The fitted scalings' continuous-frequency H∞ bound ‖D_fit M D_fit⁻¹‖∞ on that
+        loop: the γ the next K-step can reach with this K, so an upper bound on it.
+    fit_loss : float or None
+        The fit's loss, ``mu_fit_peak / exact − 1`` (relative), where *exact* is the
+        grid peak of the μ upper bound with the exact per-frequency D on the same loop.
     """
 
     index: int
@@ -186,6 +202,9 @@ class DKIteration:
     time_mu: float = 0.0
     time_fit: float = 0.0
     accepted: bool = True
+    mu_fit_peak: float | None = None
+    fit_bound: float | None = None
+    fit_loss: float | None = None
 
 
 @dataclass
@@ -211,6 +230,9 @@ class MusynResult:
     stopped : str
         Why the iteration ended before ``iterations`` ran: ``""`` if it did not, else
         the reason (μ stopped improving, or a scaled plant no K-step could solve).
+    mu_kind : str
+        ``"complex"`` (real blocks analysed as complex) or ``"mixed"`` (real blocks kept
+        real, D-G upper bound): which μ every ``mu_*`` figure of the history is.
     """
 
     K: control.StateSpace
@@ -222,6 +244,7 @@ class MusynResult:
     lower: list[np.ndarray]
     sweep: MuSweep | None = None
     stopped: str = ""
+    mu_kind: str = "complex"
 
     @property
     def mu_upper_peak(self) -> float:
@@ -294,57 +317,6 @@ def _fingerprint(P: control.StateSpace, blk: Any, nmeas: int, ncon: int, **opts:
     return h.hexdigest()
 
 
-def _ss_json(sys: control.StateSpace) -> dict[str, Any]:
-    return {m: np.asarray(getattr(sys, m), float).tolist() for m in "ABCD"}
-
-
-def _ss_from_json(d: dict[str, Any]) -> control.StateSpace:
-    A = np.asarray(d["A"], float)
-    B = np.asarray(d["B"], float)
-    C = np.asarray(d["C"], float)
-    D = np.asarray(d["D"], float)
-    n = A.shape[0] if A.ndim == 2 else 0
-    return control.ss(A.reshape(n, n), B.reshape(n, -1), C.reshape(-1, n), D)
-
-
-def _fit_json(fit: DScaleFit | None) -> dict[str, Any] | None:
-    if fit is None:
-        return None
-    return {
-        "D": _ss_json(fit.D),
-        "Dinv": _ss_json(fit.Dinv),
-        "num": np.asarray(fit.tf.num[0][0], float).tolist(),
-        "den": np.asarray(fit.tf.den[0][0], float).tolist(),
-        "order": fit.order,
-        "zeros": np.asarray(fit.zeros, float).tolist(),
-        "poles": np.asarray(fit.poles, float).tolist(),
-        "gain": float(fit.gain),
-        "max_error": float(fit.max_error),
-        "converged": bool(fit.converged),
-    }
-
-
-def _fit_from_json(d: dict[str, Any] | None) -> DScaleFit | None:
-    if d is None:
-        return None
-    return DScaleFit(
-        D=_ss_from_json(d["D"]),
-        Dinv=_ss_from_json(d["Dinv"]),
-        tf=control.tf(d["num"], d["den"]),
-        order=int(d["order"]),
-        zeros=np.asarray(d["zeros"], float),
-        poles=np.asarray(d["poles"], float),
-        gain=float(d["gain"]),
-        max_error=float(d["max_error"]),
-        converged=bool(d["converged"]),
-    )
-
-
-def _save(path: Path, state: dict[str, Any]) -> None:
-    # atomic: an interrupted write leaves the last good checkpoint
-    atomic_write_text(path, json.dumps(state))
-
-
 #: D-fit corners are kept within this many decades of the μ grid: beyond it the data
 #: say nothing, and poles far outside inflate ‖A‖ of the scaled plant for the K-step.
 FIT_MARGIN_DECADES = 0.5
@@ -379,8 +351,13 @@ def _fit_block_scalings(
     M: np.ndarray | None = None,
     certify: Callable[[list[DScaleFit | None]], float] | None = None,
     scale: np.ndarray | None = None,
-) -> tuple[list[DScaleFit | None], list[int], list[float], float]:
+) -> tuple[list[DScaleFit | None], list[int], list[float], float, float, float]:
     """Fit each block's D magnitude over frequency; the last (performance) block is 1.
+
+    Returns the fits, their orders and errors, the certified bound ``certify(fits)``
+    (inf without ``certify``), the grid peak of σ̄(D_fit M D_fit⁻¹) of the kept fits
+    (nan without ``M``) and the grid peak of the exact μ upper bound it is compared to
+    (both on ``scale``·M).
 
     First pass: uniform weights. The next K-step's γ is the peak over *all* ω of the
     scaled closed loop, and the new K moves the μ peak; weighting the fit towards the
@@ -415,6 +392,8 @@ def _fit_block_scalings(
     rounds = FIT_REWEIGHT_ROUNDS if M is not None and peak > 0 else 0
     best_fits: list[DScaleFit | None] | None = None
     best_bound = math.inf
+    best_grid = math.nan
+    grid_peak = math.nan
     prev_round: list[DScaleFit | None] = []
     for r in range(rounds + 1):
         fits: list[DScaleFit | None] = []
@@ -437,22 +416,24 @@ def _fit_block_scalings(
             fits.append(fit)
         prev_round = fits
         fits.append(None)
+        if M is not None:
+            resp = [None if f is None else freqresp(f.D, omega)[:, 0, 0] for f in fits]
+            ratio = _scaled_norms(M, sizes, resp) / peak
+            grid_peak = float(ratio.max()) * peak
         if certify is not None:
             bound = certify(fits)
             if bound < best_bound:
-                best_fits, best_bound = fits, bound
+                best_fits, best_bound, best_grid = fits, bound, grid_peak
         if r == rounds or M is None:
             break
-        resp = [None if f is None else freqresp(f.D, omega)[:, 0, 0] for f in fits]
-        ratio = _scaled_norms(M, sizes, resp) / peak
         if ratio.max() <= 1.003 and (certify is None or best_bound <= peak * 1.003):
             break
         weights = weights * (1.0 + 20.0 * np.maximum(0.0, ratio - 0.8))
     if best_fits is not None:
-        fits = best_fits
+        fits, grid_peak = best_fits, best_grid
     orders = [0 if f is None else int(f.order) for f in fits]
     errors = [0.0 if f is None else float(f.max_error) for f in fits]
-    return fits, orders, errors, best_bound
+    return fits, orders, errors, best_bound, grid_peak, peak
 
 
 #: D-G-K level: G-scales are computed at β = (1 + this) × the μ upper peak, so every
@@ -693,27 +674,38 @@ def musyn(
         "done": False,
     }
     ckpt = Path(checkpoint) if checkpoint is not None else None
-    if ckpt is not None and ckpt.exists():
-        loaded = json.loads(ckpt.read_text())
-        if loaded.get("format") != CHECKPOINT_FORMAT or loaded.get("version") != CHECKPOINT_VERSION:
-            raise ValueError(f"checkpoint {ckpt} is not a musyn checkpoint of version 1")
-        if loaded.get("fingerprint") != fingerprint:
-            raise ValueError(
-                f"checkpoint {ckpt} was written for a different problem or options; "
-                "delete it or pass another path"
-            )
-        state = loaded
-
-    history = [DKIteration(**h) for h in state["history"]]
-    fits = [_fit_from_json(f) for f in state["fits"]]
     total = iterations + 1
+    history: list[DKIteration] = []
+    fits: list[DScaleFit | None] = [None] * nblocks
+    best_K: control.StateSpace | None = None
+    if ckpt is not None and ckpt.exists():
+        # every field checked before use (dk_checkpoint): best_K's μ is re-measured here
+
+        def remeasure(K: control.StateSpace) -> float:
+            with threadpool_limits(limits=1, user_api="blas"):
+                return mu_sweep(lft(P, K, nmeas, ncon), blk_mu, omega).peak_upper
+
+        state, history, fits, best_K, _ = load_checkpoint(
+            ckpt,
+            fingerprint=fingerprint,
+            nblocks=nblocks,
+            total=total,
+            omega=omega,
+            dscale_order=dscale_order,
+            stop_tol=stop_tol,
+            patience=patience,
+            plant_shape=(P.noutputs, P.ninputs),
+            controller_shape=(ncon, nmeas),
+            gplant_allowed=use_g,
+            remeasure=remeasure,
+            history_type=DKIteration,
+        )
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=total, initial=len(history), desc="D-K", unit="iter", leave=True)
 
-    best_K = _ss_from_json(state["best_K"]) if state["best_K"] is not None else None
     # Single-threaded BLAS: every matrix here is small (<= ~100 states), and OpenBLAS's
     # threads on a loaded 2-core machine made one SB10AD call on a 3-state plant take
     # 130 ms instead of 5 ms (spin-waiting). threadpoolctl reaches slycot's own OpenBLAS.
@@ -736,7 +728,7 @@ def musyn(
                 state["done"] = True
                 state["stopped"] = f"K-step {index} failed on the scaled plant: {exc}"
                 if ckpt is not None:
-                    _save(ckpt, state)
+                    save_checkpoint(ckpt, state)
                 if bar is not None:
                     bar.write(f"D-K stopped: {state['stopped']}")
                 break
@@ -802,10 +794,15 @@ def musyn(
             ) -> float:
                 return hinfnorm(lft(scale_plant(Pk, blk_arr, fs, nmeas, ncon), K, nmeas, ncon))[0]
 
+            mu_fit_peak: float | None = None
+            fit_loss: float | None = None
             if index < total - 1 or ckpt is not None:
-                new_fits, orders, errors, bound = _fit_block_scalings(
+                new_fits, orders, errors, bound, grid_fit, grid_exact = _fit_block_scalings(
                     sweep_fit, blk_arr, dscale_order, fit_tol, M_fit, certify, w_mag
                 )
+                if math.isfinite(grid_fit) and grid_exact > 0:
+                    mu_fit_peak = grid_fit
+                    fit_loss = grid_fit / grid_exact - 1.0
             else:
                 # last iteration and nothing to resume later: no K-step will use the fits
                 new_fits, orders, errors, bound = fits, [], [], math.inf
@@ -823,6 +820,9 @@ def musyn(
                 time_mu=t2 - t1,
                 time_fit=t3 - t2,
                 accepted=ok,
+                mu_fit_peak=mu_fit_peak,
+                fit_bound=float(bound) if math.isfinite(bound) else None,
+                fit_loss=fit_loss,
             )
             prev_best = min((h.mu_upper_peak for h in history), default=math.inf)
             # the best is the lowest μ among accepted controllers; a rejected one only
@@ -854,13 +854,15 @@ def musyn(
             state["bound"] = bound if math.isfinite(bound) else None
             state["history"] = [asdict(h) for h in history]
             if ckpt is not None:
-                _save(ckpt, state)
+                save_checkpoint(ckpt, state)
             if bar is not None:
-                bar.set_postfix(
-                    mu=f"{rec.mu_upper_peak:.4f}",
-                    gamma=f"{rec.gamma:.3f}",
-                    order=rec.controller_order,
-                )
+                # MATLAB musyn's columns: K-step γ, peak μ (exact D), μ with the fitted D
+                post = {"gamma": f"{rec.gamma:.4f}", "mu": f"{rec.mu_upper_peak:.4f}"}
+                if rec.mu_fit_peak is not None and rec.fit_loss is not None:
+                    post["mu_fit"] = f"{rec.mu_fit_peak:.4f}"
+                    post["loss"] = f"{100 * rec.fit_loss:+.2f}%"
+                post["order"] = str(rec.controller_order)
+                bar.set_postfix(post)
                 bar.update(1)
     finally:
         limiter.restore_original_limits()
@@ -880,4 +882,5 @@ def musyn(
         upper=[np.asarray(u, float) for u in state["upper"]],
         lower=[np.asarray(v, float) for v in state["lower"]],
         stopped=str(state.get("stopped", "")),
+        mu_kind="mixed" if mixed else "complex",
     )
