@@ -153,6 +153,25 @@ def mussv(
     return _mussv(Mc, s, restarts=int(restarts), init=init, maxiter=maxiter, rtol=rtol, seed=seed)
 
 
+def _balanced_norm(Mc: np.ndarray, s: BlockStructure) -> float:
+    """σ̄(T₀ M T₀⁻¹) with T₀ the Osborne balancing of the block norms (the upper bound's
+    cold start).
+
+    Why not σ̄(M): the optimiser's tolerances are relative to the scale of the matrix it
+    sees, M/scale. A badly scaled M (optimal D ratios ~3.6e5 with three complex scalars)
+    has σ̄(M) ≈ 1e5 μ, so the balanced problem had values ~1e-10, where the line search's
+    and the smoothing's floors bind: the bound stalled up to 3 % above μ (issue 13).
+    Dividing by the balanced norm makes the start O(1) whatever the scaling."""
+    Mp = _pad(Mc, s)
+    prob = _UpperProblem(Mp, s)
+    T, _ = prob.matrices(prob.x0())
+    try:
+        Mt = T @ Mp @ np.linalg.inv(T)
+    except np.linalg.LinAlgError:
+        return math.nan
+    return float(np.linalg.norm(Mt, 2)) if np.all(np.isfinite(Mt)) else math.nan
+
+
 def _mussv(
     Mc: np.ndarray,
     s: BlockStructure,
@@ -167,7 +186,9 @@ def _mussv(
     # μ(cM) = |c| μ(M): compute on M / σ̄(M) so every tolerance and the optimiser's path
     # are the same whatever the size of M (exact scale invariance up to rounding), then
     # scale the bounds and certificates back.
-    scale = float(np.linalg.norm(Mc, 2)) if Mc.size else 0.0
+    scale = _balanced_norm(Mc, s) if Mc.size else 0.0
+    if not (scale > 0 and math.isfinite(scale)):
+        scale = float(np.linalg.norm(Mc, 2)) if Mc.size else 0.0
     if not (scale > 0 and math.isfinite(scale)):
         scale = 1.0
     Mn = Mc / scale

@@ -191,7 +191,58 @@ def _sweep_batch(Ms: np.ndarray, s: BlockStructure, rtol: float, iters: int) -> 
                 hess=None,
             )
         )
-    return _polish(Ms, s, out, rtol, moved)
+    out = _polish(Ms, s, out, rtol, moved)
+    return _rescue_lower(bt, Ms, Mp, out, iters)
+
+
+#: A sweep point whose lower bound is below this fraction of its upper bound, and whose
+#: upper bound is within :data:`_RESCUE_BAND` of the sweep's peak, gets a second lower
+#: bound pass started from the D-scaled matrix (:func:`_rescue_lower`).
+_RESCUE_GAP = 0.99
+_RESCUE_BAND = 0.5
+
+
+def _rescue_lower(
+    bt: _Batch, Ms: np.ndarray, Mp: np.ndarray, out: list[MuBounds], iters: int
+) -> list[MuBounds]:
+    """Second lower-bound pass near the peak, started from the upper bound's D.
+
+    The batched power iteration starts from the top singular vectors of M; where M's
+    largest gain is in one block (S&P's robust-performance problem with the inverse-based
+    controller: σ̄(M) in the performance block) it converges to that block's fixed
+    point, 0.964 at the peak where μ = 5.7726. μ-tools start it from the scaled matrix
+    instead: with M̃ = T M T⁻¹ (T the upper bound's scaling, D = Tᴴ T) and its top singular pair
+    (u, v), M (T⁻¹ v) = σ T⁻¹ u and (T u)ᴴ M = σ (T v)ᴴ, so (b, w) = (T⁻¹ v, T u) is M's
+    own singular-pair analogue at the optimal scaling, where the upper bound is tight.
+    Only points with a gap near the peak are redone (the extra pass is a batched lower
+    bound on those rows); a new bound is kept only when larger and verified by the same
+    certificate check (σ_min(I − MΔ), structure exact). Run after the upper bound and
+    its polish, so no upper bound or scaling changes.
+    """
+    ups = np.array([b.upper for b in out])
+    lbs = np.array([b.lower for b in out])
+    if ups.size == 0 or not np.isfinite(ups).any():
+        return out
+    peak = float(np.max(ups[np.isfinite(ups)]))
+    rows = np.flatnonzero(
+        np.isfinite(ups) & (ups >= _RESCUE_BAND * peak) & (lbs < _RESCUE_GAP * ups)
+    )
+    if rows.size == 0:
+        return out
+    t = np.stack([out[i].scalings.d for i in rows])[:, bt.eb]  # T (D = Tᴴ T) per entry
+    Mt = t[:, :, None] * Mp[rows] / t[:, None, :]
+    U, _, Vh = np.linalg.svd(Mt)
+    b0 = Vh[:, 0].conj() / t
+    w0 = U[:, :, 0] * t
+    lb2, Q2, D2, _ = _lower_batch(bt, Ms[rows], Mp[rows], iters, seed=1, starts=[(b0, w0)])
+    for k, i in enumerate(rows):
+        if lb2[k] > out[i].lower:
+            b = out[i]
+            out[i] = MuBounds(
+                upper=b.upper, lower=float(lb2[k]), delta=D2[k], scalings=b.scalings,
+                q=Q2[k], hess=b.hess,
+            )  # fmt: skip
+    return out
 
 
 _POLISH_GAP = 1e-3  # relative upper/lower gap above which a sweep point is re-solved alone

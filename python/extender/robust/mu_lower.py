@@ -495,18 +495,28 @@ def _rqi_real(
 
 
 def _lower_batch(
-    bt: _Batch, M: np.ndarray, Mp: np.ndarray, iters: int, seed: int
+    bt: _Batch,
+    M: np.ndarray,
+    Mp: np.ndarray,
+    iters: int,
+    seed: int,
+    starts: list[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
     """Verified lower bounds for all frequencies: power iteration, then eigenvalue
     refinement (real eigenvalue for real blocks), then propagation of the neighbours'
-    destabilising Q. Returns (lower, Δ stack, Q stack, state for reuse)."""
+    destabilising Q. Returns (lower, Δ stack, Q stack, state for reuse).
+
+    ``starts``: the power iteration's (b, w) start stacks, instead of the default (the
+    top singular vectors of M, plus one random start with real blocks)."""
     s = bt.s
     m, n = Mp.shape[0], bt.n
     has_real = bt.nreal > 0
-    U, _, Vh = np.linalg.svd(Mp)
     rng = np.random.default_rng(seed)
-    starts = [(Vh[:, 0].conj(), U[:, :, 0])]
-    if has_real:  # one random start per frequency (mixed problems have poor local maxima)
+    if starts is None:
+        U, _, Vh = np.linalg.svd(Mp)
+        starts = [(Vh[:, 0].conj(), U[:, :, 0])]
+    if has_real and len(starts) == 1:
+        # one random start per frequency (mixed problems have poor local maxima)
         starts.append(
             tuple(rng.standard_normal((m, n)) + 1j * rng.standard_normal((m, n)) for _ in range(2))
         )
