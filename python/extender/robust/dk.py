@@ -67,6 +67,44 @@ matters by a few 1e-3 (0.2 %: 1.0054, 1 %: 1.0025, 2 %: 1.0048, 4 %: 1.0070 on
 bound's D (``gscales=False``) can diverge: on the small test problem with a real block,
 1.109 → 2.83, where D-G-K reaches 0.778 like complex D-K. Cost: the per-frequency SDPs
 take ~10-20 s per iteration on 200 points (cvxpy/Clarabel).
+
+**Where D-K loses on the field's benchmark** (S&P's distillation column, §8.12.4,
+:func:`extender.robust.textbook.distillation_dk`, 61 frequencies, 4th-order fits;
+``benches/bench_dk.py`` part 0 prints the breakdown). μ after 0..6 D-fits is 1.1798,
+1.0352, 1.0312, 1.0272, 1.0239, 1.0208, 1.0190, against S&P's own script's 1.1798,
+1.0275, 1.0207, 1.0130, 0.9998. Per iteration (:class:`DKIteration`): the K-step is
+tight (γ within 0.1 % of the new loop's μ), the fit's loss (μ with the fitted D over μ
+with the exact D, on the grid) is 0.4-1.5 %, and the next γ lands 0.8-2 % *below* the
+fitted scalings' H∞ bound (13 % after the plain H∞ step). So every step is nearly exact and the descent is slow
+because the iterates sit near a D-K fixed point, not because a step loses. Measured on
+the benchmark, μ after 1 / 2 / 6 D-fits (this code 1.0352 / 1.0312 / 1.0190):
+
+- *D accuracy away from the peak*: the sweep's D agrees with ``mussv`` at rtol 1e-10 to
+  3 digits at every point (μ upper = lower everywhere); not a loss.
+- *Fit accuracy*: order 4 fits tight to 1e-5 (no order selection) gave γ₁ 1.0332; orders
+  5, 6 and 8 the same 1.0333: D's shape (|d| ~ ω^-½ above 10 rad/s, 29 % max error at
+  any order) does not limit γ. ``fit_tol`` 0.01 or 0.001 (always order 4): 1.0352 /
+  1.0306 / 1.0190, the same.
+- *Fit weighting*: a plain uniform least-squares fit (no reweighting, no certified
+  selection, no band weight) 1.0335 / 1.0289 / 1.0163; weighted by (μ/μ_peak)⁴ + 0.02
+  1.0343 / 1.0296 / 1.0169; by the curvature of σ̄(D M D⁻¹) in log d (MATLAB's
+  sensitivity weighting) 1.0356 / 1.0290 / 1.0157. ``FIT_REWEIGHT_ROUNDS = 0`` in
+  musyn: 1.0335 / 1.0299 / 1.0173. Within 0.3 % of each other; the reweighting and
+  certified selection are kept because on the paper's problem they took μ from a 1.061
+  plateau to 1.044 (see :func:`_fit_block_scalings`).
+- *Fitting the increment* (the ratio of the new D to the previous fit, cascaded with
+  it, as μ-tools' ``musynflp`` can): order-4 increments 1.0335 / 1.0283 / 1.0175 at
+  controller order 102; order-2 increments diverge (1.0496). Not kept.
+- *K at γ_opt or above*: K at γ_opt (1 + r): r = 0.01 1.0484 / 1.0461 / 1.0407, r =
+  0.03 1.0751 / 1.0775 / 1.0776, r = 0.05 1.1007 / 1.1078 / 1.1227: suboptimal K-steps
+  stall early, so the K-step stays at γ_opt (``gamma_tol`` 1e-5 instead of 1e-3: the
+  same 1.0349 / 1.0307 / 1.0180).
+- *Band weight* off: 1.0352 / 1.0303 / 1.0180 (the benchmark's μ does not bind at the
+  grid's low edge, so the switch does not act).
+- *Best iterate*: μ decreases monotonically here, so the choice does not matter.
+
+The targets (<= 1.021 after 2 D-fits, <= 1.000 within 6) are not reached; what separates
+this from S&P's script is not in any single step measured above.
 """
 
 from __future__ import annotations
