@@ -75,8 +75,9 @@ take ~10-20 s per iteration on 200 points (cvxpy/Clarabel).
 1.0275, 1.0207, 1.0130, 0.9998. Per iteration (:class:`DKIteration`): the K-step is
 tight (γ within 0.1 % of the new loop's μ), the fit's loss (μ with the fitted D over μ
 with the exact D, on the grid) is 0.4-1.5 %, and the next γ lands 0.8-2 % *below* the
-fitted scalings' H∞ bound (13 % after the plain H∞ step). So every step is nearly exact and the descent is slow
-because the iterates sit near a D-K fixed point, not because a step loses. Measured on
+fitted scalings' H∞ bound (13 % after the plain H∞ step). So every step is nearly exact
+and the descent is slow because the iterates sit near a D-K fixed point, not because a
+step loses. Measured on
 the benchmark, μ after 1 / 2 / 6 D-fits (this code 1.0352 / 1.0312 / 1.0190):
 
 - *D accuracy away from the peak*: the sweep's D agrees with ``mussv`` at rtol 1e-10 to

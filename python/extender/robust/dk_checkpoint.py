@@ -176,7 +176,9 @@ class _Checker:
             raise self.fail(field, f"is {v!r}; expected true or false")
         return v
 
-    def array(self, v: Any, field: str, shape: tuple[int | None, ...], lo: float = -math.inf):
+    def array(
+        self, v: Any, field: str, shape: tuple[int | None, ...], lo: float = -math.inf
+    ) -> np.ndarray:
         """A finite float array of ``shape`` (None: any length) from nested lists."""
         try:
             a = np.array(v, dtype=float)
