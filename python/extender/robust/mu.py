@@ -326,8 +326,12 @@ def mu_sweep(
     bounded (Young-Newlin-Doyle) coordinates, in which a real parameter that decouples
     (G → ∞) is a finite, smooth optimum; such scalings are then pulled back to moderate
     values wherever that costs at most 5e-5 (relative) of the bound. (Complex structures
-    guard instead every point more than 0.1 % above its lower bound.) Other structures
-    are swept point by point, each warm-started from the previous one.
+    guard instead every point more than 0.1 % above its lower bound.) Last, points within
+    half of the peak whose lower bound is more than 1 % below the upper get a second
+    lower-bound pass started from the D-scaled matrix (``mu_batch._rescue_lower``: on
+    S&P's robust-performance problem the first pass stayed on the performance block,
+    0.964 against μ = 5.7726). Other structures are swept point by point, each
+    warm-started from the previous one.
 
     Parameters
     ----------
