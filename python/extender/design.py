@@ -11,7 +11,6 @@ controllers at 1 kHz with their design metadata and draws Figs. 13-17.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import asdict, dataclass
@@ -23,6 +22,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from .export import export_controller
+from .fileio import atomic_write_text, strict_json
 from .models import ExtenderProblem
 from .provenance import provenance
 from .robust.dk import MusynResult, default_omega, musyn
@@ -450,7 +450,8 @@ def write_design(
         "provenance": provenance(),
     }
     files["design"] = out / "design.json"
-    files["design"].write_text(json.dumps(summary, indent=1, default=_json_default))
+    # strict JSON: a NaN (an unfinished bound) is written as null, never as NaN
+    atomic_write_text(files["design"], strict_json(summary, default=_json_default))
     if figures:
         from . import plots
 

@@ -10,11 +10,14 @@ sees the old file or the new one, never half of either.
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import tempfile
 from pathlib import Path
+from typing import Any
 
-__all__ = ["atomic_write_text"]
+__all__ = ["atomic_write_text", "strict_json"]
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8") -> Path:
@@ -56,3 +59,27 @@ def atomic_write_text(path: str | os.PathLike[str], text: str, *, encoding: str 
             pass
         raise
     return path
+
+
+def _finite(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def strict_json(obj: Any, *, default: Any = None, indent: int | None = 1) -> str:
+    """Standard JSON text: NaN and ±inf (which ``json.dumps`` would write as the
+    non-standard ``NaN``/``Infinity``) become ``null``.
+
+    Examples
+    --------
+    >>> strict_json({"mu": float("nan"), "n": [1.0, float("inf")]}, indent=None)
+    '{"mu": null, "n": [1.0, null]}'
+    """
+    # a first pass through ``default`` turns numpy values into Python ones
+    text = json.dumps(obj, default=default)
+    return json.dumps(_finite(json.loads(text)), indent=indent, allow_nan=False)

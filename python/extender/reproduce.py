@@ -29,6 +29,7 @@ import control
 import numpy as np
 
 from .export import load_controller
+from .fileio import atomic_write_text, strict_json
 from .models import ExtenderProblem
 from .provenance import provenance
 
@@ -654,7 +655,7 @@ def reproduce(
     summary["claims"] = checks
     summary["seconds"] = time.perf_counter() - t0
     (out / "claims.md").write_text(text)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_default))
+    atomic_write_text(out / "summary.json", strict_json(summary, default=_default))
     _say(f"done in {summary['seconds']:.0f} s: {out / 'claims.md'}, {out / 'summary.json'}")
     return summary
 

@@ -40,17 +40,20 @@ def figures(summary: dict[str, Any]) -> dict[str, float]:
     the robustness sweep's worst error (dimensionless or in the claim's own unit)."""
     from .reproduce import DESIGNS, _suffix
 
+    def num(v: Any) -> float:
+        return math.nan if v is None else float(v)  # null: a non-finite value
+
     out: dict[str, float] = {}
     for key in DESIGNS:
         tag = _suffix(key)
         d = summary[key]
-        out[f"mu_full{tag}"] = float(d["mu_full"]["upper_peak"])
-        out[f"mu_reduced{tag}"] = float(d["mu_reduced"]["upper_peak"])
+        out[f"mu_full{tag}"] = num(d["mu_full"]["upper_peak"])
+        out[f"mu_reduced{tag}"] = num(d["mu_reduced"]["upper_peak"])
         for env in ("spring", "wire"):
-            out[f"{env}_error{tag}"] = float(summary["experiments" + tag][env]["error"])
-        out[f"robust_worst_error{tag}"] = float(summary["robustness" + tag]["worst_error"])
+            out[f"{env}_error{tag}"] = num(summary["experiments" + tag][env]["error"])
+        out[f"robust_worst_error{tag}"] = num(summary["robustness" + tag]["worst_error"])
     for k, v in summary["identification"]["identified"].items():
-        out[f"table1_{k}"] = float(v)
+        out[f"table1_{k}"] = num(v)
     return out
 
 
