@@ -448,7 +448,8 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
         )
         # Stable means what runs: the continuous loop and the 1 kHz sampled loop (ZOH
         # plant, Tustin controller); a fast controller pole can pass one and fail the other.
-        rho = float(d.get("sampled_rho_reduced", math.nan))
+        rho = d.get("sampled_rho_reduced")
+        rho = math.nan if rho is None else float(rho)  # null in strict JSON: not finite
         checks[f"reduced_stable{tag}"] = bool(d["stable_reduced"]) and rho < 1
         checks[f"mu_reduced_below_1{tag}"] = red["upper_peak"] < 1
         rows.append(
