@@ -19,6 +19,7 @@ from ._core import (
 from .export import discretize, export_controller, load_controller
 from .models import ExtenderProblem
 from .simulate import SimResult, simulate
+from .sweeps import sweep
 
 try:
     __version__ = version("extender")
@@ -41,5 +42,6 @@ __all__ = [
     "robust",
     "simulate",
     "simulate_link",
+    "sweep",
     "uncertain",
 ]

@@ -1,0 +1,60 @@
+"""``extender sweep``: the trade-off of Sec. 4.3 as a map, designed point by point on Dask."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add the ``sweep`` subcommand."""
+    p = sub.add_parser(
+        "sweep",
+        help="design sweep (grid or performance frontier) on Dask: results.csv, frontier.png",
+        description="Design a controller at every point of the [axes] grid of a sweep TOML "
+        "(or, with a [frontier] table, find per point the largest performance scale s, "
+        "W_pf -> s W_pf, with mu < 1) and write DIR/results.csv, DIR/frontier.png and each "
+        "point's controllers under DIR/points/<key>/. Points run on a local Dask cluster "
+        "(one single-threaded worker process per core) or on a cluster given by its "
+        "scheduler's address. Resumable: points already in DIR are not recomputed.",
+    )
+    p.add_argument("--config", type=Path, required=True, help="sweep TOML (docs/sweep.md)")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument(
+        "--scheduler", metavar="tcp://HOST:PORT", help="connect to a running Dask scheduler"
+    )
+    where.add_argument(
+        "--workers", type=int, help="local worker processes (default: one per core)"
+    )
+    p.add_argument(
+        "--retry-failed", action="store_true", help="recompute points stored as failed"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``extender sweep``; exit 1 when any point failed (the rows say why)."""
+    from ..sweeps import sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers is {args.workers}; expected an integer >= 1")
+    res = sweep(
+        args.config,
+        args.out,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        progress=not args.no_progress,
+        retry_failed=args.retry_failed,
+    )
+    failed = res.failed
+    print(
+        f"{len(res.rows)} points: {res.computed} computed, {res.reused} already done, "
+        f"{len(failed)} failed; {res.wall_seconds:.1f} s"
+    )
+    for r in failed:
+        print(f"  failed {r['key']} (index {r['index']}): {r.get('reason', '')}")
+    for name, path in res.files.items():
+        print(f"wrote {name}: {path}")
+    return 1 if failed else 0
