@@ -129,7 +129,9 @@ def _client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
         n_workers=n,
         threads_per_worker=1,  # one single-threaded worker process per core
         processes=True,
-        dashboard_address=None,
+        # the scheduler's HTTP server on a free loopback port: never 8787 taken by another
+        # cluster (a warning), never on every interface
+        dashboard_address="127.0.0.1:0",
         env=BLAS_ENV,
     )
     return Client(cluster), cluster

@@ -1,0 +1,379 @@
+"""extender sweep: the TOML, the points' keys, Dask runs (local and external), resuming,
+a killed worker, failures recorded, the CLI.
+
+The designs are tiny (H∞ only or one D-K iteration, 12 frequencies, order 6) so that
+the file runs in about a minute on a loaded 2-core machine: what is tested is the
+sweep's machinery and that its numbers are the design's (compared against
+``extender.design`` called directly), not the designs' quality.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed")
+
+from extender.cli import main  # noqa: E402
+from extender.design import design  # noqa: E402
+from extender.experiments import linear_error, static_error  # noqa: E402
+from extender.models import ExtenderProblem  # noqa: E402
+from extender.sweeps import load_spec, sweep  # noqa: E402
+from extender.sweeps.point import evaluate_point, performance_bound, scaled_problem  # noqa: E402
+from extender.sweeps.runner import _task  # noqa: E402
+from extender.sweeps.spec import spec_from_dict  # noqa: E402
+
+TINY = """
+[base]
+k_real = true
+[axes]
+alpha = [0.1, 0.2]
+[design]
+iterations = 0
+omega = [0.01, 1e5, 12]
+order = 6
+disturbance = "human"
+"""
+
+#: The D-K quantities compared across workers; the same binary with BLAS pinned to one
+#: thread and seeded draws computes them bitwise alike, 1e-9 leaves room for a worker
+#: on another CPU's BLAS kernels.
+NUMERIC = ("mu_upper", "mu_lower", "mu_reduced_upper", "K0", "spring_error_linear")
+
+
+def _write(tmp: Path, text: str, name: str = "sweep.toml") -> Path:
+    path = tmp / name
+    path.write_text(text)
+    return path
+
+
+def _csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _same_numbers(a: dict, b: dict) -> None:
+    for k in NUMERIC:
+        assert math.isclose(float(a[k]), float(b[k]), rel_tol=1e-9), (k, a[k], b[k])
+
+
+# ------------------------------------------------------------------------ the TOML
+
+
+@pytest.mark.parametrize(
+    ("text", "named"),
+    [
+        ("[axis]\nalpha = [0.1]\n", "['axis']"),
+        ("[base]\nalpah = 0.1\n", "['alpah']"),
+        ("[axes]\nk_emax = [1e4]\n", "['k_emax']"),
+        ("[design]\niteration = 1\n", "['iteration']"),
+        ("[frontier]\ntol = 0.1\n", "['tol']"),
+        ("[evaluate]\nsim = true\n", "['sim']"),
+    ],
+)
+def test_unknown_tables_and_keys_are_refused_by_name(tmp_path, text, named):
+    with pytest.raises(ValueError, match="unknown key") as err:
+        load_spec(_write(tmp_path, text))
+    assert named in str(err.value) and "sweep.toml" in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"axes": {"alpha": [0.1, -0.2]}}, "ExtenderProblem.alpha = -0.2"),
+        ({"axes": {"alpha": 0.1}}, r"\[axes\] alpha = 0.1: expected a non-empty list"),
+        ({"axes": {"alpha": []}}, "expected a non-empty list"),
+        ({"axes": {"k_e_max": [1e4]}, "base": {"k_n": 5e3}}, "k_e_max and \\['k_n'\\]"),
+        ({"axes": {"k_e_max": [0.0]}}, "k_e_max = 0.0: expected a stiffness > 0"),
+        ({"base": {"alpha": 0.1}, "axes": {"alpha": [0.2]}}, "also set in \\[base\\]"),
+        ({"base": {"k_real": 1}}, "k_real = 1: expected true or false"),
+        ({"design": {"omega": [1.0, 0.1, 10]}}, r"omega = \[1.0, 0.1, 10\]"),
+        ({"design": {"iterations": -1}}, "iterations = -1: expected an integer >= 0"),
+        ({"design": {"disturbance": "arm"}}, "disturbance = 'arm'"),
+        ({"frontier": {"s_start": 40.0}}, "s_min <= s_start <= s_max"),
+        ({"evaluate": {"duration": 1.0}}, "duration = 1.0: expected more than one"),
+    ],
+)
+def test_bad_values_name_the_field_and_the_value(data, message):
+    with pytest.raises(ValueError, match=message):
+        spec_from_dict(data, "s.toml")
+
+
+def test_k_e_max_is_the_papers_range():
+    spec = spec_from_dict({"axes": {"k_e_max": [25000]}})
+    (pt,) = spec.points()
+    assert (pt.problem.k_n, pt.problem.k_percent) == (12500.0, 100.0)
+    assert pt.problem == ExtenderProblem()  # the paper's 0 … 25 000 N/m
+
+
+def test_keys_are_stable_and_change_with_what_changes_the_result():
+    a = spec_from_dict({"axes": {"alpha": [0.1, 0.2]}}).points()
+    b = spec_from_dict({"axes": {"alpha": [0.1, 0.2]}}).points()
+    assert [p.key for p in a] == [p.key for p in b] and len({p.key for p in a}) == 2
+    # an int and a float of the same value are one point
+    assert spec_from_dict({"axes": {"k_e_max": [25000]}}).points()[0].key == (
+        spec_from_dict({"axes": {"k_e_max": [25000.0]}}).points()[0].key
+    )
+    for other in (
+        {"axes": {"alpha": [0.1]}, "design": {"iterations": 3}},
+        {"axes": {"alpha": [0.1]}, "base": {"k_real": True}},
+        {"axes": {"alpha": [0.1]}, "frontier": {}},
+        {"axes": {"alpha": [0.1]}, "evaluate": {"intention_omega": 1.0}},
+    ):
+        assert spec_from_dict(other).points()[0].key != a[0].key
+
+
+def test_the_example_file_is_valid():
+    spec = load_spec(Path(__file__).parents[1] / "examples" / "sweep_small.toml")
+    assert spec.mode == "frontier" and len(spec.points()) == 6
+
+
+# ------------------------------------------------------------------- one point
+
+
+def test_a_point_is_the_design_and_its_closed_forms():
+    """The worker's row against design() and the closed forms computed here."""
+    spec = spec_from_dict({
+        "base": {"k_real": True, "alpha": 0.2},
+        "design": {"iterations": 0, "omega": [0.01, 1e5, 12], "order": 6,
+                   "disturbance": "human"},
+    })  # fmt: skip
+    (pt,) = spec.points()
+    out = evaluate_point(_task(spec, pt))
+    row = out["row"]
+    assert row["status"] == "ok", row["reason"]
+    ref = design(
+        pt.problem, iterations=0, omega=np.logspace(-2, 5, 12), order=6,
+        disturbance="human", progress=False,
+    )  # fmt: skip
+    assert row["mu_upper"] == ref.mu_full.peak_upper
+    assert row["order_reduced"] == ref.K_reduced.nstates == 6
+    k0 = complex(np.squeeze(ref.K_reduced(1e-9j)))
+    assert row["K0"] == k0.real
+    assert row["static_error"] == static_error(k0, alpha=0.2)
+    assert row["spring_error_linear"] == linear_error(ref.K_reduced, 0.5, 4000.0, problem=pt.problem)
+    assert set(out["files"]) == {"controller_full.json", "controller_reduced.json", "design.json"}
+
+
+def test_a_failing_point_is_a_row_not_an_exception():
+    # ε → 0 leaves D21 rank deficient: the H∞ step refuses it with a reason
+    spec = spec_from_dict({"base": {"noise": 1e-200}, "design": {"iterations": 0}})
+    row = evaluate_point(_task(spec, spec.points()[0]))["row"]
+    assert row["status"] == "failed" and "D21" in row["reason"] and row["seconds"] > 0
+
+
+def test_performance_scale_and_its_guarantee():
+    p = ExtenderProblem()
+    assert scaled_problem(p, 2.0).Wpf_num == (720.0,)
+    assert abs(performance_bound(p, 2.0) - 0.05) < 1e-12  # 1/(2 · 10)
+
+
+# ------------------------------------------------------------------ Dask runs
+
+
+@pytest.fixture(scope="module")
+def local_run(tmp_path_factory):
+    """The tiny sweep on a 2-worker LocalCluster (what ``extender sweep`` starts)."""
+    tmp = tmp_path_factory.mktemp("local")
+    cfg = _write(tmp, TINY)
+    res = sweep(cfg, tmp / "out", workers=2, progress=False)
+    return cfg, tmp / "out", res
+
+
+def test_local_cluster_writes_results_figure_and_controllers(local_run):
+    _, out, res = local_run
+    assert res.computed == 2 and res.reused == 0 and not res.failed
+    rows = _csv(out / "results.csv")
+    assert [r["alpha"] for r in rows] == ["0.1", "0.2"]
+    assert {r["status"] for r in rows} == {"ok"}
+    assert {r["worker"] for r in rows} <= {"0", "1"}  # LocalCluster names its workers 0, 1
+    assert all(float(r["seconds"]) > 0 for r in rows)
+    for r in rows:
+        pdir = out / "points" / r["key"]
+        assert (pdir / "controller_reduced.json").exists() and (pdir / "result.json").exists()
+    assert (out / "frontier.png").stat().st_size > 10_000
+
+
+def test_the_point_is_the_same_design_as_without_dask(local_run):
+    _, _, res = local_run
+    spec = load_spec(local_run[0])
+    pt = spec.points()[1]
+    ref = design(
+        pt.problem, iterations=0, omega=np.logspace(-2, 5, 12), order=6,
+        disturbance="human", progress=False,
+    )  # fmt: skip
+    assert res.rows[1]["mu_upper"] == ref.mu_full.peak_upper
+
+
+def test_a_rerun_recomputes_nothing(local_run):
+    cfg, out, _ = local_run
+    before = (out / "results.csv").read_text()
+    stamps = {p: p.stat().st_mtime_ns for p in (out / "points").rglob("*.json")}
+    t0 = time.perf_counter()
+    res = sweep(cfg, out, workers=2, progress=False)
+    assert res.computed == 0 and res.reused == 2
+    assert time.perf_counter() - t0 < 10  # no cluster was started
+    assert (out / "results.csv").read_text() == before
+    assert {p: p.stat().st_mtime_ns for p in (out / "points").rglob("*.json")} == stamps
+
+
+def test_failed_points_are_recorded_and_the_rest_done(tmp_path):
+    cfg = _write(tmp_path, TINY.replace("alpha = [0.1, 0.2]", "noise = [0.01, 1e-200]"))
+    res = sweep(cfg, tmp_path / "out", workers=1, progress=False)
+    status = [r["status"] for r in _csv(tmp_path / "out" / "results.csv")]
+    assert status == ["ok", "failed"] and "D21" in res.rows[1]["reason"]
+    # a stored failure counts as done; --retry-failed recomputes it
+    assert sweep(cfg, tmp_path / "out", progress=False).computed == 0
+    rc = main(["sweep", "--config", str(cfg), "--out", str(tmp_path / "out"), "--no-progress"])
+    assert rc == 1  # the CLI's exit code says a point failed
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def external_cluster(tmp_path):
+    """``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1, always torn down."""
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    dask = [sys.executable, "-m", "dask"]
+    log = open(tmp_path / "cluster.log", "w")  # noqa: SIM115 - closed in the teardown
+    procs = [
+        subprocess.Popen(
+            [*dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+             "--dashboard-address", "127.0.0.1:0"],
+            stdout=log, stderr=subprocess.STDOUT,
+        )
+    ]  # fmt: skip
+    try:
+        for name in ("ext-a", "ext-b"):
+            procs.append(
+                subprocess.Popen(
+                    [*dask, "worker", addr, "--name", name, "--nthreads", "1",
+                     "--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0",
+                     "--local-directory", str(tmp_path / name)],
+                    stdout=log, stderr=subprocess.STDOUT,
+                )
+            )  # fmt: skip
+        with distributed.Client(addr, timeout=60) as client:
+            client.wait_for_workers(2, timeout=90)
+        yield addr
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        log.close()
+
+
+def test_external_scheduler_gives_the_same_results_named_by_its_workers(
+    local_run, external_cluster, tmp_path
+):
+    cfg, _, local = local_run
+    res = sweep(cfg, tmp_path / "out", scheduler=external_cluster, progress=False)
+    assert res.computed == 2 and not res.failed
+    rows = _csv(tmp_path / "out" / "results.csv")
+    assert {r["worker"] for r in rows} <= {"ext-a", "ext-b"}
+    assert all(r["worker_address"].startswith("tcp://127.0.0.1:") for r in rows)
+    for a, b in zip(local.rows, rows, strict=True):
+        assert a["key"] == b["key"]
+        _same_numbers(a, b)
+
+
+def test_a_killed_worker_gets_its_point_rescheduled(local_run, tmp_path):
+    """SIGKILL the worker process computing a point: the nanny restarts it, the scheduler
+    reschedules the point, the sweep finishes with the same numbers."""
+    cfg, _, local = local_run
+    killed: dict[str, str] = {}
+
+    def kill_one(info):
+        client, keys = info["client"], set(info["keys"])
+
+        def target():
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not killed:
+                for addr, ks in client.processing().items():
+                    mine = [k for k in ks if k in keys]
+                    if mine:
+                        pid = client.run(os.getpid, workers=[addr])[addr]
+                        os.kill(pid, signal.SIGKILL)
+                        killed.update(address=addr, key=mine[0].removeprefix("extender-point-"))
+                        return
+                time.sleep(0.02)
+
+        threading.Thread(target=target, daemon=True).start()
+
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, dashboard_address="127.0.0.1:0"
+    ) as cluster:
+        res = sweep(
+            cfg, tmp_path / "out", scheduler=cluster.scheduler_address, progress=False,
+            on_submit=kill_one,
+        )  # fmt: skip
+    assert killed, "no point was seen running"
+    assert res.computed == 2 and not res.failed
+    by_key = {r["key"]: r for r in res.rows}
+    # computed again on another worker process (the killed one's address is gone)
+    assert by_key[killed["key"]]["worker_address"] != killed["address"]
+    for a in local.rows:
+        _same_numbers(a, by_key[a["key"]])
+
+
+# ---------------------------------------------------------------------- CLI
+
+
+def test_cli_resumes_and_reports(local_run, capsys):
+    cfg, out, _ = local_run
+    assert main(["sweep", "--config", str(cfg), "--out", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "2 points: 0 computed, 2 already done, 0 failed" in text and "results.csv" in text
+
+
+def test_cli_names_the_unknown_key(tmp_path, capsys):
+    cfg = _write(tmp_path, "[axes]\nalpah = [0.1]\n")
+    assert main(["sweep", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 1
+    assert "unknown key(s) ['alpah']" in capsys.readouterr().err
+
+
+def test_parquet_matches_the_csv(local_run):
+    pq = pytest.importorskip("pyarrow.parquet")
+    _, out, _ = local_run
+    table = pq.read_table(out / "results.parquet").to_pylist()
+    rows = _csv(out / "results.csv")
+    assert [r["key"] for r in table] == [r["key"] for r in rows]
+    assert [r["mu_upper"] for r in table] == [float(r["mu_upper"]) for r in rows]
+
+
+@pytest.mark.slow
+def test_frontier_bisection_brackets_mu_one(tmp_path):
+    """One D-K iteration: the bracket's ends are designs on either side of μ = 1."""
+    text = TINY.replace("alpha = [0.1, 0.2]", "alpha = [0.1]").replace(
+        "iterations = 0", "iterations = 1\nmixed = true"
+    ) + "[frontier]\ntolerance = 0.2\n"
+    res = sweep(_write(tmp_path, text), tmp_path / "out", workers=1, progress=False)
+    (row,) = res.rows
+    assert row["status"] == "ok", row["reason"]
+    assert row["s_fail"] / row["s_best"] <= 1.2 + 1e-12
+    import json
+
+    steps = json.loads((tmp_path / "out" / "points" / row["key"] / "result.json").read_text())
+    by_s = {st["s"]: st for st in steps["detail"]["steps"]}
+    assert by_s[row["s_best"]]["mu_upper"] < 1 <= by_s[row["s_fail"]]["mu_upper"]
