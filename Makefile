@@ -17,7 +17,7 @@ $(PY):
 # Editable install: maturin builds extender._core (release) into python/extender/.
 setup: $(PY)
 	$(PIP) install --quiet maturin
-	$(PIP) install --quiet -e '.[test,dev]'
+	$(PIP) install --quiet -e '.[test,dev,sweep]'
 
 build: setup
 	cargo build --release --bin extender-rt
@@ -36,7 +36,7 @@ demo: build
 	$(PY) -m extender.cli reproduce --out $(OUT)
 
 bench: setup
-	$(PIP) install --quiet -e '.[test,dev,bench]'
+	$(PIP) install --quiet -e '.[test,dev,sweep,bench]'
 	cargo bench --workspace
 	for f in benches/bench_*.py; do $(PY) $$f || exit 1; done
 

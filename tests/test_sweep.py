@@ -28,10 +28,11 @@ distributed = pytest.importorskip("distributed")
 from extender.cli import main  # noqa: E402
 from extender.design import design  # noqa: E402
 from extender.experiments import linear_error, static_error  # noqa: E402
+from extender.export import load_controller  # noqa: E402
 from extender.models import ExtenderProblem  # noqa: E402
 from extender.sweeps import load_spec, sweep  # noqa: E402
-from extender.sweeps.point import evaluate_point, performance_bound, scaled_problem  # noqa: E402
-from extender.sweeps.runner import _task  # noqa: E402
+from extender.sweeps.point import performance_bound, scaled_problem  # noqa: E402
+from extender.sweeps.runner import _load_done  # noqa: E402
 from extender.sweeps.spec import spec_from_dict  # noqa: E402
 
 TINY = """
@@ -39,6 +40,7 @@ TINY = """
 k_real = true
 [axes]
 alpha = [0.1, 0.2]
+noise = [0.01, 1e-200]
 [design]
 iterations = 0
 omega = [0.01, 1e5, 12]
@@ -142,37 +144,6 @@ def test_the_example_file_is_valid():
 # ------------------------------------------------------------------- one point
 
 
-def test_a_point_is_the_design_and_its_closed_forms():
-    """The worker's row against design() and the closed forms computed here."""
-    spec = spec_from_dict({
-        "base": {"k_real": True, "alpha": 0.2},
-        "design": {"iterations": 0, "omega": [0.01, 1e5, 12], "order": 6,
-                   "disturbance": "human"},
-    })  # fmt: skip
-    (pt,) = spec.points()
-    out = evaluate_point(_task(spec, pt))
-    row = out["row"]
-    assert row["status"] == "ok", row["reason"]
-    ref = design(
-        pt.problem, iterations=0, omega=np.logspace(-2, 5, 12), order=6,
-        disturbance="human", progress=False,
-    )  # fmt: skip
-    assert row["mu_upper"] == ref.mu_full.peak_upper
-    assert row["order_reduced"] == ref.K_reduced.nstates == 6
-    k0 = complex(np.squeeze(ref.K_reduced(1e-9j)))
-    assert row["K0"] == k0.real
-    assert row["static_error"] == static_error(k0, alpha=0.2)
-    assert row["spring_error_linear"] == linear_error(ref.K_reduced, 0.5, 4000.0, problem=pt.problem)
-    assert set(out["files"]) == {"controller_full.json", "controller_reduced.json", "design.json"}
-
-
-def test_a_failing_point_is_a_row_not_an_exception():
-    # ε → 0 leaves D21 rank deficient: the H∞ step refuses it with a reason
-    spec = spec_from_dict({"base": {"noise": 1e-200}, "design": {"iterations": 0}})
-    row = evaluate_point(_task(spec, spec.points()[0]))["row"]
-    assert row["status"] == "failed" and "D21" in row["reason"] and row["seconds"] > 0
-
-
 def test_performance_scale_and_its_guarantee():
     p = ExtenderProblem()
     assert scaled_problem(p, 2.0).Wpf_num == (720.0,)
@@ -193,27 +164,55 @@ def local_run(tmp_path_factory):
 
 def test_local_cluster_writes_results_figure_and_controllers(local_run):
     _, out, res = local_run
-    assert res.computed == 2 and res.reused == 0 and not res.failed
+    assert res.computed == 4 and res.reused == 0
     rows = _csv(out / "results.csv")
-    assert [r["alpha"] for r in rows] == ["0.1", "0.2"]
-    assert {r["status"] for r in rows} == {"ok"}
+    assert [(r["alpha"], r["noise"]) for r in rows] == [
+        ("0.1", "0.01"),
+        ("0.1", "1e-200"),
+        ("0.2", "0.01"),
+        ("0.2", "1e-200"),
+    ]
+    assert [r["status"] for r in rows] == ["ok", "failed", "ok", "failed"]
     assert {r["worker"] for r in rows} <= {"0", "1"}  # LocalCluster names its workers 0, 1
     assert all(float(r["seconds"]) > 0 for r in rows)
     for r in rows:
         pdir = out / "points" / r["key"]
-        assert (pdir / "controller_reduced.json").exists() and (pdir / "result.json").exists()
+        assert (pdir / "result.json").exists()
+        assert (pdir / "controller_reduced.json").exists() == (r["status"] == "ok")
     assert (out / "frontier.png").stat().st_size > 10_000
 
 
-def test_the_point_is_the_same_design_as_without_dask(local_run):
+def test_a_failed_point_is_recorded_with_its_reason(local_run):
+    # ε → 0 leaves D21 rank deficient: the H∞ step refuses it, the sweep goes on
     _, _, res = local_run
-    spec = load_spec(local_run[0])
-    pt = spec.points()[1]
+    assert [r["index"] for r in res.failed] == [1, 3]
+    assert all("HinfError" in r["reason"] and "D21" in r["reason"] for r in res.failed)
+    assert all("mu_upper" not in r for r in res.failed)
+
+
+def test_a_point_is_the_design_and_its_closed_forms(local_run):
+    """A worker's row against design() called here and the closed forms of experiments."""
+    cfg, out, res = local_run
+    pt = load_spec(cfg).points()[2]  # alpha 0.2
+    row = res.rows[2]
     ref = design(
         pt.problem, iterations=0, omega=np.logspace(-2, 5, 12), order=6,
         disturbance="human", progress=False,
     )  # fmt: skip
-    assert res.rows[1]["mu_upper"] == ref.mu_full.peak_upper
+    assert row["mu_upper"] == ref.mu_full.peak_upper
+    assert row["mu_reduced_upper"] == ref.mu_reduced.peak_upper
+    assert row["order_reduced"] == ref.K_reduced.nstates == 6
+    k0 = complex(np.squeeze(ref.K_reduced(1e-9j)))
+    assert row["K0"] == k0.real
+    assert row["static_error"] == static_error(k0, alpha=0.2)
+    assert row["spring_error_linear"] == linear_error(
+        ref.K_reduced, 0.5, 4000.0, problem=pt.problem
+    )
+    assert row["wire_error_linear"] == linear_error(
+        ref.K_reduced, 0.5, 20000.0, one_sided=True, problem=pt.problem
+    )
+    stored = load_controller(out / "points" / row["key"] / "controller_reduced.json")
+    assert stored.order == 6
 
 
 def test_a_rerun_recomputes_nothing(local_run):
@@ -222,21 +221,17 @@ def test_a_rerun_recomputes_nothing(local_run):
     stamps = {p: p.stat().st_mtime_ns for p in (out / "points").rglob("*.json")}
     t0 = time.perf_counter()
     res = sweep(cfg, out, workers=2, progress=False)
-    assert res.computed == 0 and res.reused == 2
+    assert res.computed == 0 and res.reused == 4
     assert time.perf_counter() - t0 < 10  # no cluster was started
     assert (out / "results.csv").read_text() == before
     assert {p: p.stat().st_mtime_ns for p in (out / "points").rglob("*.json")} == stamps
 
 
-def test_failed_points_are_recorded_and_the_rest_done(tmp_path):
-    cfg = _write(tmp_path, TINY.replace("alpha = [0.1, 0.2]", "noise = [0.01, 1e-200]"))
-    res = sweep(cfg, tmp_path / "out", workers=1, progress=False)
-    status = [r["status"] for r in _csv(tmp_path / "out" / "results.csv")]
-    assert status == ["ok", "failed"] and "D21" in res.rows[1]["reason"]
-    # a stored failure counts as done; --retry-failed recomputes it
-    assert sweep(cfg, tmp_path / "out", progress=False).computed == 0
-    rc = main(["sweep", "--config", str(cfg), "--out", str(tmp_path / "out"), "--no-progress"])
-    assert rc == 1  # the CLI's exit code says a point failed
+def test_retry_failed_selects_only_the_failed_points(local_run):
+    _, out, res = local_run
+    pdirs = [out / "points" / r["key"] for r in res.rows]
+    assert [_load_done(p, retry_failed=False) is None for p in pdirs] == [False] * 4
+    assert [_load_done(p, retry_failed=True) is None for p in pdirs] == [False, True, False, True]
 
 
 def _free_port() -> int:
@@ -245,9 +240,14 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture
-def external_cluster(tmp_path):
-    """``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1, always torn down."""
+@pytest.fixture(scope="module")
+def external_cluster(tmp_path_factory):
+    """``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1, always torn down.
+
+    Each ``dask worker`` runs its worker process under a nanny, which restarts it when
+    it dies (the killed-worker test relies on that, as a real cluster would).
+    """
+    tmp_path = tmp_path_factory.mktemp("external")
     port = _free_port()
     addr = f"tcp://127.0.0.1:{port}"
     dask = [sys.executable, "-m", "dask"]
@@ -289,23 +289,26 @@ def test_external_scheduler_gives_the_same_results_named_by_its_workers(
 ):
     cfg, _, local = local_run
     res = sweep(cfg, tmp_path / "out", scheduler=external_cluster, progress=False)
-    assert res.computed == 2 and not res.failed
+    assert res.computed == 4 and [r["index"] for r in res.failed] == [1, 3]
     rows = _csv(tmp_path / "out" / "results.csv")
     assert {r["worker"] for r in rows} <= {"ext-a", "ext-b"}
     assert all(r["worker_address"].startswith("tcp://127.0.0.1:") for r in rows)
     for a, b in zip(local.rows, rows, strict=True):
-        assert a["key"] == b["key"]
-        _same_numbers(a, b)
+        assert (a["key"], a["status"]) == (b["key"], b["status"])
+        if a["status"] == "ok":
+            _same_numbers(a, b)
 
 
-def test_a_killed_worker_gets_its_point_rescheduled(local_run, tmp_path):
-    """SIGKILL the worker process computing a point: the nanny restarts it, the scheduler
+def test_a_killed_worker_gets_its_point_rescheduled(local_run, external_cluster, tmp_path):
+    """SIGKILL the worker process computing a point: its nanny restarts it, the scheduler
     reschedules the point, the sweep finishes with the same numbers."""
     cfg, _, local = local_run
     killed: dict[str, str] = {}
+    # a point that runs for a while (the failing ones stop at once)
+    slow = {f"extender-point-{r['key']}" for r in local.rows if r["status"] == "ok"}
 
     def kill_one(info):
-        client, keys = info["client"], set(info["keys"])
+        client, keys = info["client"], set(info["keys"]) & slow
 
         def target():
             deadline = time.monotonic() + 60
@@ -321,20 +324,18 @@ def test_a_killed_worker_gets_its_point_rescheduled(local_run, tmp_path):
 
         threading.Thread(target=target, daemon=True).start()
 
-    with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, dashboard_address="127.0.0.1:0"
-    ) as cluster:
-        res = sweep(
-            cfg, tmp_path / "out", scheduler=cluster.scheduler_address, progress=False,
-            on_submit=kill_one,
-        )  # fmt: skip
+    res = sweep(
+        cfg, tmp_path / "out", scheduler=external_cluster, progress=False, on_submit=kill_one
+    )
     assert killed, "no point was seen running"
-    assert res.computed == 2 and not res.failed
+    assert res.computed == 4 and [r["index"] for r in res.failed] == [1, 3]
     by_key = {r["key"]: r for r in res.rows}
     # computed again on another worker process (the killed one's address is gone)
     assert by_key[killed["key"]]["worker_address"] != killed["address"]
     for a in local.rows:
-        _same_numbers(a, by_key[a["key"]])
+        assert by_key[a["key"]]["status"] == a["status"]
+        if a["status"] == "ok":
+            _same_numbers(a, by_key[a["key"]])
 
 
 # ---------------------------------------------------------------------- CLI
@@ -342,9 +343,11 @@ def test_a_killed_worker_gets_its_point_rescheduled(local_run, tmp_path):
 
 def test_cli_resumes_and_reports(local_run, capsys):
     cfg, out, _ = local_run
-    assert main(["sweep", "--config", str(cfg), "--out", str(out), "--no-progress"]) == 0
+    # exit 1: two points failed; the report says which and why
+    assert main(["sweep", "--config", str(cfg), "--out", str(out), "--no-progress"]) == 1
     text = capsys.readouterr().out
-    assert "2 points: 0 computed, 2 already done, 0 failed" in text and "results.csv" in text
+    assert "4 points: 0 computed, 4 already done, 2 failed" in text and "results.csv" in text
+    assert "(index 1): HinfError" in text
 
 
 def test_cli_names_the_unknown_key(tmp_path, capsys):
@@ -359,15 +362,20 @@ def test_parquet_matches_the_csv(local_run):
     table = pq.read_table(out / "results.parquet").to_pylist()
     rows = _csv(out / "results.csv")
     assert [r["key"] for r in table] == [r["key"] for r in rows]
-    assert [r["mu_upper"] for r in table] == [float(r["mu_upper"]) for r in rows]
+    assert [r["mu_upper"] for r in table] == [
+        float(r["mu_upper"]) if r["status"] == "ok" else None for r in rows
+    ]  # a failed point's results are null, as its CSV cells are empty
 
 
 @pytest.mark.slow
 def test_frontier_bisection_brackets_mu_one(tmp_path):
     """One D-K iteration: the bracket's ends are designs on either side of μ = 1."""
-    text = TINY.replace("alpha = [0.1, 0.2]", "alpha = [0.1]").replace(
-        "iterations = 0", "iterations = 1\nmixed = true"
-    ) + "[frontier]\ntolerance = 0.2\n"
+    text = (
+        TINY.replace("alpha = [0.1, 0.2]\nnoise = [0.01, 1e-200]", "alpha = [0.1]").replace(
+            "iterations = 0", "iterations = 1\nmixed = true"
+        )
+        + "[frontier]\ntolerance = 0.2\n"
+    )
     res = sweep(_write(tmp_path, text), tmp_path / "out", workers=1, progress=False)
     (row,) = res.rows
     assert row["status"] == "ok", row["reason"]
@@ -377,3 +385,41 @@ def test_frontier_bisection_brackets_mu_one(tmp_path):
     steps = json.loads((tmp_path / "out" / "points" / row["key"] / "result.json").read_text())
     by_s = {st["s"]: st for st in steps["detail"]["steps"]}
     assert by_s[row["s_best"]]["mu_upper"] < 1 <= by_s[row["s_fail"]]["mu_upper"]
+
+
+@pytest.mark.parametrize("s_star", [0.3, 1.37, 5.0])
+def test_frontier_search_brackets_the_threshold(monkeypatch, s_star):
+    """The bracket/bisection logic on a known μ(s) = s/s*: μ < 1 exactly for s < s*."""
+    import types
+
+    from extender.sweeps import point
+
+    def fake_design(problem, opts):
+        s = problem.Wpf_num[0] / 360.0
+        sweep_ = types.SimpleNamespace(peak_upper=s / s_star, peak_lower=s / s_star)
+        return types.SimpleNamespace(mu_full=sweep_, stable_full=True)
+
+    monkeypatch.setattr(point, "_design", fake_design)
+    fr = {"s_start": 1.0, "s_min": 1 / 16, "s_max": 16.0, "tolerance": 0.05}
+    _, detail = point._frontier(ExtenderProblem(), {}, fr)
+    summ = detail["summary"]
+    assert summ["s_best"] < s_star <= summ["s_fail"] <= summ["s_best"] * 1.05
+    assert summ["designs"] == len(detail["steps"]) <= 2 + 4 + 6  # bracket + bisections
+    assert math.isclose(summ["performance_bound"], 1 / (10 * summ["s_best"]))
+
+
+def test_frontier_search_reports_no_feasible_scale(monkeypatch):
+    import types
+
+    from extender.sweeps import point
+
+    def never(problem, opts):
+        return types.SimpleNamespace(
+            mu_full=types.SimpleNamespace(peak_upper=2.0, peak_lower=2.0), stable_full=True
+        )
+
+    monkeypatch.setattr(point, "_design", never)
+    fr = {"s_start": 1.0, "s_min": 0.25, "s_max": 16.0, "tolerance": 0.05}
+    _, detail = point._frontier(ExtenderProblem(), {}, fr)
+    assert [round(st["s"], 6) for st in detail["steps"]] == [1.0, 0.5, 0.25]
+    assert math.isnan(detail["summary"]["s_best"]) and detail["summary"]["s_fail"] == 0.25

@@ -24,12 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     where.add_argument(
         "--scheduler", metavar="tcp://HOST:PORT", help="connect to a running Dask scheduler"
     )
-    where.add_argument(
-        "--workers", type=int, help="local worker processes (default: one per core)"
-    )
-    p.add_argument(
-        "--retry-failed", action="store_true", help="recompute points stored as failed"
-    )
+    where.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    p.add_argument("--retry-failed", action="store_true", help="recompute points stored as failed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 

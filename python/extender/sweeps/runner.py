@@ -321,7 +321,9 @@ def _spec_doc(spec: SweepSpec, points: list[Point]) -> dict[str, Any]:
         "source": spec.source,
         "version": _version(),
         "base": {k: list(v) if isinstance(v, tuple) else v for k, v in spec.base.items()},
-        "axes": {k: [list(x) if isinstance(x, tuple) else x for x in v] for k, v in spec.axes.items()},
+        "axes": {
+            k: [list(x) if isinstance(x, tuple) else x for x in v] for k, v in spec.axes.items()
+        },
         "options": spec.options(),
         "points": [{"index": p.index, "key": p.key} for p in points],
     }
