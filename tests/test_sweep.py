@@ -423,3 +423,10 @@ def test_frontier_search_reports_no_feasible_scale(monkeypatch):
     _, detail = point._frontier(ExtenderProblem(), {}, fr)
     assert [round(st["s"], 6) for st in detail["steps"]] == [1.0, 0.5, 0.25]
     assert math.isnan(detail["summary"]["s_best"]) and detail["summary"]["s_fail"] == 0.25
+
+
+def test_cli_without_dask_names_the_extra(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed fails
+    cfg = _write(tmp_path, TINY)
+    assert main(["sweep", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 1
+    assert "pip install 'extender[sweep]'" in capsys.readouterr().err

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 
@@ -36,14 +37,21 @@ def run(args: argparse.Namespace) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers is {args.workers}; expected an integer >= 1")
-    res = sweep(
-        args.config,
-        args.out,
-        scheduler=args.scheduler,
-        workers=args.workers,
-        progress=not args.no_progress,
-        retry_failed=args.retry_failed,
-    )
+    try:
+        res = sweep(
+            args.config,
+            args.out,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            progress=not args.no_progress,
+            retry_failed=args.retry_failed,
+        )
+    except ModuleNotFoundError as err:
+        if err.name != "distributed":
+            raise
+        # the sweep extra is not installed: say so, without a traceback
+        print(f"extender sweep: error: {err}", file=sys.stderr)
+        return 1
     failed = res.failed
     print(
         f"{len(res.rows)} points: {res.computed} computed, {res.reused} already done, "

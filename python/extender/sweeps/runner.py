@@ -112,8 +112,10 @@ def _client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
     try:
         from distributed import Client, LocalCluster
     except ImportError:
-        raise ImportError(
-            "extender sweep runs on Dask; install the sweep extra: pip install 'extender[sweep]'"
+        raise ModuleNotFoundError(
+            "extender sweep runs on Dask (dask.distributed); install the sweep extra: "
+            "pip install 'extender[sweep]'",
+            name="distributed",
         ) from None
     if scheduler is not None:
         if workers is not None:
