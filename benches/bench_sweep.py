@@ -3,9 +3,11 @@
 Each run gets a fresh LocalCluster (single-threaded worker processes, BLAS pinned to one
 thread), warmed up (extender imported on every worker) before the clock starts, and a
 fresh output directory, so both compute all 8 designs. Prints the wall times, the
-2-vs-1 ratio (target, issue 15: >= 1.7x), the per-point design seconds, and two
-overheads per point: what the sweep adds to the design itself (worker-seconds not spent
-in a point, over points, on 1 worker) and the scheduler's round trip for an empty task.
+2-vs-1 ratio (target, issue 15: >= 1.7x), the per-point design seconds (wall and CPU),
+and two overheads: what the sweep adds to the design itself (1 worker: wall minus the
+points' seconds, per point) and the time per empty task of 200 (scheduler round trips).
+On a shared machine the ratio also measures whether two cores were free: the run prints
+the load average and how much longer each point took with two workers.
 docs/sweep.md projects the 100-node case from these figures.
 
     python benches/bench_sweep.py [--iterations N] [--omega-points N]
@@ -14,6 +16,7 @@ docs/sweep.md projects the 100-node case from these figures.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -91,22 +94,28 @@ def main() -> None:
     for workers in (1, 2):
         wall, rows, noop = run(spec, workers)
         secs = [r["seconds"] for r in rows]
+        cpu = [r["cpu_seconds"] for r in rows]
         results[workers] = (wall, secs, noop)
         print(
             f"{workers} worker(s): wall {wall:.1f} s; per point {statistics.mean(secs):.1f} s "
-            f"mean ({min(secs):.1f}-{max(secs):.1f}); empty-task round trip "
-            f"{1e3 * noop:.2f} ms"
+            f"mean ({min(secs):.1f}-{max(secs):.1f}), CPU {statistics.mean(cpu):.1f} s mean; "
+            f"empty tasks {1e3 * noop:.2f} ms each"
         )
     w1, s1, noop1 = results[1]
     w2, s2, _ = results[2]
     overhead = (w1 - sum(s1)) / points
     ratio = w1 / w2
-    # the ideal 2-worker wall: the longest list of points a greedy schedule gives a worker
     print(f"sweep overhead per point (1 worker: wall - sum of point seconds): {overhead:.3f} s")
     print(
-        f"2-worker efficiency: sum of point seconds {sum(s2):.1f} s over 2 workers = "
-        f"{sum(s2) / 2:.1f} s ideal, wall {w2:.1f} s"
+        f"2-worker scheduling efficiency: sum of point seconds {sum(s2):.1f} s / 2 = "
+        f"{sum(s2) / 2:.1f} s, wall {w2:.1f} s ({100 * sum(s2) / 2 / w2:.0f} %); per-point "
+        f"wall {statistics.mean(s2) / statistics.mean(s1):.2f}x the 1-worker run's "
+        "(>1: the two workers did not get two free cores)"
     )
+    try:
+        print(f"load average (1, 5, 15 min): {os.getloadavg()}")
+    except OSError:
+        pass
     verdict = "PASS" if ratio >= TARGET else "FAIL"
     print(f"TARGET 2 workers vs 1 >= {TARGET}x: {ratio:.2f}x {verdict}")
 

@@ -16,7 +16,7 @@ __all__ = ["COLUMNS_FIRST", "COLUMNS_LAST", "write_frontier_png", "write_tables"
 
 #: Columns that open and close every row; the axes follow the first, results the axes.
 COLUMNS_FIRST = ("index", "key", "mode", "status", "reason")
-COLUMNS_LAST = ("seconds", "worker", "worker_address", "host")
+COLUMNS_LAST = ("seconds", "cpu_seconds", "worker", "worker_address", "host")
 
 
 def _cell(v: Any) -> Any:

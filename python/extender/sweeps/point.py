@@ -229,7 +229,8 @@ def evaluate_point(task: dict[str, Any]) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``row`` (status, reason, seconds, worker, host and the results), ``files``
+        ``row`` (status, reason, seconds, cpu_seconds, worker, host and the results),
+        ``files``
         (controller file name → text; empty on failure) and ``detail`` (the frontier's
         bisection steps).
     """
@@ -237,7 +238,7 @@ def evaluate_point(task: dict[str, Any]) -> dict[str, Any]:
 
     from ..models import ExtenderProblem
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     name, address = _worker_identity()
     row: dict[str, Any] = {"key": task["key"], "worker": name, "worker_address": address}
     row["host"] = socket.gethostname()
@@ -261,4 +262,7 @@ def evaluate_point(task: dict[str, Any]) -> dict[str, Any]:
         row["reason"] = f"{type(err).__name__}: {err}".replace("\n", " ")[:500]
         detail["traceback"] = traceback.format_exc()
     row["seconds"] = time.perf_counter() - t0
+    # CPU seconds of this process: against ``seconds`` it shows how much of the wall
+    # time the point waited for a core (a shared machine), not computed
+    row["cpu_seconds"] = time.process_time() - c0
     return {"row": row, "files": files, "detail": detail}
