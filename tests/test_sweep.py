@@ -430,3 +430,28 @@ def test_cli_without_dask_names_the_extra(tmp_path, monkeypatch, capsys):
     cfg = _write(tmp_path, TINY)
     assert main(["sweep", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 1
     assert "pip install 'extender[sweep]'" in capsys.readouterr().err
+
+
+def test_simulated_errors_are_the_experiments_on_the_stored_controller(tmp_path):
+    """``[evaluate] simulate = true``: the 1 kHz spring and wire runs of the point's own
+    reduced controller, the same as run_experiment on the file the point stores."""
+    from extender.experiments import run_experiment
+    from extender.sweeps.point import evaluate_point
+    from extender.sweeps.runner import _task
+
+    spec = spec_from_dict({
+        "base": {"k_real": True},
+        "design": {"iterations": 0, "omega": [0.01, 1e5, 12], "order": 6,
+                   "disturbance": "human"},
+        "evaluate": {"simulate": True, "intention_omega": 2.0, "duration": 8.0},
+    })  # fmt: skip
+    out = evaluate_point(_task(spec, spec.points()[0]))
+    row = out["row"]
+    assert row["status"] == "ok", row["reason"]
+    path = tmp_path / "controller_reduced.json"
+    path.write_text(out["files"]["controller_reduced.json"])
+    ctrl = load_controller(path)
+    for name in ("spring", "wire"):
+        r = run_experiment(ctrl, name, alpha=0.1, duration=8.0, omega=2.0, settle=math.pi)
+        assert row[f"{name}_error_sim"] == r.error
+        assert row[f"{name}_stable_sim"] == r.stable
