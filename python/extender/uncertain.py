@@ -65,7 +65,9 @@ __all__ = [
     "UncertainPlant",
     "assemble",
     "combine",
+    "lft",
     "named",
+    "vector",
     "ucomplex",
     "ultidyn",
     "ureal",
@@ -88,7 +90,27 @@ def _finite(value: object, what: str) -> float:
     return x
 
 
-def _signals(sig: str | Sequence[str], what: str) -> list[str]:
+def vector(name: str, n: int) -> list[str]:
+    """The names of an n-channel vector signal: ``name[0]`` … ``name[n-1]`` (n = 1: ``name``).
+
+    The same names python-control gives a vector signal, so a MIMO system, a
+    :func:`combine` junction and :func:`assemble`'s ``inputs``/``outputs`` can all refer
+    to the vector by its base name.
+
+    Examples
+    --------
+    >>> vector("e", 2)
+    ['e[0]', 'e[1]']
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"vector {name!r}: n = {n!r}; expected an integer >= 1")
+    return [name] if n == 1 else [f"{name}[{i}]" for i in range(int(n))]
+
+
+def _signals(sig: str | Sequence[str], what: str, n: int | None = None) -> list[str]:
+    """Signal names; a base name with ``n`` > 1 channels expands to ``name[i]``."""
+    if isinstance(sig, str) and n is not None and n > 1 and "[" not in sig:
+        return vector(sig, n)
     sigs = [sig] if isinstance(sig, str) else list(sig)
     if not sigs or not all(isinstance(s, str) and s for s in sigs):
         raise ValueError(f"{what} = {sig!r}: expected a signal name or a list of them")
@@ -425,31 +447,74 @@ def _static(d: np.ndarray, inputs: list[str], outputs: list[str]) -> control.Sta
     )
 
 
-def combine(out: str, terms: Mapping[str, float]) -> control.StateSpace:
-    """A summing junction: ``out = Σ gain · signal`` over ``terms``.
+def combine(
+    out: str | Sequence[str],
+    terms: Mapping[str | tuple[str, ...], float | Sequence[Sequence[float]] | np.ndarray],
+    *,
+    size: int | None = None,
+) -> control.StateSpace:
+    """A summing junction: ``out = Σ gain · signal`` over ``terms``, scalar or vector.
 
     Parameters
     ----------
-    out : str
-        Name of the output signal.
-    terms : mapping of str to float
-        Input signal names and their gains.
+    out : str or list of str
+        Output signal name(s). A list of n names (or a base name with ``size=n``, which
+        expands to ``name[0]`` … ``name[n-1]``) makes a vector junction.
+    terms : mapping
+        Input signal (a name, a base name of a vector, or a tuple of names) to its gain:
+        a number (times the identity, for vectors) or a matrix (rows: ``out``'s channels,
+        columns: the term's channels).
+    size : int, optional
+        Number of channels of ``out`` when it is given as a base name.
 
     Returns
     -------
     control.StateSpace
-        Static system with named inputs and output.
+        Static system with named inputs and outputs.
 
     Examples
     --------
     >>> combine("v", {"u": 1.0, "fh": 1 / 118}).input_labels
     ['u', 'fh']
+    >>> e = combine("e", {"r": 1.0, "y": -1.0}, size=2)     # e = r − y, 2 channels
+    >>> e.input_labels, e.output_labels
+    (['r[0]', 'r[1]', 'y[0]', 'y[1]'], ['e[0]', 'e[1]'])
     """
+    outs = _signals(out, "out", size)
     if not terms:
         raise ValueError(f"combine {out!r}: expected at least one term")
-    names = list(terms)
-    gains = [_finite(terms[k], f"combine {out!r} gain of {k!r}") for k in names]
-    return _static(np.array([gains]), names, [out])
+    n = len(outs)
+    names: list[str] = []
+    blocks: list[np.ndarray] = []
+    for key, gain in terms.items():
+        g = np.asarray(gain, dtype=float) if not isinstance(gain, (int, float)) else None
+        if g is None or g.ndim == 0:
+            scalar = _finite(gain, f"combine {out!r} gain of {key!r}")
+            ins = _signals(key if isinstance(key, str) else list(key), "terms", n)
+            if len(ins) != n:
+                raise ValueError(
+                    f"combine {out!r}: term {key!r} has {len(ins)} channels, out has {n}; "
+                    "a scalar gain needs the same number (give a matrix otherwise)"
+                )
+            mat = scalar * np.eye(n)
+        else:
+            if g.ndim != 2 or g.shape[0] != n or not np.all(np.isfinite(g)):
+                raise ValueError(
+                    f"combine {out!r}: gain of {key!r} has shape {g.shape}; expected a finite "
+                    f"matrix with {n} rows (one per output channel)"
+                )
+            ins = _signals(key if isinstance(key, str) else list(key), "terms", g.shape[1])
+            if len(ins) != g.shape[1]:
+                raise ValueError(
+                    f"combine {out!r}: gain of {key!r} has {g.shape[1]} columns but the term "
+                    f"names {len(ins)} signals"
+                )
+            mat = g
+        names += ins
+        blocks.append(mat)
+    if len(set(names)) != len(names):
+        raise ValueError(f"combine {out!r}: a signal appears in two terms ({names})")
+    return _static(np.hstack(blocks), names, outs)
 
 
 def named(
@@ -462,11 +527,17 @@ def named(
     >>> import control
     >>> named(control.tf([1], [1, 1]), "u", "y").output_labels
     ['y']
+    >>> named(control.ss([], [], [], [[1.0, 0.0], [0.0, 2.0]]), "u", "y").input_labels
+    ['u[0]', 'u[1]']
     """
     ss = control.ss(sys)
-    return control.ss(
-        ss.A, ss.B, ss.C, ss.D, inputs=_signals(inp, "inp"), outputs=_signals(out, "out")
-    )
+    ins, outs = _signals(inp, "inp", ss.ninputs), _signals(out, "out", ss.noutputs)
+    if (len(ins), len(outs)) != (ss.ninputs, ss.noutputs):
+        raise ValueError(
+            f"named: sys has {ss.ninputs} inputs and {ss.noutputs} outputs, got names for "
+            f"{len(ins)} and {len(outs)}"
+        )
+    return control.ss(ss.A, ss.B, ss.C, ss.D, ss.dt, inputs=ins, outputs=outs)
 
 
 @dataclass
@@ -666,6 +737,71 @@ class UncertainPlant:
         return out
 
 
+def lft(usys: UncertainPlant, K: object) -> UncertainPlant:
+    """Close an uncertain plant's lower loop with a controller: an uncertain closed loop.
+
+    Like MATLAB's ``lft(P, K)``: ``K``'s inputs are the last ``K.ninputs`` outputs of
+    ``usys`` (the measurements), its outputs drive the last ``K.noutputs`` inputs (the
+    controls), with **positive feedback** u = K y (the sign convention of
+    :func:`extender.robust.hinfsyn` and :func:`extender.robust.musyn`; see docs/conventions.md).
+    The result keeps the uncertainty channels and elements, so :func:`extender.robust.robstab`,
+    :func:`extender.robust.wcgain` and ``mu_sweep`` take it directly.
+
+    Parameters
+    ----------
+    usys : UncertainPlant
+        The uncertain plant, inputs [w…, exogenous…, controls], outputs [z…, errors…,
+        measurements].
+    K : control.StateSpace, control.TransferFunction or (A, B, C, D)
+        The controller, continuous if ``usys`` is, or discrete with the same dt.
+
+    Returns
+    -------
+    UncertainPlant
+        P = F_l(usys.P, K): inputs [w…, exogenous…], outputs [z…, errors…], the same
+        ``blk``, ``elements`` and ``sizes``.
+
+    Examples
+    --------
+    >>> import control
+    >>> k = ureal("k", 2.0, percent=50)
+    >>> G = control.tf([1.0], [1.0, 1.0, 0.0], inputs="fnet", outputs="x")
+    >>> parts = [G, k.block("x", "fk"), combine("xm", {"x": 1.0}),
+    ...          combine("fnet", {"d": 1.0, "u": 1.0, "fk": -1.0})]
+    >>> usys = assemble(parts, inputs=["d", "u"], outputs=["x", "xm"])
+    >>> ucl = lft(usys, control.ss([], [], [], [[-3.0]]))   # u = −3 x
+    >>> ucl.P.input_labels, ucl.P.output_labels
+    (['w_k', 'd'], ['z_k', 'x'])
+    >>> round(float(control.dcgain(ucl.nominal())), 6)      # 1/(k + 3) at k = 2
+    0.2
+    """
+    from .robust import systems as _systems
+    from .robust.hinf import _lft
+
+    if not isinstance(usys, UncertainPlant):
+        raise TypeError(f"lft: usys is {type(usys).__name__}; expected an UncertainPlant")
+    Ks = _systems.as_system(K, "lft: K", allow_frd=False)
+    dt_p = usys.P.dt if _systems.is_discrete(usys.P) else 0
+    dt_k = Ks.dt if _systems.is_discrete(Ks) else 0
+    if dt_p != dt_k:
+        raise ValueError(
+            f"lft: K has dt = {dt_k} s but usys has dt = {dt_p} s; discretise one of them "
+            "(extender.discretize) so both have the same sampling period"
+        )
+    nmeas, ncon = Ks.ninputs, Ks.noutputs
+    nin, nout = usys.P.ninputs - usys.nw, usys.P.noutputs - usys.nz
+    if nmeas > nout or ncon > nin:
+        raise ValueError(
+            f"lft: K has {nmeas} inputs and {ncon} outputs, but usys has only {nout} "
+            f"external outputs and {nin} external inputs to connect them to"
+        )
+    cl = _lft(usys.P, Ks, nmeas, ncon)
+    ins = usys.P.input_labels[: usys.P.ninputs - ncon]
+    outs = usys.P.output_labels[: usys.P.noutputs - nmeas]
+    P = control.ss(cl.A, cl.B, cl.C, cl.D, dt_p, inputs=ins, outputs=outs)
+    return UncertainPlant(P, usys.blk.copy(), usys.elements, usys.sizes)
+
+
 def _blockdiag(mats: list[np.ndarray], nr: int, nc: int) -> np.ndarray:
     out = np.zeros((nr, nc), dtype=complex)
     i = j = 0
@@ -772,10 +908,28 @@ def assemble(
             sizes.append((n, n))
         w_names += ws
         z_names += zs
-    ins, outs = list(inputs), list(outputs)
+    read = {lab for sys in systems for lab in sys.input_labels}
+    driven = {lab for sys in systems for lab in sys.output_labels}
+    ins, outs = _expand(inputs, read), _expand(outputs, driven)
     P = _connect(systems, w_names + ins, z_names + outs)
     blk = np.array(blk_rows, dtype=int).reshape(-1, 2)
     return UncertainPlant(P, blk, tuple(elems[n] for n in order), tuple(sizes))
+
+
+def _expand(names: Sequence[str], known: set[str]) -> list[str]:
+    """Replace each vector base name (``e`` with ``e[0]``, ``e[1]``… known) by its channels."""
+    if isinstance(names, str):
+        names = [names]
+    out: list[str] = []
+    for nm in names:
+        if nm in known or f"{nm}[0]" not in known:
+            out.append(nm)
+            continue
+        i = 0
+        while f"{nm}[{i}]" in known:
+            out.append(f"{nm}[{i}]")
+            i += 1
+    return out
 
 
 def _connect(

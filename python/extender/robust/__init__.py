@@ -1,6 +1,6 @@
 """Robust-control toolbox: H∞ synthesis and norms, μ bounds, D-K iteration, reduction.
 
-Names follow MATLAB's Robust Control Toolbox (see shared/design/API.md).
+Names follow MATLAB's Robust Control Toolbox (see docs/api.md).
 """
 
 from __future__ import annotations
@@ -10,6 +10,8 @@ from .dk import DKIteration, MusynResult, musyn
 from .hinf import HinfError, hinfnorm, hinfsyn
 from .mu import MuBounds, MuScalings, MuSweep, mu_sweep, mussv
 from .reduce import balred, hsvd
+from .robstab import RobstabResult, WcgainResult, robstab, wcgain
+from .systems import UnstableSystemWarning
 
 __all__ = [
     "DKIteration",
@@ -19,6 +21,9 @@ __all__ = [
     "MuScalings",
     "MuSweep",
     "MusynResult",
+    "RobstabResult",
+    "UnstableSystemWarning",
+    "WcgainResult",
     "balred",
     "fit_dscale",
     "hinfnorm",
@@ -27,4 +32,6 @@ __all__ = [
     "mu_sweep",
     "mussv",
     "musyn",
+    "robstab",
+    "wcgain",
 ]

@@ -523,10 +523,10 @@ def _gscaled(
 
 
 def musyn(
-    P: control.StateSpace,
+    P: Any,
     blk: Any,
     nmeas: int,
-    ncon: int,
+    ncon: int | None = None,
     *,
     iterations: int = 4,
     dscale_order: int = 5,
@@ -547,8 +547,11 @@ def musyn(
 
     Parameters
     ----------
-    P : control.StateSpace
-        Generalized plant (continuous); inputs [w_1..w_k, u], outputs [z_1..z_k, y], with
+    P : control.StateSpace or extender.uncertain.UncertainPlant
+        An UncertainPlant ``usys`` in MATLAB's form ``musyn(usys, nmeas, ncon)``: its
+        blocks, then the performance block [n_w, n_z] of the remaining exogenous channels
+        appended last. Or the generalized plant (continuous; StateSpace, TransferFunction
+        or (A, B, C, D)); inputs [w_1..w_k, u], outputs [z_1..z_k, y], with
         the uncertainty and performance channels in ``blk``'s order (the performance
         block last), the last ``nmeas`` outputs y and the last ``ncon`` inputs u.
     blk : array_like of int (k, 2)
@@ -620,6 +623,10 @@ def musyn(
     >>> bool(r.mu_upper_peak > 0)
     True
     """
+    # musyn(usys, nmeas, ncon) with an UncertainPlant, input types, blk coverage
+    from .generalized import musyn_arguments
+
+    P, blk, nmeas, ncon = musyn_arguments(P, blk, nmeas, ncon)
     if isinstance(patience, bool) or not isinstance(patience, int) or patience < 1:
         raise ValueError(f"patience is {patience!r}; expected an integer >= 1")
     if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:

@@ -1037,6 +1037,9 @@ def mussv(
     >>> mussv(np.array([[2j]]), [[-1, 0]]).upper
     0.0
     """
+    from . import systems as _systems
+
+    M = _systems.as_matrix(M, "M")  # a static StateSpace/tf is its D (robust/systems.py)
     s = parse_blk(blk)
     Mc = _check_matrix(M, s)
     if not (isinstance(restarts, int | np.integer) and restarts >= 0):
@@ -1195,8 +1198,13 @@ def freqresp(sys: Any, omega: np.ndarray) -> np.ndarray:
     >>> bool(abs(freqresp(G, np.array([1.0]))[0, 0, 0] - 1 / (1j + 1)) < 1e-12)
     True
     """
+    import control
     import scipy.linalg
 
+    from . import systems as _systems
+
+    if not isinstance(sys, control.StateSpace) or _systems.is_discrete(sys):
+        return _systems.freqresp(_systems.as_system(sys, "sys"), omega)  # e^{jω dt}, FRD, tf
     A = np.asarray(sys.A, float)
     B = np.asarray(sys.B, float)
     C = np.asarray(sys.C, float)
@@ -2286,11 +2294,11 @@ def mu_sweep(
         raise ValueError(
             f"omega has {om.size} entries, some non-finite or negative; expected finite rad/s >= 0"
         )
-    if getattr(sys, "dt", 0) not in (0, None):
-        raise ValueError(f"sys.dt is {sys.dt}; expected a continuous-time system (dt = 0)")
-    for name in "ABCD":
-        if not np.all(np.isfinite(np.asarray(getattr(sys, name), float))):
-            raise ValueError(f"sys.{name} has non-finite entries; expected finite numbers")
+    # StateSpace, tf, (A, B, C, D), FRD, continuous or discrete; warn if unstable (systems.py)
+    from . import systems as _systems
+
+    sys = _systems.as_system(sys, "sys")
+    _systems.warn_if_unstable(sys, "mu_sweep")
     want = (int(s.cols.sum()), int(s.rows.sum()))
     if (sys.noutputs, sys.ninputs) != want:
         raise ValueError(

@@ -34,12 +34,12 @@ __all__ = ["balred", "balreal", "hsvd"]
 
 def _as_statespace(sys: object, name: str = "sys") -> control.StateSpace:
     """Return ``sys`` as a continuous-time StateSpace with finite matrices, or raise."""
-    if isinstance(sys, control.TransferFunction):
-        sys = control.ss(sys)
-    if not isinstance(sys, control.StateSpace):
-        raise ValueError(
-            f"{name}: expected a control.StateSpace or TransferFunction, got {type(sys).__name__}"
-        )
+    from .systems import as_system  # StateSpace, tf, (A, B, C, D); errors name `name`
+
+    try:
+        sys = as_system(sys, name, allow_frd=False)
+    except TypeError as exc:
+        raise ValueError(str(exc)) from None
     if not sys.isctime():
         raise ValueError(f"{name}: expected a continuous-time system, got dt={sys.dt!r}")
     for label, mat in (("A", sys.A), ("B", sys.B), ("C", sys.C), ("D", sys.D)):
@@ -97,8 +97,9 @@ def hsvd(sys: control.StateSpace | control.TransferFunction, *, alpha: float = 0
 
 def balred(
     sys: control.StateSpace | control.TransferFunction,
-    order: int,
+    order: int | None = None,
     *,
+    tol: float | None = None,
     method: str = "truncate",
     alpha: float = 0.0,
 ) -> control.StateSpace:
@@ -113,10 +114,15 @@ def balred(
     ----------
     sys : control.StateSpace or control.TransferFunction
         Continuous-time system of order n.
-    order : int
+    order : int, optional
         Order of the result, counting the kept unstable poles: n_unstable <= order <= n.
         If the stable part has fewer than ``order - n_unstable`` states in a minimal
         realisation, the result has that smaller order.
+    tol : float, optional
+        Instead of ``order``: keep the Hankel singular values of the stable part that are
+        greater than ``tol`` (SLICOT AB09MD's automatic order selection), so the error
+        bound 2 Σ (discarded σ_i) is at most 2 (n_s − r) tol, and in practice
+        far below. Give exactly one of ``order`` and ``tol``.
     method : {"truncate", "matchdc"}
         Truncation (exact at infinite frequency, D kept) or singular perturbation
         (exact at DC).
@@ -146,8 +152,23 @@ def balred(
     2
     >>> bool(np.all(np.linalg.eigvals(red.A).real < 0))
     True
+
+    By tolerance: keep the Hankel singular values above 0.01.
+
+    >>> hsvd(sys).round(4).tolist()
+    [0.2094, 0.0991, 0.0474, 0.0054]
+    >>> balred(sys, tol=0.01).nstates
+    3
     """
     sys = _as_statespace(sys)
+    if (order is None) == (tol is None):
+        raise ValueError(f"balred: order = {order!r}, tol = {tol!r}; give exactly one of them")
+    if tol is not None:
+        if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not tol > 0:
+            raise ValueError(f"balred: tol = {tol!r}; expected a finite number > 0")
+        if not np.isfinite(tol):
+            raise ValueError(f"balred: tol = {tol!r}; expected a finite number > 0")
+        order = _n_unstable(sys.A, alpha) + int(np.sum(hsvd(sys, alpha=alpha) > tol))
     if method not in ("truncate", "matchdc"):
         raise ValueError(f"method = {method!r}: expected 'truncate' or 'matchdc'")
     if not np.isfinite(alpha) or alpha > 0:
