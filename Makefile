@@ -46,6 +46,7 @@ lint: setup
 	$(VENV)/bin/ruff check python tests benches
 	$(VENV)/bin/ruff format --check python tests benches
 	$(PY) -m mypy.stubtest extender._core
+	$(VENV)/bin/mypy
 
 fmt: setup
 	cargo fmt --all

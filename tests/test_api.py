@@ -1,4 +1,4 @@
-"""The public names of shared/design/API.md exist where users and tests look for them."""
+"""The public names of docs/conventions.md exist where users and tests look for them."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The extender's generalized plant against transfer functions derived by hand.
 
-References are written from the signal equations of INTERCONNECTION.md, independently of
+References are written from the signal equations of docs/interconnection.md, independently of
 the assembly code: with H(s) = Hm s² + Hd s + Hk s/(s+0.2) and the loop
 x = P_m (u (1 + W_f Δa) + (d − w_h − w_e)/E) / (1 + P_m (H + k)/E).
 """

@@ -100,7 +100,7 @@ def test_saturation_and_slew_rate_limit(tmp_path: Path) -> None:
     hot = extender.export_controller(control.tf([2.0], [1.0]), tmp_path / "p.json")
     u_max, slew = 2.0, 500.0
     r = extender.simulate(
-        hot, duration=1.0, env="spring:4000", human="sine:200:6", alpha=0.0, u_max=u_max,
+        hot, duration=1.0, env="spring:4000", human="sine:200:6", alpha=0.1, u_max=u_max,
         slew=slew,
     )  # fmt: skip
     assert np.abs(r.u).max() <= u_max + 1e-12

@@ -36,6 +36,18 @@ def pi_controller(tmp_path_factory: pytest.TempPathFactory) -> extender.Controll
     return extender.export_controller(0.03 * (s + 5) / s * 100 / (s + 100), path)
 
 
+@pytest.fixture(scope="module")
+def pi_controller_fh(tmp_path_factory: pytest.TempPathFactory) -> extender.Controller:
+    """The same PI on the measured human force alone: a two-input controller [Fs f_h, f̂_e]
+    whose f̂_e column is zero, so the loop is y = Fs f_h whatever α is (α must be in
+    (0, 1]; the one-input form would mix α f̂_e in)."""
+    s = control.tf("s")
+    k = control.ss(0.03 * (s + 5) / s * 100 / (s + 100))
+    k2 = control.ss(k.A, np.hstack([k.B, np.zeros_like(k.B)]), k.C, np.hstack([k.D, [[0.0]]]))
+    path = tmp_path_factory.mktemp("k") / "pi_fh.json"
+    return extender.export_controller(k2, path, inputs=[("f_h", "N"), ("f_e_hat", "N")])
+
+
 def reference_linear_loop(
     ctrl: extender.Controller, k_e: float, c_e: float, amp: float, omega: float, n: int
 ) -> dict[str, np.ndarray]:
@@ -81,7 +93,7 @@ def reference_linear_loop(
 
 @pytest.mark.parametrize(("k_e", "c_e"), [(0.0, 0.0), (4000.0, 10.0), (12500.0, 0.0)])
 def test_linear_loop_matches_exact_discretisation(
-    pi_controller: extender.Controller, k_e: float, c_e: float
+    pi_controller_fh: extender.Controller, k_e: float, c_e: float
 ) -> None:
     """RK4 with 8 substeps against the exact ZOH solution: tolerance 1e-9 of the peak.
 
@@ -92,11 +104,11 @@ def test_linear_loop_matches_exact_discretisation(
     n, amp, omega = 3000, 20.0, 6.0
     env = "free" if k_e == 0 else f"spring:{k_e}:{c_e}"
     r = extender.simulate(
-        pi_controller, env=env, alpha=0.0, human=f"sine:{amp}:{omega}", duration=n * DT,
+        pi_controller_fh, env=env, alpha=0.1, human=f"sine:{amp}:{omega}", duration=n * DT,
         noise_std=0.0, friction=False, gravity=False, counts_per_rev=0, substeps=8,
         u_sat=math.inf, u_max=1e6, slew=1e12,
     )  # fmt: skip
-    ref = reference_linear_loop(pi_controller, k_e, c_e, amp, omega, n)
+    ref = reference_linear_loop(pi_controller_fh, k_e, c_e, amp, omega, n)
     for name, got in (("q", r.q), ("f_h", r.f_h), ("u", r.u), ("f_e", r.f_e)):
         scale = np.abs(ref[name]).max() if np.abs(ref[name]).max() > 0 else 1.0
         err = np.abs(got - ref[name]).max() / scale
@@ -144,7 +156,7 @@ def test_passive_human_and_environment_dissipate(tmp_path: Path, env: str) -> No
     """
     zero = extender.export_controller(control.tf([0.0], [1.0]), tmp_path / "zero.json")
     r = extender.simulate(
-        zero, env=env, alpha=0.0, human=([0.0, 0.01, 0.02, 5.0], [0.0, 400.0, 0.0, 0.0]),
+        zero, env=env, alpha=0.1, human=([0.0, 0.01, 0.02, 5.0], [0.0, 400.0, 0.0, 0.0]),
         duration=3.0, noise_std=0.0, friction=False, gravity=False, counts_per_rev=0,
         substeps=8,
     )  # fmt: skip
@@ -212,3 +224,23 @@ def test_seeded_noise_is_reproducible(pi_controller: extender.Controller) -> Non
 
 def test_table1_link_is_the_default() -> None:
     assert TABLE1_LINK[:5] == (4.48, 23.2, 35.01, 14.54, 118.0)
+
+
+@pytest.mark.parametrize("alpha", [0.0, -0.1, 1.5, math.nan])
+def test_alpha_outside_0_1_is_refused(pi_controller: extender.Controller, alpha: float) -> None:
+    """One α rule everywhere (ExtenderProblem, extender-rt): 0 < α <= 1."""
+    with pytest.raises(ValueError, match="alpha"):
+        extender.simulate(pi_controller, alpha=alpha, duration=0.01)
+
+
+def test_controller_for_another_loop_is_refused(tmp_path: Path) -> None:
+    """dt = 0.01 s (extender-rt refuses it too) and a position → force controller."""
+    s = control.tf("s")
+    slow = extender.export_controller(1 / (s + 1), tmp_path / "slow.json", dt=0.01)
+    with pytest.raises(ValueError, match=r"dt = 0.01 s .*1000 Hz"):
+        extender.simulate(slow, duration=0.1)
+    pos = extender.export_controller(
+        1 / (s + 1), tmp_path / "pos.json", inputs=[("x", "m")], outputs=[("f", "N")]
+    )
+    with pytest.raises(ValueError, match=r"x \[m\] to f \[N\].*motor voltage \[V\]"):
+        extender.simulate(pos, duration=0.1)

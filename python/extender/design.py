@@ -2,7 +2,7 @@
 
 ``design()`` runs Sec. 4.3 of the paper on an :class:`~extender.models.ExtenderProblem`:
 μ-synthesis on the synthesis plant (with sensor noise), μ analysis of every
-controller on the analysis plant (noise inputs dropped, shared/design/INTERCONNECTION.md),
+controller on the analysis plant (noise inputs dropped, docs/interconnection.md),
 balanced truncation to ``order`` states, and the checks after reduction that the
 paper states: the reduced controller still stabilises the full plant and keeps
 robust performance (μ of the reduced loop). ``write_design()`` exports both
@@ -42,12 +42,12 @@ __all__ = [
 
 #: Lower edge of the default μ grid by measurement, rad/s (upper edge 1e5, 200 points).
 #: μ → 1 as ω → 0 for every controller (k_e = 0 with the human's spring washed out,
-#: INTERCONNECTION.md), so a μ < 1 claim needs a stated band. One measurement: the
+#: docs/interconnection.md), so a μ < 1 claim needs a stated band. One measurement: the
 #: paper's 0.01. Two: 0.05, the band of the issue's μ < 1 target; designed on 0.01 …
 #: 1e5 the two-measurement loop reached 1.0075, designed on 0.05 … 1e5 it has μ 0.990
 #: there and 0.997 at 0.01 rad/s (re-analysis on 400 points).
 OMEGA_MIN: dict[str, float] = {"one": 1e-2, "two": 5e-2}
-#: Period of the runtime the designs are exported for, s (1 kHz, CONTROLLER_FORMAT.md).
+#: Period of the runtime the designs are exported for, s (1 kHz, docs/controller-format.md).
 RUNTIME_DT = 1e-3
 
 
@@ -74,7 +74,7 @@ class DesignResult:
     mu_kind : str
         ``"complex"`` (real parameters analysed as complex) or ``"mixed"``.
     disturbance : str
-        Where the performance input enters (``"actuator"``: INTERCONNECTION.md;
+        Where the performance input enters (``"actuator"``: docs/interconnection.md;
         ``"human"``: the human's intentional force).
     """
 

@@ -347,7 +347,7 @@ def run_experiment(
 
 #: Poles with |Re| below this (rad/s) count as on the axis: in free space (k_e = 0) the
 #: grip position is unreferenced, so the loop has an exact pole at s = 0 for every K
-#: finite at DC (INTERCONNECTION.md); numerically it lands within ~1e-12 of 0.
+#: finite at DC (docs/interconnection.md); numerically it lands within ~1e-12 of 0.
 MARGINAL_POLE = 1e-8
 
 

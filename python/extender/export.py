@@ -1,7 +1,7 @@
 """Discretise a continuous controller and write the controller file (format 1).
 
 The file is the one contract between design (Python) and the 1 kHz runtime
-(Rust); see ``shared/design/CONTROLLER_FORMAT.md``. Every file written is read
+(Rust); see ``docs/controller-format.md``. Every file written is read
 back through the Rust loader before this function returns, so a file that the
 runtime would reject is never left behind silently.
 """
@@ -184,7 +184,7 @@ def export_controller(
     elif len(limits) == 2 and not isinstance(limits[0], tuple | list):
         lims = [tuple(limits)] * m  # type: ignore[list-item]
     else:
-        lims = [tuple(lim) for lim in limits]  # type: ignore[misc]
+        lims = [(lim[0], lim[1]) for lim in limits]  # type: ignore[index]
     if len(lims) != m:
         raise ValueError(f"limits has {len(lims)} entries; expected {m} (K's output count)")
     for i, (lo, hi) in enumerate(lims):
@@ -235,7 +235,7 @@ def export_controller(
 def load_controller(path: str | os.PathLike[str]) -> _core.Controller:
     """Load a controller file through the Rust loader (raises ControllerFileError).
 
-    Every field is validated by ``extender-core``'s loader (CONTROLLER_FORMAT.md); an
+    Every field is validated by ``extender-core``'s loader (docs/controller-format.md); an
     error names the field, the value and what was expected.
 
     Examples

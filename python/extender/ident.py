@@ -92,7 +92,9 @@ def chirp(
             raise ValueError(f"{name} is {v!r}; expected a finite number")
     t = np.arange(int(round(T / dt))) * dt
     phase = w0 * t + (w1 - w0) * t**2 / (2.0 * T)
-    return t, offset + amplitude * np.sin(phase)
+    return np.asarray(t, dtype=np.float64), np.asarray(
+        offset + amplitude * np.sin(phase), dtype=np.float64
+    )
 
 
 @dataclass(frozen=True)

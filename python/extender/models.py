@@ -2,11 +2,11 @@
 
 :class:`ExtenderProblem` holds every number of Uchimura & Kazerooni's μ-synthesis problem
 as a named field with its unit and equation number, validates it, loads and saves it as
-TOML, and builds the generalized plant of ``shared/design/INTERCONNECTION.md`` (the
+TOML, and builds the generalized plant of `docs/interconnection.md` (the
 project's reading of the paper's Fig. 12) with the uncertain blocks of
 :mod:`extender.uncertain`.
 
-Signals (SI at the grip; INTERCONNECTION.md)::
+Signals (SI at the grip; docs/interconnection.md)::
 
     v   = u + (f_h − f_e + d)/E               p = v + w_a,   z_a = W_f u
     x   = P_m p                               (Eq. 9)
@@ -17,7 +17,7 @@ Signals (SI at the grip; INTERCONNECTION.md)::
     y   = Fs f_h − α Ef f_e + ε n1            (one measurement), or
     y   = [Fs f_h + ε n1; Ef f_e + ε n2]      (two measurements)
 
-The human's intended force (u_n in INTERCONNECTION.md) is not an input of the design
+The human's intended force (u_n in docs/interconnection.md) is not an input of the design
 plant; the disturbance d is the exogenous force.
 
 Examples
@@ -50,7 +50,7 @@ __all__ = ["ExtenderProblem"]
 def _f(default: object, unit: str, eq: str, doc: str):  # noqa: ANN202 - dataclass field
     meta = {"unit": unit, "eq": eq, "doc": doc}
     if isinstance(default, tuple):
-        return field(default_factory=lambda d=default: d, metadata=meta)
+        return field(default_factory=lambda d=default: d, metadata=meta)  # type: ignore[misc]
     return field(default=default, metadata=meta)
 
 
@@ -108,7 +108,7 @@ class ExtenderProblem:
     Ef_num, Ef_den : tuple of float
         Force-estimation filter E_f(s) = 1/(s/50 + 1)⁴, dimensionless (Eq. 13).
     noise : float
-        Measurement noise gain ε of the synthesis plant, N (INTERCONNECTION.md): 0.01.
+        Measurement noise gain ε of the synthesis plant, N (docs/interconnection.md): 0.01.
 
     Examples
     --------
@@ -117,7 +117,7 @@ class ExtenderProblem:
     >>> ExtenderProblem(alpha=0.0)
     Traceback (most recent call last):
     ...
-    ValueError: ExtenderProblem.alpha = 0.0: expected a finite number > 0 (dimensionless)
+    ValueError: ExtenderProblem.alpha = 0.0: expected a force ratio 0 < alpha <= 1 (dimensionless)
     """
 
     E: float = _f(118.0, "N/V", "Table 1", "actuator gain K_t N / R at the grip")
@@ -146,7 +146,7 @@ class ExtenderProblem:
     Ef_den: tuple[float, ...] = _f(
         (1.0, 200.0, 15000.0, 500000.0, 6.25e6), "1", "Eq. 13", "E_f denominator"
     )
-    noise: float = _f(0.01, "N", "INTERCONNECTION.md", "measurement noise gain epsilon")
+    noise: float = _f(0.01, "N", "docs/interconnection.md", "measurement noise gain epsilon")
 
     # ----------------------------------------------------------------- validation
     _TFS = ("Pm", "Wf", "Wpf", "Fs", "Ef")
@@ -163,9 +163,12 @@ class ExtenderProblem:
                 setattr(self, f.name, self._coeffs(f.name, v))
             else:
                 setattr(self, f.name, self._number(f.name, v))
-        for name in ("E", "Hm", "Hd", "Hk", "Hk_corner", "k_n", "alpha", "noise"):
+        for name in ("E", "Hm", "Hd", "Hk", "Hk_corner", "k_n", "noise"):
             if not getattr(self, name) > 0:
                 self._fail(name, "a finite number > 0")
+        # one α rule everywhere (simulate, extender-rt): a force ratio in (0, 1]
+        if not 0 < self.alpha <= 1:
+            self._fail("alpha", "a force ratio 0 < alpha <= 1")
         for name in ("Hm_percent", "Hd_percent", "Hk_percent"):
             if not 0 < getattr(self, name) < 100:
                 self._fail(name, "a percentage in (0, 100) (the parameter must stay positive)")
@@ -218,7 +221,7 @@ class ExtenderProblem:
             raise ValueError(
                 f"ExtenderProblem.{name} = {v!r}: expected a list of polynomial coefficients"
             ) from None
-        if isinstance(v, (str, bytes)) or np.ndim(v) != 1:
+        if isinstance(v, (str, bytes)) or np.ndim(arr) != 1:
             raise ValueError(f"ExtenderProblem.{name} = {v!r}: expected a 1-D list of coefficients")
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"ExtenderProblem.{name} = {v!r}: expected finite coefficients")
@@ -343,7 +346,7 @@ class ExtenderProblem:
     def generalized_plant(
         self, measurement: str = "one", noise: bool = True, disturbance: str = "actuator"
     ) -> tuple[control.StateSpace, np.ndarray, int, int]:
-        """The generalized plant of INTERCONNECTION.md, in its channel order.
+        """The generalized plant of docs/interconnection.md, in its channel order.
 
         Parameters
         ----------
@@ -355,7 +358,7 @@ class ExtenderProblem:
             (analysis plant).
         disturbance : {"actuator", "human"}
             Where the performance input d enters (N). ``"actuator"`` (default, exactly
-            INTERCONNECTION.md): an external force on the arm, v = u + (f_h − f_e + d)/E.
+            docs/interconnection.md): an external force on the arm, v = u + (f_h − f_e + d)/E.
             ``"human"``: d is the human's intentional force u_n of Fig. 1,
             f_h = d − H_m(x) − w, so the performance channel asks the extender to follow
             the human with f_h ≈ α f_e. The default reading's performance is almost met
@@ -452,7 +455,7 @@ class ExtenderProblem:
 
 def _scaled(P: control.StateSpace) -> control.StateSpace:
     """Diagonal state scaling of P (SLICOT TB01ID): the same transfer functions, better
-    conditioned for the Riccati solvers (INTERCONNECTION.md, numerical pitfalls)."""
+    conditioned for the Riccati solvers (docs/interconnection.md, numerical pitfalls)."""
     n, m, p = P.nstates, P.ninputs, P.noutputs
     _, a, b, c, _ = slycot.tb01id(n, m, p, 0.0, P.A.copy(), P.B.copy(), P.C.copy(), job="A")
     return control.ss(a, b, c, P.D, inputs=P.input_labels, outputs=P.output_labels)

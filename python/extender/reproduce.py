@@ -149,14 +149,14 @@ class DesignSpec:
         return " --config examples/real_environment.toml --mixed" if self.k_real else ""
 
 
-#: The three designs: the paper's Fig. 12 as read in INTERCONNECTION.md (d on the
+#: The three designs: the paper's Fig. 12 as read in docs/interconnection.md (d on the
 #: actuator); the same with d as the human's intentional force (see
 #: ExtenderProblem.generalized_plant for why); and, beyond the paper, d = human with
 #: the environment's stiffness a real parameter in 0-25 kN/m instead of the complex
 #: disk (a spring is a real stiffness; the disk also admits active environments),
 #: designed by D-G-K with mixed μ.
 DESIGNS = {
-    "design": DesignSpec("actuator", False, "d on the actuator (INTERCONNECTION.md)", ""),
+    "design": DesignSpec("actuator", False, "d on the actuator (docs/interconnection.md)", ""),
     "design_human": DesignSpec("human", False, "d = human", "_human"),
     "design_real": DesignSpec("human", True, "d = human, real k_e (beyond the paper)", "_real"),
 }
@@ -539,10 +539,10 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
             "release; the error at other frequencies is in the sweep rows and",
             "error_vs_intention_frequency.png.",
             f"μ is computed over {cfg.omega_points} frequencies in {omega}; at DC μ → 1",
-            "structurally (shared/design/INTERCONNECTION.md), so a μ claim holds only on a",
+            "structurally (docs/interconnection.md), so a μ claim holds only on a",
             "stated range.",
             "",
-            "Three designs are run. The first reads Fig. 12 as INTERCONNECTION.md does (the",
+            "Three designs are run. The first reads Fig. 12 as docs/interconnection.md does (the",
             "performance input d is an external force on the actuator). Its performance",
             "specification is nearly met by the environment's own stiffness, so its μ designs",
             "do not have to follow the human, and on the experiments they do not. The second",

@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _core
+from .compat import check_extender_controller
 
 __all__ = ["FAULT_CODES", "SimResult", "demo_controller", "env_spec", "human_spec", "simulate"]
 
@@ -120,7 +121,7 @@ def env_spec(env: str | Mapping[str, Any] | None) -> str:
 
 
 def human_spec(
-    human: str | tuple[Sequence[float], Sequence[float]] | None,
+    human: str | tuple[npt.ArrayLike, npt.ArrayLike] | None,
 ) -> tuple[str, tuple[list[float], list[float]] | None]:
     """Normalise a human intention u_n(t) to (spec, table).
 
@@ -163,7 +164,7 @@ def simulate(
     *,
     env: str | Mapping[str, Any] | None = "spring:4000",
     alpha: float = 0.1,
-    human: str | tuple[Sequence[float], Sequence[float]] | None = "sine:20:6",
+    human: str | tuple[npt.ArrayLike, npt.ArrayLike] | None = "sine:20:6",
     duration: float = 10.0,
     seed: int = 1,
     noise_std: float = 0.2,
@@ -249,6 +250,11 @@ def simulate(
     ((1000,), None)
     """
     ctrl = _controller(controller)
+    # the controller must fit this loop (1 kHz; forces in, volts out), as extender-rt asks
+    check_extender_controller(ctrl)
+    # one α rule everywhere (ExtenderProblem, extender-rt): a force ratio in (0, 1]
+    if not (isinstance(alpha, int | float) and math.isfinite(alpha) and 0 < alpha <= 1):
+        raise ValueError(f"alpha is {alpha!r}; expected a force feedback ratio 0 < alpha <= 1")
     if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration is {duration!r}; expected a finite time > 0 s")
     if len(link) != 6:

@@ -2,7 +2,7 @@
 
 What it is for: writing a block diagram with uncertain gains and dynamics (the paper's
 Fig. 12) in a few readable lines, and getting back the generalized plant P, the block
-structure in the ``mussv`` convention (API.md) and the named channels, ready for
+structure in the ``mussv`` convention (docs/conventions.md) and the named channels, ready for
 ``hinfsyn``, ``mu_sweep`` and ``musyn``.
 
 Elements (MATLAB Robust Control Toolbox names):
@@ -52,6 +52,7 @@ import abc
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import control
 import numpy as np
@@ -152,7 +153,7 @@ class _Element(abc.ABC):
                 f"{self.name}.block: inp has {len(ins)} signals but out has {len(outs)}; "
                 "a scalar element needs the same number"
             )
-        return BlockUse(self, ins, outs)
+        return BlockUse(cast("UReal | UComplex | ULTIDyn", self), ins, outs)
 
     def __repr__(self) -> str:  # pragma: no cover - cosmetic
         return f"{type(self).__name__}({self.__dict__})"
@@ -449,7 +450,7 @@ def _static(d: np.ndarray, inputs: list[str], outputs: list[str]) -> control.Sta
 
 def combine(
     out: str | Sequence[str],
-    terms: Mapping[str | tuple[str, ...], float | Sequence[Sequence[float]] | np.ndarray],
+    terms: Mapping[Any, Any],
     *,
     size: int | None = None,
 ) -> control.StateSpace:
@@ -553,7 +554,7 @@ class UncertainPlant:
         The generalized plant, inputs ``w_*`` then the external inputs, outputs ``z_*``
         then the external outputs (all named).
     blk : numpy.ndarray
-        Block structure of the uncertainty, (k, 2) int, mussv convention (API.md).
+        Block structure of the uncertainty, (k, 2) int, mussv convention (docs/conventions.md).
     elements : tuple
         The uncertain elements, in block order.
     sizes : tuple of int
@@ -597,7 +598,7 @@ class UncertainPlant:
             )
         out: list[object] = []
         for el, (r, c) in zip(self.elements, self.sizes, strict=True):
-            v = values.get(el.name, 0.0)
+            v = values.get(el.name, 0.0 if el.kind != "dynamic" else np.zeros((r, c)))
             if isinstance(v, control.LTI):
                 if el.kind != "dynamic":
                     raise ValueError(f"values[{el.name!r}]: a {el.kind} parameter takes a number")
@@ -664,7 +665,9 @@ class UncertainPlant:
             if isinstance(b, control.StateSpace):
                 quads.append((b.A, b.B, b.C, b.D))
             else:
-                quads.append((np.zeros((0, 0)), np.zeros((0, c)), np.zeros((r, 0)), np.real(b)))
+                quads.append(
+                    (np.zeros((0, 0)), np.zeros((0, c)), np.zeros((r, 0)), np.real(np.asarray(b)))
+                )
         ad = block_diag(*[q[0] for q in quads]) if quads else np.zeros((0, 0))
         bd = block_diag(*[q[1] for q in quads]) if quads else np.zeros((0, 0))
         cd = block_diag(*[q[2] for q in quads]) if quads else np.zeros((0, 0))
@@ -727,7 +730,7 @@ class UncertainPlant:
             mats = [
                 np.asarray(b(s), dtype=complex).reshape(b.noutputs, b.ninputs)
                 if isinstance(b, control.StateSpace)
-                else b
+                else np.asarray(b, dtype=complex)
                 for b in blocks
             ]
             Dl = _blockdiag(mats, self.nw, self.nz)

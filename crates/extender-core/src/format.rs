@@ -1,4 +1,4 @@
-//! The controller file, format 1 (`shared/design/CONTROLLER_FORMAT.md`).
+//! The controller file, format 1 (`docs/controller-format.md`).
 //!
 //! JSON, UTF-8. The file is parsed into a generic JSON tree first and every field
 //! is then checked by hand, so that each rejection names the field, the value and
@@ -290,9 +290,15 @@ impl ControllerFile {
         if n > 0 {
             let rho = spectral_radius(&discrete.a);
             if rho >= 1.0 {
+                // an integrator sits at z = 1 exactly; anything beyond is an unstable pole
+                let what = if rho <= 1.0 + 1e-9 {
+                    "a pole on the unit circle (an integrator?)"
+                } else {
+                    "an unstable pole (allowed: μ controllers often are)"
+                };
                 warnings.push(format!(
-                    "A has spectral radius {rho:.9} >= 1: the controller is not strictly \
-                     stable (integrators sit on 1)"
+                    "A has spectral radius {rho:.9} >= 1: the controller has {what}; \
+                     only the closed loop must be stable (check it with `extender analyze`)"
                 ));
             }
         }

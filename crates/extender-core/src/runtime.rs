@@ -6,7 +6,7 @@
 //! so what is tested in simulation is the code that runs on the machine.
 //!
 //! The controller's measurement is the one-measurement `y` of
-//! `shared/design/INTERCONNECTION.md`:
+//! docs/interconnection.md:
 //!
 //! ```text
 //! y = Fs f_h − α Ef f_e
@@ -451,7 +451,7 @@ impl<E: ExternalForceEstimator> Pipeline<E> {
         let f_h_filt = self.fs.step(self.f_h);
         // The environment force recovered from the total external-force estimate
         // and the measured human force: F̂_ex ≈ Ef (f_e − f_h), so
-        // f̂_e = F̂_ex + Ef f_h ≈ Ef f_e (INTERCONNECTION.md's Ef f_e).
+        // f̂_e = F̂_ex + Ef f_h ≈ Ef f_e (docs/interconnection.md's Ef f_e).
         let f_e_hat = f_ex_hat + est.f_h_ef;
         self.safety.forces(f_h_filt, f_e_hat, k);
         let two = self.controller.inputs() == 2;

@@ -3,7 +3,7 @@
 //!
 //! Why absolute deadlines: a relative `sleep(period)` adds the compute time and the
 //! wake-up latency to every cycle and drifts (0.3 s behind after 5 s on the
-//! development VM, `shared/design/REALTIME.md`). `clock_nanosleep(TIMER_ABSTIME)`
+//! development VM, `docs/realtime.md`). `clock_nanosleep(TIMER_ABSTIME)`
 //! on CLOCK_MONOTONIC wakes relative to a fixed grid, so errors do not accumulate.
 //! The kernel's wake-up itself costs ~100 µs on that VM; sleeping to
 //! `deadline - spin` and spinning on the clock for the rest removes it, at the
@@ -325,7 +325,7 @@ pub struct BaselineStats {
     pub missed: u64,
 }
 
-/// The naive loop REALTIME.md warns about, measured for comparison: sleeps
+/// The naive loop docs/realtime.md warns about, measured for comparison: sleeps
 /// `period` relative to each wake-up for `cycles` cycles, doing no work.
 pub fn baseline_sleep_loop(period_ns: u64, cycles: u64, stop: &dyn Fn() -> bool) -> BaselineStats {
     let mut hist = Histogram::new(20_000);

@@ -10,6 +10,7 @@ mod errors;
 mod estimator;
 mod plant;
 mod rls;
+mod rt;
 mod sim;
 
 #[pymodule]
@@ -21,5 +22,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     estimator::register(m)?;
     plant::register(m)?;
     sim::register(m)?;
+    rt::register(m)?;
     Ok(())
 }

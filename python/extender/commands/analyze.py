@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
+from typing import Any
 
 from . import add_omega_argument, omega_grid
 
@@ -59,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     K = control.ss(*ctrl.continuous)
     measurement = args.measurement or str(ctrl.metadata.get("measurement", "one"))
     disturbance = str(ctrl.metadata.get("disturbance", "actuator"))
-    meta = ctrl.metadata
+    meta: dict[str, Any] = dict(ctrl.metadata)
     if args.config:
         problem = ExtenderProblem.from_toml(args.config)
     elif isinstance(meta.get("problem"), dict):
@@ -93,8 +94,9 @@ def run(args: argparse.Namespace) -> int:
     kind = "mixed" if mixed else "complex"
     print(f"controller {ctrl.name}: order {ctrl.order}, closed loop stable: {stable}")
     print(
-        f"mu ({kind}) on [{omega[0]:g}, {omega[-1]:g}] rad/s: upper peak {sweep.peak_upper:.4f} at "
-        f"{sweep.omega_peak:.3g} rad/s, lower peak {sweep.peak_lower:.4f}"
+        f"mu ({kind}) on [{sweep.omega[0]:g}, {sweep.omega[-1]:g}] rad/s: upper peak "
+        f"{sweep.peak_upper:.4f} at {sweep.omega_peak:.3g} rad/s, lower peak "
+        f"{sweep.peak_lower:.4f}"
     )
     if args.plot:
         from .. import plots

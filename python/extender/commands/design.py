@@ -14,7 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "design",
         help="D-K iteration, balanced reduction and export of the extender controller",
         description="Run the paper's mu-synthesis (Sec. 4.3): D-K iteration on the "
-        "generalized plant of shared/design/INTERCONNECTION.md, balanced truncation, "
+        "generalized plant of docs/interconnection.md, balanced truncation, "
         "robust re-verification, and export of both controllers at 1 kHz with Figs. 13-17.",
     )
     p.add_argument("--config", type=Path, help="problem TOML (default: the paper's values)")
@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--disturbance",
         choices=["actuator", "human"],
         default="actuator",
-        help="where the performance input enters: actuator (INTERCONNECTION.md, default) "
+        help="where the performance input enters: actuator (docs/interconnection.md, default) "
         "or human (the human's intentional force)",
     )
     p.add_argument("--iterations", type=int, default=4, help="D-K iterations after H-inf (4)")
@@ -42,6 +42,14 @@ def run(args: argparse.Namespace) -> int:
     from ..design import design, write_design
     from ..models import ExtenderProblem
 
+    if args.mixed:  # D-G-K needs the dgk extra: say so before any work, not after a K-step
+        import importlib.util
+
+        missing = [m for m in ("cvxpy", "clarabel") if importlib.util.find_spec(m) is None]
+        if missing:
+            raise ValueError(
+                f"--mixed needs {' and '.join(missing)}, not installed: pip install 'extender[dgk]'"
+            )
     problem = ExtenderProblem.from_toml(args.config) if args.config else ExtenderProblem()
     omega = omega_grid(args)
     args.out.mkdir(parents=True, exist_ok=True)

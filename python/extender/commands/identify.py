@@ -20,16 +20,33 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     src = p.add_mutually_exclusive_group()
     src.add_argument("--csv", type=Path, help="record with header t,u,q (s, V, rad)")
     src.add_argument("--simulate", action="store_true", help="simulated chirp (the default)")
-    p.add_argument("--E", type=float, default=118.0, help="motor gain K_t N / R, N m/V (118)")
+    # --E and --cutoff default to None so that a --simulate run can tell they were given
+    p.add_argument(
+        "--E", type=float, default=None, help="motor gain K_t N / R, N m/V (118); --csv only"
+    )
     p.add_argument("--delta", type=float, default=0.005, help="sω band, rad/s (0.005)")
-    p.add_argument("--cutoff", type=float, default=50.0, help="filter cut-off, rad/s (50)")
+    p.add_argument(
+        "--cutoff", type=float, default=None, help="filter cut-off, rad/s (50); --csv only"
+    )
     p.add_argument("--duration", type=float, default=60.0, help="simulated chirp length, s")
     p.add_argument("--out", type=Path, help="directory for table1.md, fig9.png, fig11.png")
     p.set_defaults(func=run)
 
 
+def _positive(value: float, flag: str) -> float:
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{flag} is {value!r}; expected a finite number > 0")
+    return float(value)
+
+
 def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, float]:
-    data = np.genfromtxt(path, delimiter=",", names=True)
+    if not path.is_file() or path.stat().st_size == 0:
+        what = "is empty" if path.is_file() else "does not exist"
+        raise ValueError(f"{path} {what}; expected a CSV record with header t,u,q (s, V, rad)")
+    try:
+        data = np.genfromtxt(path, delimiter=",", names=True)
+    except (IndexError, ValueError) as exc:  # genfromtxt's own errors on malformed files
+        raise ValueError(f"{path} is not a CSV record with header t,u,q ({exc})") from None
     names = data.dtype.names or ()
     missing = [c for c in ("t", "u", "q") if c not in names]
     if missing:
@@ -47,16 +64,26 @@ def run(args: argparse.Namespace) -> int:
     """Run ``extender identify``."""
     from .. import ident
 
+    delta = _positive(args.delta, "--delta")
     if args.csv is not None:
+        E = _positive(118.0 if args.E is None else args.E, "--E")
+        cutoff = _positive(50.0 if args.cutoff is None else args.cutoff, "--cutoff")
         u, q, dt = _read_csv(args.csv)
-        p = ident.identify(u, q, dt, E=args.E, delta=args.delta, cutoff=args.cutoff)
+        p = ident.identify(u, q, dt, E=E, delta=delta, cutoff=cutoff)
         table = ident.Table1(identified=p, truth=dict(ident.PAPER_TABLE1))
         print(
             f"identified from {args.csv} ({len(u)} samples, dt = {dt:g} s); "
             "error column: against the paper's values"
         )
     else:
-        table = ident.reproduce_table1(T=args.duration, delta=args.delta)
+        given = [f for f, v in (("--E", args.E), ("--cutoff", args.cutoff)) if v is not None]
+        if given:
+            raise ValueError(
+                f"{' and '.join(given)} apply to --csv records; the simulated chirp uses the "
+                "paper's E = 118 N m/V and a 50 rad/s cut-off (drop the option, or pass --csv)"
+            )
+        _positive(args.duration, "--duration")
+        table = ident.reproduce_table1(T=args.duration, delta=delta)
         p = table.identified
         print(
             f"simulated chirp ({args.duration:g} s at 1 kHz, 400 000 counts/rev encoder), "

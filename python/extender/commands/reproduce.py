@@ -24,11 +24,27 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         action="store_true",
         help="shortened run (CI): 1 D-K iteration, 40 frequencies, short experiments",
     )
-    p.add_argument("--iterations", type=int, help="D-K iterations after H-inf (4)")
-    p.add_argument("--omega-points", type=int, help="mu grid points (200)")
-    p.add_argument("--duration", type=float, help="experiment length, s (12)")
-    p.add_argument("--mc", type=int, help="Monte Carlo samples of the robustness sweep (40)")
-    p.add_argument("--rt-seconds", type=float, help="real-time extender-rt run, s (5; 0 skips)")
+    # the defaults shown are read from the configurations, so the help cannot go stale
+    from ..reproduce import FULL, QUICK
+
+    def dflt(field: str) -> str:
+        return f"{getattr(FULL, field):g}; --quick: {getattr(QUICK, field):g}"
+
+    p.add_argument(
+        "--iterations", type=int, help=f"D-K iterations after H-inf ({dflt('iterations')})"
+    )
+    p.add_argument("--omega-points", type=int, help=f"mu grid points ({dflt('omega_points')})")
+    p.add_argument("--duration", type=float, help=f"experiment length, s ({dflt('duration')})")
+    p.add_argument(
+        "--mc",
+        type=int,
+        help=f"Monte Carlo samples of the robustness sweep ({dflt('random_samples')})",
+    )
+    p.add_argument(
+        "--rt-seconds",
+        type=float,
+        help=f"real-time extender-rt run, s ({dflt('rt_seconds')}; 0 skips)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 

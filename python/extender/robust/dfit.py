@@ -3,7 +3,7 @@
 What it is for: the μ-step of D-K iteration returns, per frequency ω_k, an optimal scaling
 magnitude d_k > 0 for each block. The K-step needs a stable, minimum-phase, biproper
 D(s) with |D(jω_k)| ≈ d_k, so that D and D⁻¹ can both be absorbed into the plant.
-INTERCONNECTION.md records that the extender's real-channel D-scales span ~12 decades
+docs/interconnection.md records that the extender's real-channel D-scales span ~12 decades
 and that naive fits of order <= 5 missed them by 50-90 %.
 
 Method (hand-written: no library fits magnitude-only data in log-log coordinates).

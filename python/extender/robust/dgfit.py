@@ -17,7 +17,7 @@ first order and lost to plain complex D-K on the extender: mixed μ 1.034-1.045 
 vs 1.027.)
 
 Minimum-norm (D, Ĝ) (:func:`min_norm_dg`): the mixed optimiser's Ĝ are not unique where
-μ < β and run large where its D wander (shared/design/INTERCONNECTION.md: raw G-scales
+μ < β and run large where its D wander (docs/interconnection.md: raw G-scales
 jump sign between frequencies); per frequency, the smallest G with D near the sweep's is
 a small SDP (cvxpy, Clarabel), posed at β slightly above the peak so every point has
 slack. On the extender it turned raw |ĝ|/β up to 7e2 into a smooth |ĝ|/β <= 1.1.

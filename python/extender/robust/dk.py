@@ -28,7 +28,7 @@ iteration, reproducing the uninterrupted run (every step is deterministic).
 of the scaled loop over *all* ω, but μ is wanted on the grid's band only. Where μ is
 pinned at a value near the peak below the band (the extender: Δe = −1 is k_e = 0, and
 the human's spring washes out at DC, so μ → 1 as ω → 0 for every controller,
-INTERCONNECTION.md), γ ≥ 1 is forced from outside the band and the near-optimal
+docs/interconnection.md), γ ≥ 1 is forced from outside the band and the near-optimal
 controller flattens σ̄(D M D⁻¹) ≈ γ ≥ 1 right up to the band edge. On the two-measurement
 extender that left μ = 1.0006 at 0.05 rad/s after 4 iterations (upper = lower there, so
 real; tighter fits did not change it). So once μ at the grid's lowest frequency comes
@@ -624,9 +624,10 @@ def musyn(
     True
     """
     # musyn(usys, nmeas, ncon) with an UncertainPlant, input types, blk coverage
-    from .generalized import musyn_arguments
+    from .generalized import check_prerequisites, musyn_arguments
 
     P, blk, nmeas, ncon = musyn_arguments(P, blk, nmeas, ncon)
+    check_prerequisites(blk, mixed=mixed, gscales=gscales, checkpoint=checkpoint)
     if isinstance(patience, bool) or not isinstance(patience, int) or patience < 1:
         raise ValueError(f"patience is {patience!r}; expected an integer >= 1")
     if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
@@ -750,7 +751,7 @@ def musyn(
             bound = state.get("bound")
             if bound is not None and gamma > bound * (1.0 + 10 * gamma_tol):
                 # The previous K certifies γ <= bound on this scaled plant, so hinfsyn's
-                # γ search missed (SB10AD refusing feasible γ, INTERCONNECTION.md):
+                # γ search missed (SB10AD refusing feasible γ, docs/interconnection.md):
                 # search again from just above the certified bound.
                 try:
                     K2, _, g2 = hinfsyn(

@@ -15,6 +15,9 @@ number of performance inputs.
 
 from __future__ import annotations
 
+import importlib.util
+import os
+from pathlib import Path
 from typing import Any
 
 import control
@@ -24,7 +27,7 @@ from ..uncertain import UncertainPlant
 from . import systems
 from .mu import parse_blk
 
-__all__ = ["musyn_arguments", "performance_block"]
+__all__ = ["check_prerequisites", "musyn_arguments", "performance_block"]
 
 
 def _count(value: Any, what: str) -> int:
@@ -120,3 +123,36 @@ def musyn_arguments(
             "covering every channel of P except u and y"
         )
     return Pss, s.blk, nmeas_i, ncon_i
+
+
+def check_prerequisites(
+    blk: Any, *, mixed: bool, gscales: bool, checkpoint: str | os.PathLike[str] | None
+) -> None:
+    """Fail before any work on what would otherwise fail after the first K-step.
+
+    D-G-K (``mixed=True`` with ``gscales`` and a real block) needs the optional ``dgk``
+    extra (cvxpy, clarabel); a checkpoint needs an existing directory to be written in.
+
+    Examples
+    --------
+    >>> check_prerequisites([[1, 0], [1, 1]], mixed=False, gscales=True,
+    ...                     checkpoint="/nonexistent-dir/dk.json")
+    Traceback (most recent call last):
+    ...
+    ValueError: checkpoint = '/nonexistent-dir/dk.json': the directory /nonexistent-dir does not exist; create it first (musyn writes the checkpoint after every iteration)
+    """  # noqa: E501
+    if checkpoint is not None:
+        parent = Path(checkpoint).expanduser().resolve().parent
+        if not parent.is_dir():
+            raise ValueError(
+                f"checkpoint = {os.fspath(checkpoint)!r}: the directory {parent} does not "
+                "exist; create it first (musyn writes the checkpoint after every iteration)"
+            )
+    if mixed and gscales and np.any(np.asarray(blk).reshape(-1, 2)[:, 0] < 0):
+        missing = [m for m in ("cvxpy", "clarabel") if importlib.util.find_spec(m) is None]
+        if missing:
+            raise ValueError(
+                f"mixed=True (D-G-K) needs {' and '.join(missing)}, not installed: "
+                "pip install 'extender[dgk]' (or pass gscales=False for D-K with the "
+                "mixed bound's D only)"
+            )

@@ -2,7 +2,7 @@
 
 What this module is for: γ-suboptimal H∞ controllers for a generalized plant whose last
 ``nmeas`` outputs are the measurements y and whose last ``ncon`` inputs are the controls u,
-with the safeguards the extender plant needs (``shared/design/INTERCONNECTION.md``,
+with the safeguards the extender plant needs (`docs/interconnection.md`,
 "Numerical pitfalls"): the whole ``[A B; C 0]`` is balanced with SLICOT TB01ID before
 synthesis, u and y are scaled so that D12 and D21 have unit-norm columns/rows, γ is bisected
 here (each step an SB10AD call at fixed γ, a failure counting as infeasible at that γ)
@@ -325,7 +325,7 @@ def hinfsyn(
 
     # Scale u and y (allowed: K is unscaled afterwards) so D12's columns and D21's rows
     # have unit norm; then balance the whole [A B; C 0] (TB01ID), which SB10AD needs on
-    # badly scaled plants (INTERCONNECTION.md, numerical pitfalls).
+    # badly scaled plants (docs/interconnection.md, numerical pitfalls).
     su = 1.0 / np.linalg.norm(D12, axis=0)
     sy = 1.0 / np.linalg.norm(D21, axis=1)
     Bs = np.hstack([B1, B2 * su])

@@ -2,7 +2,7 @@
 
 What this module is for: upper and lower bounds on μ_Δ(M) for block structures that mix
 real repeated scalars, complex repeated scalars and (non-square) full complex blocks, in
-MATLAB's ``mussv`` convention (``shared/design/API.md``), with certificates for both bounds.
+MATLAB's ``mussv`` convention (``docs/conventions.md``), with certificates for both bounds.
 
 Maths
 -----

@@ -2,7 +2,7 @@
 
 What it is for: reducing μ-synthesis controllers (order 50-60 after D-K iteration) to a
 size that runs at 1 kHz, and balancing the realisations of stiff weights (W_f has
-coefficients up to 3.6e8, Ef four repeated poles; see INTERCONNECTION.md).
+coefficients up to 3.6e8, Ef four repeated poles; see docs/interconnection.md).
 
 Maths. For a stable G = (A, B, C, D) the controllability and observability Gramians
 solve A Wc + Wc Aᵀ + B Bᵀ = 0 and Aᵀ Wo + Wo A + Cᵀ C = 0; the Hankel singular values are
@@ -23,6 +23,7 @@ plant as weight) use SLICOT AB09ID; plain balanced truncation ignores the loop.
 from __future__ import annotations
 
 import warnings
+from typing import Any, cast
 
 import control
 import numpy as np
@@ -32,12 +33,12 @@ from slycot.exceptions import SlycotResultWarning
 __all__ = ["balred", "balreal", "hsvd"]
 
 
-def _as_statespace(sys: object, name: str = "sys") -> control.StateSpace:
+def _as_statespace(sys: Any, name: str = "sys") -> control.StateSpace:
     """Return ``sys`` as a continuous-time StateSpace with finite matrices, or raise."""
     from .systems import as_system  # StateSpace, tf, (A, B, C, D); errors name `name`
 
     try:
-        sys = as_system(sys, name, allow_frd=False)
+        sys = cast(control.StateSpace, as_system(sys, name, allow_frd=False))
     except TypeError as exc:
         raise ValueError(str(exc)) from None
     if not sys.isctime():

@@ -193,7 +193,8 @@ def _allpass(phase: float, w0: float, dt: float) -> control.StateSpace:
         return control.ss([], [], [], [[sign]], dt)
     sign, target = (1.0, -ph) if ph < 0 else (-1.0, math.pi - ph)  # target ∈ (0, π)
     a = wc / math.tan(target / 2.0)
-    sys = control.ss([[-a]], [[1.0]], [[-2.0 * a * sign]], [[sign]])  # sign·(a − s)/(a + s)
+    # sign·(a − s)/(a + s) = sign·(−1 + 2a/(s + a))
+    sys = control.ss([[-a]], [[1.0]], [[2.0 * a * sign]], [[-sign]])
     return sys if dt == 0 else control.c2d(sys, dt, method="tustin")
 
 
@@ -279,12 +280,18 @@ def _boundary_distance(ucl: UncertainPlant, vals: list[Any], t: float) -> tuple[
 
 
 def _first_crossing(
-    ucl: UncertainPlant, vals: list[Any], t_hit: float
+    ucl: UncertainPlant, vals: list[Any], t_hit: float, t_max: float
 ) -> tuple[float, complex] | None:
-    """Smallest t ∈ (0, ~t_hit] along the ray where a pole reaches the boundary."""
+    """Smallest t along the ray where a pole reaches the boundary (None up to t_max).
+
+    Scanned linearly up to just past ``t_hit`` (where a μ lower bound's Δ puts a pole
+    on the boundary by construction), geometrically beyond, then bisected.
+    """
     scale = 1.0 + float(np.linalg.norm(ucl.P.A, 1)) if ucl.P.A.size else 1.0
-    tol = 1e-9 * (1.0 if systems.is_discrete(ucl.P) else scale)
+    tol = 1e-12 * (1.0 if systems.is_discrete(ucl.P) else scale)
     ts = np.linspace(0.0, t_hit * (1 + 1e-6), 201)[1:]
+    if t_max > ts[-1]:
+        ts = np.concatenate([ts, np.geomspace(ts[-1], t_max, 100)[1:]])
     prev = 0.0
     for t in ts:
         dist, _ = _boundary_distance(ucl, vals, float(t))
@@ -387,21 +394,46 @@ def robstab(ucl: UncertainPlant, omega: Any = None) -> RobstabResult:
     # the destabilising perturbation: the μ lower bound's Δ at its best frequencies, each
     # realised and pushed along its ray to the first pole on the stability boundary
     best: tuple[float, complex, list[Any]] | None = None
-    for i in np.argsort(-mu_lo)[:5]:
-        b = bounds[int(i)]
-        if b.delta is None or b.lower <= 0:
-            continue
-        vals = _perturbation(ucl, b.delta * b.lower, float(om[i]))  # unit size
-        hit = _first_crossing(ucl, vals, 1.0 / b.lower)
+    t_cap = 1e4 / peak if peak > 0 else 1e4
+
+    def try_ray(Delta: np.ndarray, w: float, t_hit: float) -> None:
+        nonlocal best
+        vals = _perturbation(ucl, Delta, w)
+        size = _size(vals, ucl, om)
+        if not size > 0:
+            return
+        vals = _scaled(vals, 1.0 / size)  # unit size: t is then the perturbation's size
+        hit = _first_crossing(ucl, vals, min(t_hit * size, t_cap), t_cap)
         if hit is not None and (best is None or hit[0] < best[0]):
             best = (hit[0], hit[1], vals)
+
+    for i in np.argsort(-mu_lo)[:5]:
+        b = bounds[int(i)]
+        if b.delta is not None and b.lower > 0:
+            try_ray(b.delta, float(om[i]), 1.0)
+    if kind == "mixed":
+        # a real block's μ is discontinuous in ω, so its lower bound on a grid is often 0:
+        # rays along the complex problem's Δ with real blocks set to ± their magnitude
+        # (sign of the real part) cross the boundary at a real perturbation too
+        blk_c = np.column_stack([np.abs(ucl.blk[:, 0]), ucl.blk[:, 1]])
+        cbounds = _sweep(Ms, blk_c)
+        for i in np.argsort(-np.array([b.lower for b in cbounds]))[:5]:
+            b = cbounds[int(i)]
+            if b.delta is None:
+                continue
+            Dr = b.delta.astype(complex).copy()
+            r0 = c0 = 0
+            for el, (r, c) in zip(ucl.elements, ucl.sizes, strict=True):
+                if isinstance(el, UReal):
+                    blkv = Dr[r0 : r0 + r, c0 : c0 + c]
+                    Dr[r0 : r0 + r, c0 : c0 + c] = np.sign(blkv.real) * np.abs(blkv)
+                r0, c0 = r0 + r, c0 + c
+            try_ray(Dr, float(om[i]), 1.0 / b.lower)
     if best is None:
-        return RobstabResult(
-            lower, math.inf, math.nan, {}, {}, True, bad, kind, om, mu_up, mu_lo
-        )
+        return RobstabResult(lower, math.inf, math.nan, {}, {}, True, bad, kind, om, mu_up, mu_lo)
     t, pole, vals = best
     vals = _scaled(vals, t)
-    upper = _size(vals, ucl, om)
+    upper = t
     dt = float(ucl.P.dt) if systems.is_discrete(ucl.P) else 0.0
     w_c = abs(float(np.angle(pole))) / dt if dt > 0 else abs(pole.imag)
     if upper < lower:
@@ -558,4 +590,4 @@ def _perturbation_gain(ucl: UncertainPlant, vals: list[Any], w: float) -> float:
             Du[r0 : r0 + b.shape[0], c0 : c0 + b.shape[1]] = b
             r0, c0 = r0 + b.shape[0], c0 + b.shape[1]
         return _gain_with(Ms, Du, ucl.nw, ucl.nz)
-    return float(np.linalg.norm(ucl.freqresp([w], values)[0], 2))
+    return float(np.linalg.norm(ucl.freqresp(np.array([w]), values)[0], 2))

@@ -43,9 +43,11 @@ __all__ = [
 ]
 
 #: Relative margin under which a pole counts as on the stability boundary (and so as
-#: not stable): |Re s| <= STABILITY_TOL · (1 + ‖A‖) (continuous), | |z| − 1 | <= it
-#: (discrete). 1e-9 is ~1e7 ulps of ‖A‖: far above rounding, far below any physical pole.
-STABILITY_TOL = 1e-9
+#: not stable): Re s >= −STABILITY_TOL · (1 + ‖A‖₁) (continuous), |z| >= 1 − STABILITY_TOL
+#: (discrete). 1e-12 is ~5000 ulps of ‖A‖, above the rounding of an eigenvalue solver on
+#: a balanced matrix, and keeps a −0.05 rad/s pole stable even beside the 1e7 rad/s of a
+#: stiff weight (a 1e-9 margin did not).
+STABILITY_TOL = 1e-12
 
 
 class UnstableSystemWarning(RuntimeWarning):
@@ -92,7 +94,7 @@ def as_system(sys: Any, name: str = "sys", *, allow_frd: bool = True) -> Any:
                 f"{name} is a FrequencyResponseData; this function needs a state-space model "
                 "(StateSpace, TransferFunction or (A, B, C, D))"
             )
-        data = np.asarray(sys.fresp)
+        data = np.asarray(sys.frdata)
         if not np.all(np.isfinite(data)):
             raise ValueError(f"{name} (FRD) has non-finite response data; expected finite values")
         return sys
@@ -129,7 +131,8 @@ def as_matrix(M: Any, name: str = "M") -> Any:
     [[2.0]]
     """
     if isinstance(M, control.FrequencyResponseData) or (
-        isinstance(M, control.LTI) and not isinstance(M, (control.StateSpace, control.TransferFunction))
+        isinstance(M, control.LTI)
+        and not isinstance(M, (control.StateSpace, control.TransferFunction))
     ):
         raise TypeError(
             f"{name} is a {type(M).__name__}; mussv takes one matrix, use "
@@ -188,7 +191,7 @@ def freqresp(sys: Any, omega: Any) -> np.ndarray:
                     "subset of sys.omega"
                 )
             idx.append(int(hit[0]))
-        data = np.asarray(sys.fresp).reshape(sys.noutputs, sys.ninputs, -1)
+        data = np.asarray(sys.frdata).reshape(sys.noutputs, sys.ninputs, -1)
         return np.moveaxis(data[:, :, idx], 2, 0).astype(complex)
     A = np.asarray(sys.A, float)
     B = np.asarray(sys.B, float)

@@ -209,17 +209,29 @@ struct ServeArgs {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    ExitCode::from(run(std::env::args_os()))
+}
+
+/// The CLI on an explicit argument list (program name first); returns the exit status.
+/// `main` calls it with the process's arguments, and the Python package's `extender-rt`
+/// console script with its own (through `extender._core.rt_main`), so `pip install`
+/// puts the same binary on PATH.
+pub fn run<I, T>(args: I) -> u8
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let cli = Cli::parse_from(args);
     let res = match cli.cmd {
         Cmd::Run(a) => cmd_run(a),
         Cmd::PlantServer(a) => cmd_serve(a),
         Cmd::BaselineSleep { duration, json } => cmd_baseline(duration, json),
     };
     match res {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(()) => 0,
         Err(e) => {
             eprintln!("extender-rt: error: {e}");
-            ExitCode::from(2)
+            2
         }
     }
 }
