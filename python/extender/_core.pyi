@@ -17,6 +17,7 @@ __all__ = [
     "fault_codes",
     "filter_matrices",
     "link_regressors",
+    "rt_main",
     "simulate_closed_loop",
     "simulate_link",
 ]
