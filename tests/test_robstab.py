@@ -315,3 +315,22 @@ def test_every_python_control_type_reaches_mussv_mu_sweep_and_balred() -> None:
         )  # the balanced-truncation bound
     with pytest.raises(ValueError, match="exactly one"):
         balred(G, 2, tol=0.1)
+
+
+def test_wcgain_discrete_loop_brackets_brute_force() -> None:
+    c = U.ureal("c", 0.4, plusminus=0.2)
+    ucl = U.lft(_msd(c=c), _lead())
+    dt = 0.05
+    Pd = control.c2d(ucl.P, dt, method="zoh")
+    dcl = U.UncertainPlant(control.ss(Pd.A, Pd.B, Pd.C, Pd.D, dt), ucl.blk, ucl.elements, ucl.sizes)
+    om = np.linspace(0.0, math.pi / dt, 400)
+    r = wcgain(dcl, om)
+    brute = 0.0
+    for dc in np.linspace(-1.0, 1.0, 201):
+        G = dcl.close({"c": float(dc)})
+        brute = max(brute, float(np.abs(freqresp(G, om)[:, 0, 0]).max()))
+    assert r.lower <= brute * (1 + 1e-9) and brute <= r.upper * (1 + 1e-9)
+    assert r.upper <= 1.02 * r.lower
+    G = dcl.close(r.delta_normalized)
+    g = abs(freqresp(G, [r.critical_frequency])[0, 0, 0])
+    assert g == pytest.approx(r.lower, rel=1e-9)

@@ -688,7 +688,7 @@ class UncertainPlant:
         Dcl = D22 + D21 @ wu
         nwz = self.nw
         return control.ss(
-            Acl, Bcl, Ccl, Dcl,
+            Acl, Bcl, Ccl, Dcl, self.P.dt,
             inputs=self.P.input_labels[nwz:], outputs=self.P.output_labels[self.nz:],
         )  # fmt: skip
 
@@ -698,7 +698,7 @@ class UncertainPlant:
         Parameters
         ----------
         omega : array_like
-            Frequencies (rad/s).
+            Frequencies (rad/s); a discrete plant (dt > 0) is evaluated at z = e^{jω dt}.
         values : mapping of block name to value
             As in :meth:`close`, but δ may be complex for :class:`UComplex` and Δ a
             complex matrix (or an LTI system, evaluated at jω) for :class:`ULTIDyn`.
@@ -720,8 +720,10 @@ class UncertainPlant:
         A, B1, B2, C1, C2, D11, D12, D21, D22 = self._parts()
         n = A.shape[0]
         out = np.empty((w.size, D22.shape[0], D22.shape[1]), dtype=complex)
+        pdt = self.P.dt  # 0/None continuous; True (discrete, unknown period) cannot be evaluated
+        dt = float(pdt) if not isinstance(pdt, bool) and pdt is not None and pdt > 0 else 0.0
         for i, wk in enumerate(w):
-            s = 1j * wk
+            s = np.exp(1j * wk * dt) if dt else 1j * wk  # the unit circle for a sampled plant
             X = np.linalg.solve(s * np.eye(n) - A, np.hstack([B1, B2])) if n else None
             G = np.hstack([D11, D12]) + (C1 @ X if n else 0)
             H = np.hstack([D21, D22]) + (C2 @ X if n else 0)

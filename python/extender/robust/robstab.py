@@ -230,7 +230,8 @@ def _perturbation(
 
 
 def _scaled(vals: list[Any], t: float) -> list[Any]:
-    return [t * v if not isinstance(v, control.StateSpace) else t * v for v in vals]
+    """Every block value times t (numbers, matrices and StateSpace systems alike)."""
+    return [t * v for v in vals]
 
 
 def _closed_A(ucl: UncertainPlant, vals: list[Any]) -> np.ndarray:
@@ -577,13 +578,12 @@ def _perturbation_gain(ucl: UncertainPlant, vals: list[Any], w: float) -> float:
     if systems.is_discrete(ucl.P):
         Ms = systems.freqresp(ucl.P, [w])[0]
         blocks = []
-        for el, v, (r, c) in zip(ucl.elements, vals, ucl.sizes, strict=True):
+        for v, (r, c) in zip(vals, ucl.sizes, strict=True):
             if isinstance(v, control.StateSpace):
                 blocks.append(systems.freqresp(v, [w])[0])
             else:
                 d = np.asarray(v, complex)
                 blocks.append(d * np.eye(r) if d.ndim == 0 else d.reshape(r, c))
-            del el
         Du = np.zeros((ucl.nw, ucl.nz), complex)
         r0 = c0 = 0
         for b in blocks:
