@@ -216,8 +216,12 @@ def _poles(sys: Any) -> np.ndarray:
     return np.linalg.eigvals(A) if A.size else np.zeros(0, complex)
 
 
-def unstable_poles(sys: Any) -> np.ndarray:
+def unstable_poles(sys: Any, *, strict: bool = False) -> np.ndarray:
     """Poles on or beyond the stability boundary (Re s >= −tol, or |z| >= 1 − tol).
+
+    With ``strict``, only poles clearly beyond it (Re s > tol, |z| > 1 + tol): what
+    ``mu_sweep`` warns about, so that a loop's uncontrollable integrators (D-K plants
+    have them) do not warn while a right-half-plane pole does.
 
     Examples
     --------
@@ -230,9 +234,9 @@ def unstable_poles(sys: Any) -> np.ndarray:
     p = _poles(sys)
     scale = 1.0 + float(np.linalg.norm(np.asarray(sys.A, float), 1)) if p.size else 1.0
     if is_discrete(sys):
-        bad = np.abs(p) >= 1.0 - STABILITY_TOL
+        bad = np.abs(p) > 1.0 + STABILITY_TOL if strict else np.abs(p) >= 1.0 - STABILITY_TOL
     else:
-        bad = p.real >= -STABILITY_TOL * scale
+        bad = p.real > STABILITY_TOL * scale if strict else p.real >= -STABILITY_TOL * scale
     return np.sort_complex(p[bad])[::-1]
 
 
@@ -250,10 +254,10 @@ def stability_radius(sys: Any) -> float:
 
 
 def warn_if_unstable(sys: Any, caller: str) -> bool:
-    """Warn (:class:`UnstableSystemWarning`) if ``sys`` is not stable; return stability."""
-    bad = unstable_poles(sys)
+    """Warn (:class:`UnstableSystemWarning`) on poles clearly beyond the boundary."""
+    bad = unstable_poles(sys, strict=True)
     if bad.size:
-        where = "|z| >= 1" if is_discrete(sys) else "Re s >= 0"
+        where = "|z| > 1" if is_discrete(sys) else "Re s > 0"
         shown = ", ".join(f"{complex(p):.4g}" for p in bad[:4])
         warnings.warn(
             f"{caller}: the system is not stable ({bad.size} pole(s) with {where}: {shown}); "
