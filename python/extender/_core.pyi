@@ -17,6 +17,7 @@ __all__ = [
     "fault_codes",
     "filter_matrices",
     "link_regressors",
+    "rt_main",
     "simulate_closed_loop",
     "simulate_link",
 ]
@@ -211,3 +212,4 @@ def simulate_closed_loop(
     bias_from: int = 0,
 ) -> dict[str, Any]: ...
 def fault_codes() -> list[tuple[str, int]]: ...
+def rt_main(argv: list[str]) -> int: ...

@@ -185,7 +185,7 @@ def export_controller(
     elif len(limits) == 2 and not isinstance(limits[0], tuple | list):
         lims = [tuple(limits)] * m  # type: ignore[list-item]
     else:
-        lims = [tuple(lim) for lim in limits]  # type: ignore[misc]
+        lims = [(lim[0], lim[1]) for lim in limits]  # type: ignore[index]
     if len(lims) != m:
         raise ValueError(f"limits has {len(lims)} entries; expected {m} (K's output count)")
     for i, (lo, hi) in enumerate(lims):

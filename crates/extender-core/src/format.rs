@@ -374,9 +374,15 @@ impl ControllerFile {
         if n > 0 {
             let rho = spectral_radius(&discrete.a);
             if rho >= 1.0 {
+                // an integrator sits at z = 1 exactly; anything beyond is an unstable pole
+                let what = if rho <= 1.0 + 1e-9 {
+                    "a pole on the unit circle (an integrator?)"
+                } else {
+                    "an unstable pole (allowed: μ controllers often are)"
+                };
                 warnings.push(format!(
-                    "A has spectral radius {rho:.9} >= 1: the controller is not strictly \
-                     stable (integrators sit on 1)"
+                    "A has spectral radius {rho:.9} >= 1: the controller has {what}; \
+                     only the closed loop must be stable (check it with `extender analyze`)"
                 ));
             }
         }
