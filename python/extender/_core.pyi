@@ -14,6 +14,7 @@ __all__ = [
     "ForceEstimator",
     "PotterRls",
     "__version__",
+    "check_alpha",
     "fault_codes",
     "filter_matrices",
     "link_regressors",
@@ -209,5 +210,13 @@ def simulate_closed_loop(
     drop_seed: int = 7,
     bias: float = 0.0,
     bias_from: int = 0,
+    sat_window_s: float | None = None,
+    sat_fraction: float | None = None,
+    osc_cutoff_hz: float | None = None,
+    osc_window_s: float | None = None,
+    osc_rms_fraction: float | None = None,
+    growth_factor: float | None = None,
+    growth_samples: int | None = None,
 ) -> dict[str, Any]: ...
 def fault_codes() -> list[tuple[str, int]]: ...
+def check_alpha(alpha: float) -> None: ...

@@ -183,6 +183,7 @@ def simulate(
     watchdog_samples: int = 20,
     inject: Mapping[str, Any] | None = None,
     dead_zone: str = "paper",
+    safety: Mapping[str, float] | None = None,
 ) -> SimResult:
     """Run the extender closed loop at full speed through the Rust runtime.
 
@@ -194,7 +195,9 @@ def simulate(
     env : str or mapping or None
         Environment (see :func:`env_spec`); stiffness N/m, damping N s/m, offset m.
     alpha : float
-        Force feedback ratio α (dimensionless).
+        Force feedback ratio α (dimensionless), in (0, 1]: the human feels α times
+        the environment force (the same rule as ``extender-rt --alpha`` and the
+        design config).
     human : str or (t, u_n) or None
         The human's intentional force u_n(t), N (see :func:`human_spec`).
     duration : float
@@ -232,6 +235,14 @@ def simulate(
         ``"paper"`` (default) is Eq. 8 (F_m outside ±F_s^max, 0 inside),
         ``"continuous"`` the smallest force consistent with rest (F_m ∓ F_s^max
         outside), which steps by F_s^max whenever sω toggles in contact.
+    safety : mapping, optional
+        Thresholds of the loop-behaviour trips (defaults in brackets, as
+        ``extender-rt``): ``sat_window_s`` (1 s) and ``sat_fraction`` (0.9) for
+        sustained saturation; ``osc_cutoff_hz`` (3 Hz), ``osc_window_s`` (0.5 s) and
+        ``osc_rms_fraction`` (0.3 of u_max) for oscillation faster than a human
+        moves; ``growth_factor`` (10 × u_max) and ``growth_samples`` (50) for a
+        controller whose unclamped command runs away. ``math.inf`` disables the
+        fraction/factor checks.
 
     Returns
     -------
@@ -249,6 +260,7 @@ def simulate(
     ((1000,), None)
     """
     ctrl = _controller(controller)
+    _core.check_alpha(float(alpha))
     if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration is {duration!r}; expected a finite time > 0 s")
     if len(link) != 6:
@@ -271,6 +283,15 @@ def simulate(
     unknown = set(inj) - allowed
     if unknown:
         raise ValueError(f"inject has keys {sorted(unknown)}; expected some of {sorted(allowed)}")
+    extra = dict(safety or {})
+    known = {
+        "sat_window_s", "sat_fraction", "osc_cutoff_hz", "osc_window_s",
+        "osc_rms_fraction", "growth_factor", "growth_samples",
+    }  # fmt: skip
+    if set(extra) - known:
+        raise ValueError(
+            f"safety has keys {sorted(set(extra) - known)}; expected some of {sorted(known)}"
+        )
     A, B, C, D = ctrl.discrete
     limits = [(lo, hi) for _, _, lo, hi in ctrl.output_channels]
     out = _core.simulate_closed_loop(
@@ -281,7 +302,7 @@ def simulate(
         link=link6, est_link=est, counts_per_rev=int(counts_per_rev),
         substeps=int(substeps), u_sat=float(u_sat), sensor_cutoff=sensor_cutoff,
         q0=float(q0), u_max=float(u_max), slew=float(slew), force_trip=float(force_trip),
-        watchdog_samples=int(watchdog_samples), dead_zone=str(dead_zone), **inj,
+        watchdog_samples=int(watchdog_samples), dead_zone=str(dead_zone), **inj, **extra,
     )  # fmt: skip
     return SimResult(
         t=out["t"], f_h=out["f_h"], f_e=out["f_e"], f_e_hat=out["f_e_hat"], u=out["u"],

@@ -15,6 +15,24 @@
 //! of `benches/controller.rs` (measured in the same run; see the README table).
 //! Everything is allocated in [`Controller::new`]; [`Controller::step`]
 //! allocates nothing.
+//!
+//! # Anti-windup
+//! When the voltage applied differs from the command (the file's limits, the
+//! runtime's tighter u_max, the slew limit), [`Controller::condition`] moves the
+//! state to what it would be had the controller produced the applied voltage:
+//! Hanus conditioning (R. Hanus, M. Kinnaert, J.-L. Henrotte, "Conditioning
+//! technique, a general anti-windup and bumpless transfer method", Automatica
+//! 23(6), 1987). The measurement is replaced by the "realisable" one
+//! y_r = y + D⁺ (u_applied − u), so that C x + D y_r = u_applied, and the state
+//! advances with it: x⁺ = A x + B y_r = (A x + B y) + L (u_applied − u), L = B D⁺
+//! (D⁺ = Dᵀ (D Dᵀ)⁻¹, a right inverse). While saturated the controller then runs
+//! as x⁺ = (A − L C) x + L u_applied (+ (B − L D) y), so Hanus is used only when
+//! D has full row rank and A − L C is Schur stable (the controller's zeros, for
+//! p = m). Otherwise (a strictly proper or non-minimum-phase controller, and
+//! Tustin's zeros at z = −1 of a strictly proper continuous design, which sit on
+//! the unit circle) the fallback is conditional integration: on a clamped sample
+//! the state update is dropped when it would push C x further past the limit,
+//! kept when it brings it back. Either way nothing is allocated per step.
 
 use crate::format::{ControllerFile, StateSpaceMatrices};
 use thiserror::Error;
@@ -30,6 +48,38 @@ pub enum ControllerError {
         /// Length required.
         expected: usize,
     },
+    /// The applied-output vector has the wrong length.
+    #[error("u_applied has length {got}; expected {expected} (the controller's output count)")]
+    OutputLength {
+        /// Length given.
+        got: usize,
+        /// Length required.
+        expected: usize,
+    },
+}
+
+/// How [`Controller::condition`] keeps the state consistent with the applied output.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AntiWindup {
+    /// Hanus conditioning, x⁺ += B D⁺ (u_applied − u).
+    Hanus,
+    /// Conditional integration (D without full row rank, or A − B D⁺ C not Schur
+    /// stable): on a clamped sample the state update is dropped if it would move
+    /// C x further beyond the limit.
+    Freeze,
+    /// A static gain (no state to condition).
+    None,
+}
+
+impl AntiWindup {
+    /// Short stable name (reports).
+    pub fn name(self) -> &'static str {
+        match self {
+            AntiWindup::Hanus => "hanus",
+            AntiWindup::Freeze => "freeze",
+            AntiWindup::None => "none",
+        }
+    }
 }
 
 /// A discrete state-space controller with output saturation and a fault counter.
@@ -49,10 +99,19 @@ pub struct Controller {
     x_next: Vec<f64>,
     /// Last output (held on a fault), length m.
     u: Vec<f64>,
+    /// Last output before the file's limits (C x + D y), length m.
+    u_raw: Vec<f64>,
     u_min: Vec<f64>,
     u_max: Vec<f64>,
     faults: u64,
     fault_latched: bool,
+    anti_windup: AntiWindup,
+    /// Hanus gain L = B D⁺, n × m column-major (empty unless `Hanus`).
+    aw_gain: Vec<f64>,
+    /// State before the last step (filled only for `Freeze`), length n.
+    x_prev: Vec<f64>,
+    /// The last step ran and its outputs can be conditioned.
+    conditionable: bool,
     /// Use the AVX2+FMA build of the kernel (detected once in `new`).
     simd: bool,
 }
@@ -81,6 +140,7 @@ impl Controller {
             cd.extend_from_slice(&ss.d.data[i * p..(i + 1) * p]);
         }
         let lim = |i: usize| limits.get(i).copied().unwrap_or((None, None));
+        let (anti_windup, aw_gain) = hanus_gain(ss);
         Controller {
             n,
             p,
@@ -91,12 +151,17 @@ impl Controller {
             z: vec![0.0; w],
             x_next: vec![0.0; blocks * RB],
             u: vec![0.0; m],
+            u_raw: vec![0.0; m],
             u_min: (0..m)
                 .map(|i| lim(i).0.unwrap_or(f64::NEG_INFINITY))
                 .collect(),
             u_max: (0..m).map(|i| lim(i).1.unwrap_or(f64::INFINITY)).collect(),
             faults: 0,
             fault_latched: false,
+            x_prev: vec![0.0; if anti_windup == AntiWindup::Freeze { n } else { 0 }],
+            anti_windup,
+            aw_gain,
+            conditionable: false,
             simd: simd_available(),
         }
     }
@@ -123,11 +188,20 @@ impl Controller {
     pub fn dt(&self) -> f64 {
         self.dt
     }
-    /// Number of steps that received a non-finite input.
+    /// Number of steps that received a non-finite input or produced a non-finite
+    /// output or state (the last good output was held).
     pub fn faults(&self) -> u64 {
         self.faults
     }
-    /// True once any step received a non-finite input (cleared by [`reset`](Self::reset)).
+    /// The anti-windup in use (see the module documentation).
+    pub fn anti_windup(&self) -> AntiWindup {
+        self.anti_windup
+    }
+    /// The last output before the file's limits, C x + D y.
+    pub fn raw_output(&self) -> &[f64] {
+        &self.u_raw
+    }
+    /// True once any step faulted (cleared by [`reset`](Self::reset)).
     pub fn fault_latched(&self) -> bool {
         self.fault_latched
     }
@@ -144,15 +218,18 @@ impl Controller {
     pub fn reset(&mut self) {
         self.z.fill(0.0);
         self.u.fill(0.0);
+        self.u_raw.fill(0.0);
         self.faults = 0;
         self.fault_latched = false;
+        self.conditionable = false;
     }
 
     /// One sample: returns u[k] and advances the state.
     ///
-    /// A non-finite entry in `y` leaves the state untouched, holds the last good
-    /// output, latches the fault flag and counts the fault, so a bad sensor
-    /// sample can never put a NaN into the state or onto the motor.
+    /// A non-finite entry in `y`, or a step whose output or next state would be
+    /// non-finite (overflow of a diverging controller), leaves the state
+    /// untouched, holds the last good output, latches the fault flag and counts
+    /// the fault, so a NaN can never reach the state or the motor.
     #[inline]
     pub fn step(&mut self, y: &[f64]) -> Result<&[f64], ControllerError> {
         if y.len() != self.p {
@@ -161,10 +238,9 @@ impl Controller {
                 expected: self.p,
             });
         }
+        self.conditionable = false;
         if !y.iter().all(|v| v.is_finite()) {
-            self.faults += 1;
-            self.fault_latched = true;
-            return Ok(&self.u);
+            return Ok(self.fault());
         }
         let n = self.n;
         self.z[n..].copy_from_slice(y);
@@ -197,11 +273,89 @@ impl Controller {
             &mut self.x_next,
             &mut self.u,
         );
+        // One sum per vector: non-finite if any entry is (inf − inf is NaN too).
+        let x_sum: f64 = self.x_next[..n].iter().sum();
+        let u_sum: f64 = self.u.iter().sum();
+        if !(x_sum.is_finite() && u_sum.is_finite()) {
+            // The kernel wrote u: put back the last good (clamped) output.
+            self.u.copy_from_slice(&self.u_raw);
+            for (ui, (lo, hi)) in self.u.iter_mut().zip(self.u_min.iter().zip(&self.u_max)) {
+                *ui = ui.clamp(*lo, *hi);
+            }
+            return Ok(self.fault());
+        }
+        self.u_raw.copy_from_slice(&self.u);
         for (ui, (lo, hi)) in self.u.iter_mut().zip(self.u_min.iter().zip(&self.u_max)) {
             *ui = ui.clamp(*lo, *hi);
         }
+        if self.anti_windup == AntiWindup::Freeze {
+            self.x_prev.copy_from_slice(&self.z[..n]);
+        }
         self.z[..n].copy_from_slice(&self.x_next[..n]);
+        self.conditionable = true;
         Ok(&self.u)
+    }
+
+    fn fault(&mut self) -> &[f64] {
+        self.faults += 1;
+        self.fault_latched = true;
+        &self.u
+    }
+
+    /// Anti-windup: tells the controller the output actually applied after its
+    /// last [`step`](Self::step) (after every clamp and slew limit downstream) and
+    /// conditions the state on it (Hanus, or the conditional-integration fallback;
+    /// see the module documentation). A no-op when the applied output equals the
+    /// unclamped command, after a faulted step, or with a non-finite `u_applied`.
+    #[inline]
+    pub fn condition(&mut self, u_applied: &[f64]) -> Result<(), ControllerError> {
+        if u_applied.len() != self.m {
+            return Err(ControllerError::OutputLength {
+                got: u_applied.len(),
+                expected: self.m,
+            });
+        }
+        if !self.conditionable || !u_applied.iter().all(|v| v.is_finite()) {
+            return Ok(());
+        }
+        self.conditionable = false;
+        let n = self.n;
+        match self.anti_windup {
+            AntiWindup::None => {}
+            AntiWindup::Hanus => {
+                for (j, (ua, ur)) in u_applied.iter().zip(&self.u_raw).enumerate() {
+                    let d = ua - ur;
+                    if d != 0.0 {
+                        let col = &self.aw_gain[j * n..(j + 1) * n];
+                        for (x, l) in self.z[..n].iter_mut().zip(col) {
+                            *x += l * d;
+                        }
+                    }
+                }
+            }
+            AntiWindup::Freeze => {
+                // Conditional integration: on a clamped sample keep the new state only
+                // if it moves every clamped output's C x back toward its limit (so the
+                // state never winds further out, and is never stuck outside either).
+                let w = n + self.p;
+                let mut keep = true;
+                for (j, (ua, ur)) in u_applied.iter().zip(&self.u_raw).enumerate() {
+                    let out = ur - ua; // > 0: clamped from above
+                    if out != 0.0 {
+                        let c = &self.cd[j * w..j * w + n];
+                        let new: f64 = c.iter().zip(&self.z[..n]).map(|(a, b)| a * b).sum();
+                        let old: f64 = c.iter().zip(&self.x_prev).map(|(a, b)| a * b).sum();
+                        if (new - old) * out > 0.0 {
+                            keep = false;
+                        }
+                    }
+                }
+                if !keep {
+                    self.z[..n].copy_from_slice(&self.x_prev);
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Runs a batch: `ys` holds N samples of p inputs row-major, `us` receives
@@ -226,6 +380,47 @@ impl Controller {
         }
         Ok(())
     }
+}
+
+/// Chooses the anti-windup and computes Hanus's L = B D⁺ (n × m, column-major).
+/// Runs once at construction (eigenvalues of an n × n matrix: fine off the hot path).
+fn hanus_gain(ss: &StateSpaceMatrices) -> (AntiWindup, Vec<f64>) {
+    use nalgebra::DMatrix;
+    let (n, p, m) = (ss.order(), ss.inputs(), ss.outputs());
+    if n == 0 {
+        return (AntiWindup::None, Vec::new());
+    }
+    let a = DMatrix::from_row_slice(n, n, &ss.a.data);
+    let b = DMatrix::from_row_slice(n, p, &ss.b.data);
+    let c = DMatrix::from_row_slice(m, n, &ss.c.data);
+    let d = DMatrix::from_row_slice(m, p, &ss.d.data);
+    if m == 0 || m > p {
+        return (AntiWindup::Freeze, Vec::new());
+    }
+    // D⁺ = Dᵀ (D Dᵀ)⁻¹ needs D of full row rank: its smallest singular value must be
+    // well above rounding of ‖D‖ (else L is rounding noise amplified).
+    let sv = d.clone().svd(false, false).singular_values;
+    let (smax, smin) = (sv.max(), sv.min());
+    if !(smin > 1e-9 * smax.max(f64::MIN_POSITIVE)) || smax == 0.0 {
+        return (AntiWindup::Freeze, Vec::new());
+    }
+    let Some(ddt_inv) = (&d * d.transpose()).try_inverse() else {
+        return (AntiWindup::Freeze, Vec::new());
+    };
+    let l = &b * d.transpose() * ddt_inv;
+    let acl = &a - &l * &c;
+    let rho = acl
+        .complex_eigenvalues()
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max);
+    // Strictly inside the unit circle with a margin for rounding: a conditioned
+    // controller on the circle would hold its windup forever.
+    if !(rho < 1.0 - 1e-9) || l.iter().any(|v| !v.is_finite()) {
+        return (AntiWindup::Freeze, Vec::new());
+    }
+    // nalgebra is column-major: L's columns are contiguous, as `condition` reads them.
+    (AntiWindup::Hanus, l.as_slice().to_vec())
 }
 
 fn simd_available() -> bool {
@@ -389,5 +584,101 @@ mod tests {
             assert!((dot::<false>(&a, &b) - naive).abs() <= 1e-12 * naive.abs().max(1.0));
             assert!((dot::<true>(&a, &b) - naive).abs() <= 1e-12 * naive.abs().max(1.0));
         }
+    }
+
+    fn ss1(a: f64, b: f64, c: f64, d: f64) -> StateSpaceMatrices {
+        StateSpaceMatrices {
+            a: mat(1, 1, &[a]),
+            b: mat(1, 1, &[b]),
+            c: mat(1, 1, &[c]),
+            d: mat(1, 1, &[d]),
+        }
+    }
+
+    /// Hanus: after conditioning, the state is exactly A x + B y_r with the
+    /// realisable y_r = y + (u_applied − u)/D, i.e. the state the controller would
+    /// have had if it had produced u_applied (by hand, first-order controller).
+    #[test]
+    fn hanus_state_is_the_realisable_one() {
+        let mut k = first_order(); // x+ = 0.5 x + y, u = x + 2 y; A − B C/D = 0 (stable)
+        assert_eq!(k.anti_windup(), AntiWindup::Hanus);
+        k.step(&[1.0]).unwrap(); // u = 2, x = 1
+        let u = k.step(&[1.0]).unwrap()[0]; // u = 1 + 2 = 3, x = 0.5 + 1 = 1.5
+        assert_eq!((u, k.raw_output()[0], k.state()[0]), (3.0, 3.0, 1.5));
+        k.condition(&[1.0]).unwrap(); // applied 1 V: y_r = 1 + (1 − 3)/2 = 0
+        assert_eq!(k.state()[0], 0.5 * 1.0 + 0.0); // A x_prev + B y_r
+        // Idempotent: a second call (no new step) changes nothing.
+        k.condition(&[0.0]).unwrap();
+        assert_eq!(k.state()[0], 0.5);
+        assert!(k.condition(&[0.0, 1.0]).is_err());
+    }
+
+    /// A PI (integrator x+ = x + y, u = x + y) held against a 1 V clamp for 1000
+    /// samples: without conditioning the state winds up to ~1000 and the output
+    /// stays saturated for ~1000 samples after the error reverses; with Hanus it
+    /// leaves saturation in the first sample the unclamped law asks for less.
+    #[test]
+    fn integrator_windup_is_removed() {
+        let pi = ss1(1.0, 1.0, 1.0, 1.0);
+        let run = |condition: bool| {
+            let mut k = Controller::new(&pi, 1e-3, &[]);
+            let clamp = |u: f64| u.clamp(-1.0, 1.0);
+            for _ in 0..1000 {
+                let u = k.step(&[1.0]).unwrap()[0];
+                if condition {
+                    k.condition(&[clamp(u)]).unwrap();
+                }
+            }
+            (0..5000)
+                .position(|_| {
+                    let u = k.step(&[-0.1]).unwrap()[0];
+                    if condition {
+                        k.condition(&[clamp(u)]).unwrap();
+                    }
+                    u.abs() < 1.0
+                })
+                .unwrap_or(usize::MAX)
+        };
+        let wound = run(false);
+        let cond = run(true);
+        assert!(wound > 900, "without anti-windup: {wound} samples");
+        assert!(cond <= 10, "with Hanus: {cond} samples");
+    }
+
+    /// D = 0 (strictly proper) has no D⁺: conditional integration holds the state
+    /// on a clamped sample and lets it move otherwise.
+    #[test]
+    fn strictly_proper_falls_back_to_freeze() {
+        let mut k = Controller::new(&ss1(1.0, 1.0, 1.0, 0.0), 1e-3, &[]);
+        assert_eq!(k.anti_windup(), AntiWindup::Freeze);
+        k.step(&[2.0]).unwrap();
+        k.condition(&[0.0]).unwrap(); // raw 0 = applied 0: not clamped
+        assert_eq!(k.state(), &[2.0]);
+        let u = k.step(&[2.0]).unwrap()[0]; // u = 2, x → 4
+        assert_eq!(u, 2.0);
+        k.condition(&[1.0]).unwrap(); // clamped from above, C x would grow: held at 2
+        assert_eq!(k.state(), &[2.0]);
+        k.step(&[-1.0]).unwrap(); // u = 2 still clamped, but x → 1 brings C x back
+        k.condition(&[1.0]).unwrap();
+        assert_eq!(k.state(), &[1.0]);
+        // Non-minimum-phase: x+ = 0.5 x + y, u = 3 x + y → A − B C/D = −2.5: freeze.
+        let k = Controller::new(&ss1(0.5, 1.0, 3.0, 1.0), 1e-3, &[]);
+        assert_eq!(k.anti_windup(), AntiWindup::Freeze);
+    }
+
+    /// A diverging controller (x+ = 1e200 x + y) overflows: the fault is counted,
+    /// the last good output held and the state left finite.
+    #[test]
+    fn nonfinite_output_or_state_holds_and_counts() {
+        let mut k = Controller::new(&ss1(1e200, 1.0, 1.0, 0.0), 1e-3, &[]);
+        let mut last = 0.0;
+        for _ in 0..5 {
+            let u = k.step(&[1e200]).unwrap()[0];
+            assert!(u.is_finite());
+            last = u;
+        }
+        assert!(k.faults() >= 1 && k.fault_latched());
+        assert!(k.state().iter().all(|v| v.is_finite()));
+        assert_eq!(k.output()[0], last);
     }
 }

@@ -107,7 +107,7 @@ pub trait ExternalForceEstimator {
 }
 
 /// An estimator that knows no link: F̂_ex = 0, and Ef f_h by a Tustin Ef
-/// (for α = 0 runs and pipeline tests).
+/// (for pipeline tests).
 #[derive(Debug, Clone, Copy)]
 pub struct NoEstimator {
     ef: Sos<2>,
@@ -215,10 +215,45 @@ impl ExternalForceEstimator for LinkEstimator {
     }
 }
 
+/// α outside its range; `expected` says what is accepted.
+#[derive(Debug, Error, PartialEq)]
+#[error("alpha is {value}; expected {expected}")]
+pub struct AlphaError {
+    /// Value given.
+    pub value: f64,
+    /// What is accepted.
+    pub expected: &'static str,
+}
+
+/// What [`check_alpha`] accepts, in words (error messages of every front end).
+pub const ALPHA_EXPECTED: &str =
+    "a force feedback ratio in (0, 1] (the human feels alpha times the environment force)";
+
+/// The one rule for the force feedback ratio α, used by the pipeline, `extender-rt
+/// --alpha` and (through the PyO3 layer) Python's `simulate` and design config.
+///
+/// 0 < α ≤ 1: the paper feeds the estimated environment force back to the operator
+/// "at some scaled down ratio" (Sec. 1), i.e. the human's force is amplified 1/α
+/// times (α = 0.1: ten times, Sec. 4.4.1); "the larger α is, the more the human
+/// feels the interaction" (Sec. 2.1). α = 0 feeds nothing back (no amplification
+/// ratio at all), α < 0 would push the human into the environment, α > 1 would
+/// attenuate rather than amplify. NaN and ±∞ fail the comparison.
+pub fn check_alpha(alpha: f64) -> Result<(), AlphaError> {
+    if alpha > 0.0 && alpha <= 1.0 {
+        Ok(())
+    } else {
+        Err(AlphaError {
+            value: alpha,
+            expected: ALPHA_EXPECTED,
+        })
+    }
+}
+
 /// Settings of the pipeline.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PipelineConfig {
-    /// Force feedback ratio α (paper Sec. 2.1; 0.1 in the design).
+    /// Force feedback ratio α (paper Sec. 2.1; 0.1 in the design), in (0, 1]
+    /// ([`check_alpha`]).
     pub alpha: f64,
     /// Sample period, s.
     pub dt: f64,
@@ -339,42 +374,25 @@ impl<E: ExternalForceEstimator> Pipeline<E> {
                 expected: cfg.dt,
             });
         }
-        let checks: [(&'static str, f64, bool, &'static str); 5] = [
-            ("alpha", cfg.alpha, cfg.alpha.is_finite(), "a finite ratio"),
-            (
-                "fs_cutoff",
-                cfg.fs_cutoff,
-                cfg.fs_cutoff > 0.0 && cfg.fs_cutoff < std::f64::consts::PI / cfg.dt,
-                "a cutoff in (0, π/dt) rad/s",
-            ),
-            (
-                "u_max",
-                cfg.safety.u_max,
-                cfg.safety.u_max > 0.0 && cfg.safety.u_max.is_finite(),
-                "a finite voltage > 0 V",
-            ),
-            (
-                "slew_v_per_s",
-                cfg.safety.slew_v_per_s,
-                cfg.safety.slew_v_per_s > 0.0,
-                "a slew rate > 0 V/s",
-            ),
-            (
-                "force_trip",
-                cfg.safety.force_trip,
-                cfg.safety.force_trip > 0.0,
-                "a force > 0 N",
-            ),
-        ];
-        for (field, value, ok, expected) in checks {
-            if !ok {
-                return Err(PipelineError::Invalid {
-                    field,
-                    value,
-                    expected,
-                });
-            }
+        check_alpha(cfg.alpha).map_err(|e| PipelineError::Invalid {
+            field: "alpha",
+            value: cfg.alpha,
+            expected: e.expected,
+        })?;
+        if !(cfg.fs_cutoff > 0.0 && cfg.fs_cutoff < std::f64::consts::PI / cfg.dt) {
+            return Err(PipelineError::Invalid {
+                field: "fs_cutoff",
+                value: cfg.fs_cutoff,
+                expected: "a cutoff in (0, π/dt) rad/s",
+            });
         }
+        cfg.safety
+            .validate()
+            .map_err(|e| PipelineError::Invalid {
+                field: e.field,
+                value: e.value,
+                expected: e.expected,
+            })?;
         Ok(Pipeline {
             fs: butterworth2(cfg.fs_cutoff, cfg.dt),
             safety: Safety::new(cfg.safety, cfg.dt),
@@ -462,16 +480,29 @@ impl<E: ExternalForceEstimator> Pipeline<E> {
             // One measurement: y = Fs f_h − α Ef f_e (the controller's input).
             self.y[0] = f_h_filt - self.cfg.alpha * f_e_hat;
         }
-        let u_cmd = if self.safety.latched().is_some() {
-            0.0
+        let (u_cmd, u_raw) = if self.safety.latched().is_some() {
+            (0.0, 0.0)
         } else {
             let y = if two { &self.y[..] } else { &self.y[..1] };
-            match self.controller.step(y) {
+            let faults = self.controller.faults();
+            let u = match self.controller.step(y) {
                 Ok(u) => u[0],
                 Err(_) => f64::NAN, // cannot happen (shape checked in new); fails safe
+            };
+            if self.controller.faults() != faults {
+                // The step faulted (non-finite output or state: the controller held its
+                // last output); that must trip here, not run on a held command.
+                (f64::NAN, f64::NAN)
+            } else {
+                (u, self.controller.raw_output()[0])
             }
         };
-        let u = self.safety.output(u_cmd, k);
+        let u = self.safety.output_raw(u_cmd, u_raw, k);
+        if self.safety.latched().is_none() {
+            // Anti-windup: the controller's next state is conditioned on what the
+            // motor received (after u_max and the slew limit), see `Controller::condition`.
+            let _ = self.controller.condition(&[u]);
+        }
         self.u_applied = u;
         Sample {
             k,
@@ -708,21 +739,22 @@ mod tests {
 
     fn pipeline(g: f64) -> Pipeline<NoEstimator> {
         let cfg = PipelineConfig {
-            alpha: 0.0,
+            alpha: 1e-9, // as good as no force feedback: y = Fs f_h
             ..Default::default()
         };
         Pipeline::new(cfg, gain(g, 1), NoEstimator::new(50.0, 1e-3)).unwrap()
     }
 
     #[test]
-    fn y_is_the_filtered_human_force_with_alpha_zero() {
-        // With α = 0 and a unit gain, u follows Fs f_h; a constant 1 N settles to 1 V.
+    fn y_is_the_filtered_human_force_minus_alpha_fe() {
+        // With α → 0 (1e-9) and a unit gain, u follows Fs f_h; a constant 1 N settles
+        // to 1 − 1e-9 V (tolerance 1e-8: the α term plus rounding).
         let mut p = pipeline(1.0);
         let mut s = Sample::default();
         for k in 0..2000 {
             s = p.step(frame(k, 0.0, 1.0), 0);
         }
-        assert!((s.u - 1.0).abs() < 1e-9 && (s.f_h_filt - 1.0).abs() < 1e-9);
+        assert!((s.u - 1.0).abs() < 1e-8 && (s.f_h_filt - 1.0).abs() < 1e-9);
         // α enters as y = Fs f_h − α (F̂_ex + Ef f_h): with no estimator, (1 − α) f_h.
         let mut p = Pipeline::new(
             PipelineConfig {

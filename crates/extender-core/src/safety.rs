@@ -6,14 +6,32 @@
 //!    a non-finite or out-of-range value → a latched `SensorInvalid` fault at once;
 //! 2. the force channel: |filtered f_h| or |f̂_e| above `force_trip` → `OverForce`;
 //! 3. the command: non-finite → `ControllerNonFinite`; else clamp to ±`u_max`
-//!    (saturation) and limit |Δu| to `slew_v_per_s`·dt (slew-rate limit).
+//!    (saturation) and limit |Δu| to `slew_v_per_s`·dt (slew-rate limit);
+//! 4. the loop's behaviour, from the commands over time (see [`LoopMonitor`]):
+//!    - `SustainedSaturation`: the command was clamped (by u_max or by the
+//!      controller file's own limits) in more than `sat_fraction` of a window of
+//!      about `sat_window_s`;
+//!    - `Oscillation`: the RMS of the applied voltage above `osc_cutoff_hz` (a
+//!      band no human produces on purpose), over a window of about
+//!      `osc_window_s`, exceeds `osc_rms_fraction`·u_max;
+//!    - `ControllerGrowth`: the controller's unclamped command C x + D y stayed
+//!      beyond `growth_factor`·u_max for `growth_samples` samples: its state is
+//!      growing far past anything the actuator can apply.
+//!
+//! These are what makes an unstable loop dangerous, whatever the controller:
+//! the paper's reduced controllers may be unstable as controllers and stable in
+//! the loop, so the controller is never refused for its poles; the loop is
+//! watched instead.
 //!
 //! A latched fault forces 0 V from the sample in which it is detected onward,
 //! bypassing the slew limit (the motor amplifier must be able to drop to zero at
-//! once); only [`Safety::reset`] clears it. Saturation and slew limiting are not
-//! faults: they are counted.
+//! once); only [`Safety::reset`] clears it. Saturation and slew limiting of single
+//! samples are not faults: they are counted.
 
-/// Safety limits.
+use crate::filters::Biquad;
+use thiserror::Error;
+
+/// Safety limits. Every threshold is a field here (and a flag of `extender-rt`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SafetyConfig {
     /// Voltage saturation, V (|u| ≤ u_max).
@@ -28,6 +46,21 @@ pub struct SafetyConfig {
     pub force_trip: f64,
     /// Consecutive samples without a new sensor frame before the watchdog trips.
     pub watchdog_samples: u32,
+    /// Time constant of the saturation-duty average, s.
+    pub sat_window_s: f64,
+    /// Saturation duty (0..1] above which `SustainedSaturation` trips (> 1 disables).
+    pub sat_fraction: f64,
+    /// Lower edge of the band of "inhuman" oscillation, Hz (2nd-order Butterworth high-pass).
+    pub osc_cutoff_hz: f64,
+    /// Time constant of the mean square of the high-passed voltage, s.
+    pub osc_window_s: f64,
+    /// RMS of the high-passed voltage, as a fraction of u_max, that trips `Oscillation`
+    /// (∞ disables).
+    pub osc_rms_fraction: f64,
+    /// |C x + D y| beyond `growth_factor`·u_max counts as runaway (∞ disables).
+    pub growth_factor: f64,
+    /// Consecutive runaway samples before `ControllerGrowth` trips.
+    pub growth_samples: u32,
 }
 
 impl Default for SafetyConfig {
@@ -39,11 +72,147 @@ impl Default for SafetyConfig {
             f_sensor_max: 2000.0,
             force_trip: 800.0,
             watchdog_samples: 20,
+            // Saturation: a duty average with a 1 s time constant above 0.9 trips after
+            // 2.3 s of continuous saturation (τ ln 10) and for any duty ≥ 0.9 held for a
+            // few seconds (the limit cycle: 97 %). A human pushing the link to
+            // its torque limit for a moment (a second or so) does not trip it.
+            sat_window_s: 1.0,
+            sat_fraction: 0.9,
+            // Oscillation: voluntary human motion and force stay below ~2 Hz (the paper's
+            // intentions are at ≤ 4 rad/s = 0.64 Hz); 3 Hz leaves that band out and keeps
+            // the 8 Hz limit cycle in. An RMS of 30 % of u_max over a 0.5 s
+            // window: a ±10 V limit cycle's is ~90 %. A single 10 V step through the
+            // high-pass s²/(s² + √2 ω_c s + ω_c²) carries A²/(2√2 ω_c) = 1.9 V²s
+            // (the H2 norm of s/(s² + √2 ω_c s + ω_c²)), i.e. at most 1.9/0.5 =
+            // 3.8 V² of mean square < (3 V)² = 9 V²: one fast transient does not trip.
+            osc_cutoff_hz: 3.0,
+            osc_window_s: 0.5,
+            osc_rms_fraction: 0.3,
+            // Growth: a controller asking for 10x the actuator's range for 50 ms
+            // has a state that is running away (or wound up far beyond recovery).
+            growth_factor: 10.0,
+            growth_samples: 50,
         }
     }
 }
 
-/// The faults that latch the output to 0 V.
+/// A safety setting outside its range; names the field, the value and what is accepted.
+#[derive(Debug, Error, PartialEq)]
+#[error("{field} is {value}; expected {expected}")]
+pub struct SafetyConfigError {
+    /// Setting name (the `SafetyConfig` field).
+    pub field: &'static str,
+    /// Value given.
+    pub value: f64,
+    /// What is accepted.
+    pub expected: &'static str,
+}
+
+/// Longest watchdog, samples: at 1 kHz, one second of stale data is already far more
+/// than any bridge hiccup; beyond it the loop would run open for too long.
+pub const WATCHDOG_SAMPLES_MAX: u32 = 1000;
+
+impl SafetyConfig {
+    /// Checks every field (NaN fails every check).
+    pub fn validate(&self) -> Result<(), SafetyConfigError> {
+        let (q_lo, q_hi) = self.q_range;
+        let checks: [(&'static str, f64, bool, &'static str); 13] = [
+            (
+                "u_max",
+                self.u_max,
+                self.u_max > 0.0 && self.u_max.is_finite(),
+                "a finite voltage > 0 V",
+            ),
+            (
+                "slew_v_per_s",
+                self.slew_v_per_s,
+                self.slew_v_per_s > 0.0,
+                "a slew rate > 0 V/s (inf disables it)",
+            ),
+            ("q_range.0", q_lo, q_lo.is_finite(), "a finite angle, rad"),
+            (
+                "q_range.1",
+                q_hi,
+                q_hi.is_finite() && q_hi > q_lo,
+                "a finite angle above q_range.0, rad",
+            ),
+            (
+                "f_sensor_max",
+                self.f_sensor_max,
+                self.f_sensor_max > 0.0 && self.f_sensor_max.is_finite(),
+                "a finite force > 0 N",
+            ),
+            (
+                "force_trip",
+                self.force_trip,
+                self.force_trip > 0.0 && self.force_trip <= self.f_sensor_max,
+                "a force in (0, f_sensor_max] N (above the sensor's range it never trips)",
+            ),
+            (
+                "watchdog_samples",
+                self.watchdog_samples as f64,
+                (1..=WATCHDOG_SAMPLES_MAX).contains(&self.watchdog_samples),
+                "an integer in 1..=1000 samples",
+            ),
+            (
+                "sat_window_s",
+                self.sat_window_s,
+                self.sat_window_s > 0.0 && self.sat_window_s <= 60.0,
+                "a time constant in (0, 60] s",
+            ),
+            (
+                "sat_fraction",
+                self.sat_fraction,
+                self.sat_fraction > 0.0 && self.sat_fraction.is_finite(),
+                "a duty in (0, 1] (above 1 disables the check)",
+            ),
+            (
+                "osc_cutoff_hz",
+                self.osc_cutoff_hz,
+                self.osc_cutoff_hz > 0.0 && self.osc_cutoff_hz.is_finite(),
+                "a frequency > 0 Hz below the Nyquist frequency",
+            ),
+            (
+                "osc_window_s",
+                self.osc_window_s,
+                self.osc_window_s > 0.0 && self.osc_window_s <= 60.0,
+                "a time constant in (0, 60] s",
+            ),
+            (
+                "osc_rms_fraction",
+                self.osc_rms_fraction,
+                self.osc_rms_fraction > 0.0,
+                "a fraction of u_max > 0 (inf disables the check)",
+            ),
+            (
+                "growth_factor",
+                self.growth_factor,
+                self.growth_factor >= 1.0,
+                "a factor >= 1 of u_max (inf disables the check)",
+            ),
+        ];
+        for (field, value, ok, expected) in checks {
+            if !ok {
+                return Err(SafetyConfigError {
+                    field,
+                    value,
+                    expected,
+                });
+            }
+        }
+        if self.growth_samples == 0 {
+            return Err(SafetyConfigError {
+                field: "growth_samples",
+                value: 0.0,
+                expected: "an integer >= 1",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The faults that latch the output to 0 V. The discriminants are the codes of
+/// the per-sample `fault` log column (codes, not bit flags).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u8)]
 pub enum Fault {
@@ -59,9 +228,28 @@ pub enum Fault {
     Io = 16,
     /// A stop was requested (SIGINT/SIGTERM).
     Stop = 32,
+    /// The command was clamped for most of a window (`sat_fraction` of `sat_window_s`).
+    SustainedSaturation = 64,
+    /// The applied voltage oscillated above `osc_cutoff_hz` with RMS > `osc_rms_fraction`·u_max.
+    Oscillation = 96,
+    /// The controller's unclamped command stayed beyond `growth_factor`·u_max.
+    ControllerGrowth = 128,
 }
 
 impl Fault {
+    /// Every fault, in code order.
+    pub const ALL: [Fault; 9] = [
+        Fault::SensorInvalid,
+        Fault::Watchdog,
+        Fault::OverForce,
+        Fault::ControllerNonFinite,
+        Fault::Io,
+        Fault::Stop,
+        Fault::SustainedSaturation,
+        Fault::Oscillation,
+        Fault::ControllerGrowth,
+    ];
+
     /// Short stable name (JSON keys, logs).
     pub fn name(self) -> &'static str {
         match self {
@@ -71,6 +259,24 @@ impl Fault {
             Fault::ControllerNonFinite => "controller_nonfinite",
             Fault::Io => "io",
             Fault::Stop => "stop",
+            Fault::SustainedSaturation => "sustained_saturation",
+            Fault::Oscillation => "oscillation",
+            Fault::ControllerGrowth => "controller_growth",
+        }
+    }
+
+    /// Why it tripped, in words (for the run summary).
+    pub fn describe(self) -> &'static str {
+        match self {
+            Fault::SensorInvalid => "a sensor value was NaN, infinite or out of range",
+            Fault::Watchdog => "sensor frames stopped arriving",
+            Fault::OverForce => "the human force or the environment-force estimate exceeded force_trip",
+            Fault::ControllerNonFinite => "the controller produced a non-finite command",
+            Fault::Io => "the plant I/O failed",
+            Fault::Stop => "a stop was requested",
+            Fault::SustainedSaturation => "the command stayed saturated for most of sat_window_s (a limit cycle or runaway)",
+            Fault::Oscillation => "the applied voltage oscillated above osc_cutoff_hz, faster than a human moves",
+            Fault::ControllerGrowth => "the controller's unclamped command stayed beyond growth_factor x u_max (its state is running away)",
         }
     }
 }
@@ -96,6 +302,89 @@ pub struct FaultCounts {
     pub slew_limited: u64,
     /// Samples output at 0 V because a fault was latched.
     pub safe_output: u64,
+    /// Sustained-saturation trips.
+    pub sustained_saturation: u64,
+    /// Oscillation trips.
+    pub oscillation: u64,
+    /// Controller-growth trips.
+    pub controller_growth: u64,
+}
+
+impl FaultCounts {
+    /// Every counter by its stable name (JSON keys), for reports.
+    pub fn entries(&self) -> [(&'static str, u64); 12] {
+        [
+            ("sensor_invalid", self.sensor_invalid),
+            ("watchdog", self.watchdog),
+            ("over_force", self.over_force),
+            ("controller_nonfinite", self.controller_nonfinite),
+            ("io", self.io),
+            ("stale", self.stale),
+            ("saturated", self.saturated),
+            ("slew_limited", self.slew_limited),
+            ("safe_output", self.safe_output),
+            ("sustained_saturation", self.sustained_saturation),
+            ("oscillation", self.oscillation),
+            ("controller_growth", self.controller_growth),
+        ]
+    }
+}
+
+/// The loop-behaviour detectors of step 4, fixed state only.
+///
+/// Averages are exponential (one multiply-add per sample, no window buffer):
+/// m ← m + (x − m)·dt/τ has the step response of a window of length ≈ τ.
+/// Hand-written: a few lines, and the hot path must not allocate.
+#[derive(Debug, Clone, Copy)]
+pub struct LoopMonitor {
+    /// dt / sat_window_s.
+    sat_gain: f64,
+    /// Saturation duty average, 0..1.
+    sat_duty: f64,
+    /// 2nd-order Butterworth high-pass at osc_cutoff_hz (Tustin, prewarped).
+    hp: Biquad,
+    /// dt / osc_window_s.
+    osc_gain: f64,
+    /// Mean square of the high-passed voltage, V².
+    osc_ms: f64,
+    /// Consecutive samples of runaway command.
+    growth_run: u32,
+}
+
+impl LoopMonitor {
+    fn new(cfg: &SafetyConfig, dt: f64) -> Self {
+        // Prewarp so the −3 dB point is at osc_cutoff_hz exactly; capped below Nyquist.
+        let fc = cfg.osc_cutoff_hz.min(0.45 / dt);
+        let wa = (2.0 / dt) * (std::f64::consts::PI * fc * dt).tan();
+        LoopMonitor {
+            sat_gain: (dt / cfg.sat_window_s).min(1.0),
+            sat_duty: 0.0,
+            hp: Biquad::tustin(
+                [1.0, 0.0, 0.0],
+                [1.0, std::f64::consts::SQRT_2 * wa, wa * wa],
+                dt,
+            ),
+            osc_gain: (dt / cfg.osc_window_s).min(1.0),
+            osc_ms: 0.0,
+            growth_run: 0,
+        }
+    }
+
+    fn reset(&mut self) {
+        self.sat_duty = 0.0;
+        self.hp.reset();
+        self.osc_ms = 0.0;
+        self.growth_run = 0;
+    }
+
+    /// Saturation duty average now, 0..1.
+    pub fn saturation_duty(&self) -> f64 {
+        self.sat_duty
+    }
+    /// RMS of the high-passed applied voltage now, V.
+    pub fn oscillation_rms(&self) -> f64 {
+        self.osc_ms.sqrt()
+    }
 }
 
 /// The safety state machine.
@@ -107,10 +396,12 @@ pub struct Safety {
     stale_run: u64,
     u_prev: f64,
     counts: FaultCounts,
+    monitor: LoopMonitor,
 }
 
 impl Safety {
-    /// A safety layer for a loop of period `dt` (s).
+    /// A safety layer for a loop of period `dt` (s). The config is used as given:
+    /// check it first with [`SafetyConfig::validate`] (the pipeline does).
     pub fn new(cfg: SafetyConfig, dt: f64) -> Self {
         Safety {
             cfg,
@@ -119,6 +410,7 @@ impl Safety {
             stale_run: 0,
             u_prev: 0.0,
             counts: FaultCounts::default(),
+            monitor: LoopMonitor::new(&cfg, dt),
         }
     }
 
@@ -137,23 +429,33 @@ impl Safety {
         &self.counts
     }
 
-    /// Clears the latch, the counters and the output memory.
+    /// The loop-behaviour detectors' state.
+    pub fn monitor(&self) -> &LoopMonitor {
+        &self.monitor
+    }
+
+    /// Clears the latch, the counters, the detectors and the output memory.
     pub fn reset(&mut self) {
         self.latched = None;
         self.stale_run = 0;
         self.u_prev = 0.0;
         self.counts = FaultCounts::default();
+        self.monitor.reset();
     }
 
     /// Latches `f` at sample `k` (the first fault wins; later ones are counted only).
     pub fn trip(&mut self, f: Fault, k: u64) {
+        let c = &mut self.counts;
         match f {
-            Fault::SensorInvalid => self.counts.sensor_invalid += 1,
-            Fault::Watchdog => self.counts.watchdog += 1,
-            Fault::OverForce => self.counts.over_force += 1,
-            Fault::ControllerNonFinite => self.counts.controller_nonfinite += 1,
-            Fault::Io => self.counts.io += 1,
+            Fault::SensorInvalid => c.sensor_invalid += 1,
+            Fault::Watchdog => c.watchdog += 1,
+            Fault::OverForce => c.over_force += 1,
+            Fault::ControllerNonFinite => c.controller_nonfinite += 1,
+            Fault::Io => c.io += 1,
             Fault::Stop => {}
+            Fault::SustainedSaturation => c.sustained_saturation += 1,
+            Fault::Oscillation => c.oscillation += 1,
+            Fault::ControllerGrowth => c.controller_growth += 1,
         }
         if self.latched.is_none() {
             self.latched = Some((f, k));
@@ -201,16 +503,24 @@ impl Safety {
         ok
     }
 
-    /// Step 3: the voltage actually written for the controller's command `u_cmd`.
+    /// Steps 3 and 4 for a controller without limits of its own: [`Self::output_raw`]
+    /// with the unclamped command equal to `u_cmd`.
     #[inline]
     pub fn output(&mut self, u_cmd: f64, k: u64) -> f64 {
-        if self.latched.is_none() && !u_cmd.is_finite() {
+        self.output_raw(u_cmd, u_cmd, k)
+    }
+
+    /// Steps 3 and 4: the voltage actually written for the controller's command
+    /// `u_cmd` (after the controller file's limits), whose unclamped value was
+    /// `u_raw` (C x + D y). The detectors see `u_raw` (saturation, growth) and the
+    /// applied voltage (oscillation); a trip here gives 0 V in this very sample.
+    #[inline]
+    pub fn output_raw(&mut self, u_cmd: f64, u_raw: f64, k: u64) -> f64 {
+        if self.latched.is_none() && !(u_cmd.is_finite() && u_raw.is_finite()) {
             self.trip(Fault::ControllerNonFinite, k);
         }
         if self.latched.is_some() {
-            self.counts.safe_output += 1;
-            self.u_prev = 0.0;
-            return 0.0;
+            return self.safe(k);
         }
         let m = self.cfg.u_max;
         let mut u = u_cmd;
@@ -218,16 +528,52 @@ impl Safety {
             u = u.clamp(-m, m);
             self.counts.saturated += 1;
         }
+        let clamped = u != u_raw;
         let step = self.cfg.slew_v_per_s * self.dt;
         if (u - self.u_prev).abs() > step {
             u = self.u_prev + step.copysign(u - self.u_prev);
             self.counts.slew_limited += 1;
         }
+        if let Some(f) = self.watch(clamped, u_raw, u) {
+            self.trip(f, k);
+            return self.safe(k);
+        }
         self.u_prev = u;
         u
     }
-}
 
+    fn safe(&mut self, _k: u64) -> f64 {
+        self.counts.safe_output += 1;
+        self.u_prev = 0.0;
+        0.0
+    }
+
+    /// Step 4: updates the detectors with this sample; the fault to trip, if any.
+    #[inline]
+    fn watch(&mut self, clamped: bool, u_raw: f64, u: f64) -> Option<Fault> {
+        let c = &self.cfg;
+        let mon = &mut self.monitor;
+        let s = if clamped { 1.0 } else { 0.0 };
+        mon.sat_duty += (s - mon.sat_duty) * mon.sat_gain;
+        let hp = mon.hp.step(u);
+        mon.osc_ms += (hp * hp - mon.osc_ms) * mon.osc_gain;
+        if u_raw.abs() > c.growth_factor * c.u_max {
+            mon.growth_run = mon.growth_run.saturating_add(1);
+        } else {
+            mon.growth_run = 0;
+        }
+        let osc_trip = c.osc_rms_fraction * c.u_max;
+        if mon.growth_run >= c.growth_samples {
+            Some(Fault::ControllerGrowth)
+        } else if mon.osc_ms > osc_trip * osc_trip {
+            Some(Fault::Oscillation)
+        } else if mon.sat_duty > c.sat_fraction {
+            Some(Fault::SustainedSaturation)
+        } else {
+            None
+        }
+    }
+}
 #[cfg(test)]
 mod tests {
     use super::*;

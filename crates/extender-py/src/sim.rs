@@ -54,7 +54,9 @@ fn non_negative(name: &str, v: i64) -> PyResult<u64> {
     counts_per_rev = 400_000, substeps = 4, u_sat = 10.0, sensor_cutoff = None, q0 = 0.0,
     u_max = 10.0, slew = 20_000.0, force_trip = 800.0, f_sensor_max = 2000.0, watchdog_samples = 20,
     fs_cutoff = 50.0, lookahead = 2, delta = 0.005, dead_zone = "paper",
-    nan_at = None, silence_from = None, drop_prob = 0.0, delay = 0, drop_seed = 7, bias = 0.0, bias_from = 0
+    nan_at = None, silence_from = None, drop_prob = 0.0, delay = 0, drop_seed = 7, bias = 0.0, bias_from = 0,
+    sat_window_s = None, sat_fraction = None, osc_cutoff_hz = None, osc_window_s = None,
+    osc_rms_fraction = None, growth_factor = None, growth_samples = None
 ))]
 #[allow(clippy::too_many_arguments)]
 fn simulate_closed_loop<'py>(
@@ -98,7 +100,16 @@ fn simulate_closed_loop<'py>(
     drop_seed: u64,
     bias: f64,
     bias_from: u64,
+    sat_window_s: Option<f64>,
+    sat_fraction: Option<f64>,
+    osc_cutoff_hz: Option<f64>,
+    osc_window_s: Option<f64>,
+    osc_rms_fraction: Option<f64>,
+    growth_factor: Option<f64>,
+    growth_samples: Option<u32>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    // Loop-behaviour detectors: None keeps the core's documented default (one place).
+    let dflt = SafetyConfig::default();
     let ss = StateSpaceMatrices {
         a: matrix("A", &a)?,
         b: matrix("B", &b)?,
@@ -142,7 +153,14 @@ fn simulate_closed_loop<'py>(
             force_trip,
             f_sensor_max,
             watchdog_samples,
-            ..Default::default()
+            sat_window_s: sat_window_s.unwrap_or(dflt.sat_window_s),
+            sat_fraction: sat_fraction.unwrap_or(dflt.sat_fraction),
+            osc_cutoff_hz: osc_cutoff_hz.unwrap_or(dflt.osc_cutoff_hz),
+            osc_window_s: osc_window_s.unwrap_or(dflt.osc_window_s),
+            osc_rms_fraction: osc_rms_fraction.unwrap_or(dflt.osc_rms_fraction),
+            growth_factor: growth_factor.unwrap_or(dflt.growth_factor),
+            growth_samples: growth_samples.unwrap_or(dflt.growth_samples),
+            ..dflt
         },
     };
     let est_cfg = EstimatorConfig {
@@ -208,19 +226,8 @@ fn simulate_closed_loop<'py>(
     out.set_item("f_e", truth(&|t| t.f_e))?;
     out.set_item("u_n", truth(&|t| t.u_n))?;
     out.set_item("u_motor", truth(&|t| t.u_motor))?;
-    let f = &stats.faults;
     let faults = PyDict::new(py);
-    for (k, v) in [
-        ("sensor_invalid", f.sensor_invalid),
-        ("watchdog", f.watchdog),
-        ("over_force", f.over_force),
-        ("controller_nonfinite", f.controller_nonfinite),
-        ("io", f.io),
-        ("stale", f.stale),
-        ("saturated", f.saturated),
-        ("slew_limited", f.slew_limited),
-        ("safe_output", f.safe_output),
-    ] {
+    for (k, v) in stats.faults.entries() {
         faults.set_item(k, v)?;
     }
     out.set_item("faults", faults)?;
@@ -234,20 +241,18 @@ fn simulate_closed_loop<'py>(
 #[pyfunction]
 fn fault_codes() -> Vec<(&'static str, u8)> {
     use extender_core::safety::Fault;
-    [
-        Fault::SensorInvalid,
-        Fault::Watchdog,
-        Fault::OverForce,
-        Fault::ControllerNonFinite,
-        Fault::Io,
-        Fault::Stop,
-    ]
-    .iter()
-    .map(|f| (f.name(), *f as u8))
-    .collect()
+    Fault::ALL.iter().map(|f| (f.name(), *f as u8)).collect()
+}
+
+/// Checks the force feedback ratio α by the core's one rule (0 < α ≤ 1); raises
+/// ValueError naming `alpha`, the value and what is accepted.
+#[pyfunction]
+fn check_alpha(alpha: f64) -> PyResult<()> {
+    extender_core::runtime::check_alpha(alpha).map_err(value_error)
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate_closed_loop, m)?)?;
-    m.add_function(wrap_pyfunction!(fault_codes, m)?)
+    m.add_function(wrap_pyfunction!(fault_codes, m)?)?;
+    m.add_function(wrap_pyfunction!(check_alpha, m)?)
 }
