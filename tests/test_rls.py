@@ -7,6 +7,9 @@ computed with numpy's dense solvers; and a textbook conventional RLS in numpy.
 
 from __future__ import annotations
 
+import math
+import sys
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -39,7 +42,8 @@ def test_matches_weighted_batch_least_squares(lam: float, r: float) -> None:
     and cond(info) < 1e3 here, so 1e-8 leaves two orders of margin.
     """
     A, y = data(500, 1)
-    rls = extender.PotterRls(4, forgetting=lam, p0=1e6, noise_variance=r)
+    # The exact weighted LS: no trace bound (see test_forgetting_windup_is_bounded).
+    rls = extender.PotterRls(4, forgetting=lam, p0=1e6, noise_variance=r, trace_bound=math.inf)
     theta = rls.fit(A, y)
     theta_ref, P_ref = batch(A, y, lam, 1e6, r)
     np.testing.assert_allclose(theta, theta_ref, rtol=1e-8)
@@ -126,7 +130,7 @@ def test_ill_conditioned_potter_stays_psd_conventional_does_not() -> None:
 def test_property_covariance_is_the_batch_inverse(seed: int, lam: float, n: int, p0: float) -> None:
     """Any data, lambda, p0: P = (sum lambda^(N-k) a a^T + lambda^N P0^-1)^-1 to 1e-8 of norm."""
     A, y = data(n, seed)
-    rls = extender.PotterRls(4, forgetting=lam, p0=p0)
+    rls = extender.PotterRls(4, forgetting=lam, p0=p0, trace_bound=math.inf)
     rls.fit(A, y)
     _, P_ref = batch(A, y, lam, p0)
     np.testing.assert_allclose(rls.covariance, P_ref, rtol=0, atol=1e-8 * np.abs(P_ref).max())
@@ -138,6 +142,11 @@ def test_property_covariance_is_the_batch_inverse(seed: int, lam: float, n: int,
     [
         ({"n": 0}, "n is 0"),
         ({"n": -2}, "n is -2"),
+        ({"n": 100_000}, r"n is 100000; expected an integer in 1\.\.=1024"),
+        ({"n": 2**63 - 1}, "n is 9223372036854775807"),
+        ({"n": 2**200}, "n is 1606938"),
+        ({"n": 4, "p0": 1e300}, r"p0 is 1000000000000000000000.*; expected a value in \(0, 1e100\]"),
+        ({"n": 4, "trace_bound": 0.0}, "trace_bound is 0"),
         ({"n": 4, "forgetting": 0.0}, "forgetting is 0"),
         ({"n": 4, "forgetting": 1.01}, "forgetting is 1.01"),
         ({"n": 4, "forgetting": float("nan")}, "forgetting is NaN"),
@@ -164,3 +173,61 @@ def test_bad_data_raises_value_error() -> None:
         rls.fit(A, np.ones(5))
     # Nothing was applied by the rejected calls.
     np.testing.assert_array_equal(rls.theta, np.zeros(4))
+
+
+def test_forgetting_windup_is_bounded() -> None:
+    """1e6 updates at lambda = 0.99 exciting one direction only (the issue: NaN after
+    ~70k). The trace bound (default n p0) keeps P finite, PSD and trace P <= n p0
+    (+1e-9 relative rounding); nothing is skipped; the estimator still learns all four
+    parameters once the data excites them (1 % on 2000 noisy samples)."""
+    p0 = 1e3
+    rls = extender.PotterRls(4, forgetting=0.99, p0=p0)
+    assert rls.trace_bound == 4 * p0
+    A = np.zeros((1_000_000, 4))
+    A[:, 0] = 1.0
+    rls.fit(A, np.full(1_000_000, 2.0))
+    P = rls.covariance
+    assert np.all(np.isfinite(P)) and np.trace(P) <= 4 * p0 * (1 + 1e-9)
+    assert np.linalg.eigvalsh(P).min() >= -1e-12 * np.abs(P).max()
+    assert rls.skipped == 0 and abs(rls.theta[0] - 2.0) < 1e-6
+    A2, y2 = data(2000, 4)
+    theta = rls.fit(A2, y2)
+    np.testing.assert_allclose(theta, TRUTH, rtol=1e-2)
+    # Without the bound the same run overflows: what the bound prevents.
+    unbounded = extender.PotterRls(4, forgetting=0.99, p0=p0, trace_bound=math.inf)
+    unbounded.fit(A[:100_000], np.full(100_000, 2.0))
+    assert not np.all(np.isfinite(unbounded.covariance)) or unbounded.skipped > 0
+
+
+def test_huge_regressors_and_overflowing_errors_never_give_nan() -> None:
+    """|a| = 1e155 (one update made theta and W NaN) and 1e76 (learned nothing): the
+    update is rescaled, theta matches the unscaled fit; an error at the edge of
+    overflow is a counted skip that leaves theta and P unchanged."""
+    A, y = data(200, 8)
+    ref = extender.PotterRls(4).fit(A, y)
+    for big in (1e76, 1e155):
+        # (big a, big y, r) is (a, y, r / big^2): the unscaled fit up to the prior's
+        # weight (p0 = 1e6 against r = 1: ~1e-6 relative), so rtol 1e-3 is loose.
+        rls = extender.PotterRls(4, noise_variance=1.0)
+        theta = rls.fit(A * big, y * big)
+        assert np.all(np.isfinite(theta)) and np.all(np.isfinite(rls.covariance))
+        if big < 1e150:
+            assert rls.skipped == 0
+            np.testing.assert_allclose(theta, ref, rtol=1e-3)
+        else:
+            # r / big^2 is subnormal: P collapses into the underflow range after ~20
+            # samples and the later ones are counted skips (never NaN); theta is the
+            # fit of those first samples (measured 3e-3 from ref), so 1e-2.
+            assert rls.skipped > 0
+            np.testing.assert_allclose(theta, ref, rtol=1e-2)
+    rls = extender.PotterRls(2, p0=1e100)
+    rls.update([1.0, 0.0], sys.float_info.max)
+    theta, P = rls.theta.copy(), rls.covariance.copy()
+    assert math.isnan(rls.update([1.0, 0.0], -sys.float_info.max))
+    assert rls.skipped == 1
+    np.testing.assert_array_equal(rls.theta, theta)
+    np.testing.assert_array_equal(rls.covariance, P)
+    # p0 = 1e100 (the largest accepted) still learns.
+    rls = extender.PotterRls(2, p0=1e100)
+    rls.fit(np.array([[1.0, 1.0], [1.0, -1.0]]), np.array([3.0, 1.0]))
+    np.testing.assert_allclose(rls.theta, [2.0, 1.0], rtol=1e-6)

@@ -183,7 +183,7 @@ def simulate(
     watchdog_samples: int = 20,
     inject: Mapping[str, Any] | None = None,
     dead_zone: str = "paper",
-    safety: Mapping[str, float] | None = None,
+    safety: Mapping[str, float | bool] | None = None,
 ) -> SimResult:
     """Run the extender closed loop at full speed through the Rust runtime.
 
@@ -242,7 +242,8 @@ def simulate(
         ``osc_rms_fraction`` (0.3 of u_max) for oscillation faster than a human
         moves; ``growth_factor`` (10 × u_max) and ``growth_samples`` (50) for a
         controller whose unclamped command runs away. ``math.inf`` disables the
-        fraction/factor checks.
+        fraction/factor checks. ``anti_windup`` (True) conditions the controller's
+        state on the applied voltage; False only to show what windup does.
 
     Returns
     -------
@@ -286,7 +287,7 @@ def simulate(
     extra = dict(safety or {})
     known = {
         "sat_window_s", "sat_fraction", "osc_cutoff_hz", "osc_window_s",
-        "osc_rms_fraction", "growth_factor", "growth_samples",
+        "osc_rms_fraction", "growth_factor", "growth_samples", "anti_windup",
     }  # fmt: skip
     if set(extra) - known:
         raise ValueError(

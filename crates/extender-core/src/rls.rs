@@ -26,6 +26,22 @@
 //! with P̄ = P/λ: the conventional update, in a form that cannot go indefinite.
 //! Hand-written: no maintained Rust crate provides a square-root RLS.
 //!
+//! # Guards (nothing overflows, nothing goes NaN silently)
+//! - Regressors with max |a_i| > 1e32 are rescaled by a power of two c:
+//!   (a, y, r) → (c a, c y, c² r) is the same weighted least-squares problem,
+//!   so the update is unchanged while fᵀf stays far from overflow.
+//! - Covariance windup under forgetting (λ < 1 with unexcited directions, where
+//!   P grows by 1/λ per sample: λ = 0.99 overflows after ~70 000 samples) is
+//!   bounded by a **trace bound**: on a step where forgetting would lift
+//!   trace P = ‖W‖_F² above n·p0 (the prior's trace) the factor is not
+//!   inflated (s = 1 for that step). Forgetting can restore the prior's
+//!   uncertainty, never exceed it. (Directional forgetting would keep forgetting
+//!   the excited directions too, at the cost of an eigen/projection per step.)
+//! - p0 ≤ 1e100 and n ≤ 1024 are checked at construction.
+//! - An update whose α = r + fᵀf is not finite and positive, or whose θ would
+//!   become non-finite, is skipped: θ and W are kept, the skip is counted
+//!   (`skipped()`) and NaN is returned as the prior error.
+//!
 //! [`PotterRls`] is fixed size (nalgebra `SMatrix`, stack only) for the 1 kHz
 //! path; [`DynPotterRls`] is the same algorithm sized at run time (for Python).
 //!
@@ -78,7 +94,15 @@ pub enum RlsError {
     },
 }
 
-/// Checks λ ∈ (0, 1], p0 > 0, r > 0 (all finite).
+/// Largest prior covariance scale p0: beyond it the prior carries no information
+/// anyway, and W Wᵀ (W = √p0 I) would come within reach of f64 overflow.
+pub const P0_MAX: f64 = 1e100;
+
+/// Largest number of parameters of [`DynPotterRls`]: W is n × n f64 (8 MiB at
+/// 1024), and every update costs O(n²); a larger n is a mistake, not a model.
+pub const N_MAX: usize = 1024;
+
+/// Checks λ ∈ (0, 1], p0 ∈ (0, 1e100], r > 0 (all finite).
 pub fn check_settings(forgetting: f64, p0: f64, noise_variance: f64) -> Result<(), RlsError> {
     if !(forgetting > 0.0 && forgetting <= 1.0) {
         return Err(RlsError::Invalid {
@@ -87,11 +111,11 @@ pub fn check_settings(forgetting: f64, p0: f64, noise_variance: f64) -> Result<(
             expected: "a value in (0, 1]",
         });
     }
-    if !(p0 > 0.0 && p0.is_finite()) {
+    if !(p0 > 0.0 && p0 <= P0_MAX) {
         return Err(RlsError::Invalid {
             field: "p0",
             value: p0,
-            expected: "a finite value > 0",
+            expected: "a value in (0, 1e100]",
         });
     }
     if !(noise_variance > 0.0 && noise_variance.is_finite()) {
@@ -104,12 +128,29 @@ pub fn check_settings(forgetting: f64, p0: f64, noise_variance: f64) -> Result<(
     Ok(())
 }
 
+/// Regressors with max |a_i| above this are rescaled (a, y, r) → (c a, c y, c² r),
+/// c a power of two: the update is invariant under that scaling (the same
+/// weighted least squares), and fᵀf can no longer overflow. Below it nothing is
+/// rescaled, so ordinary data gives bit-for-bit the unscaled update.
+const SCALE_ABOVE: f64 = 1e32;
+
 /// Potter's update on column-major storage (n = θ.len(), W is n × n), with the
 /// forgetting scale s = 1/√λ fused into the passes (no separate W *= s):
 /// W̄ = s W, f = s Wᵀa, W̄ f = s W f, W ← s W − γ (W̄ f) fᵀ. Returns the prior
-/// error. Plain loops: at n = 4 about 2x faster than the same nalgebra
-/// expression chain (benches/rls.rs); with slice lengths known at the call
-/// site the compiler unrolls them.
+/// error, or `None` when the sample was skipped (state untouched).
+///
+/// Guards, in order (why: issue of silent NaN/overflow):
+/// 1. huge regressors are rescaled (see [`SCALE_ABOVE`]);
+/// 2. covariance windup: forgetting is suspended (s = 1) on a step where it
+///    would lift trace P = ‖W‖_F² above `trace_max` (the prior's n·p0: forgetting
+///    may restore the initial uncertainty, never exceed it). Unexcited directions
+///    then stop growing at the prior instead of by 1/λ per sample forever;
+/// 3. α = r + fᵀf not finite and > 0, or a θ that would become non-finite
+///    (an error y − aᵀθ near overflow): the sample is skipped.
+///
+/// Plain loops: at n = 4 about 2x faster than the same nalgebra expression chain
+/// (benches/rls.rs); with slice lengths known at the call site the compiler
+/// unrolls them.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn potter_step(
@@ -119,27 +160,49 @@ fn potter_step(
     wf: &mut [f64],
     a: &[f64],
     y: f64,
-    s: f64,
+    s_forget: f64,
     r: f64,
-) -> f64 {
+    trace_max: f64,
+) -> Option<f64> {
     let n = theta.len();
+    let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    // c = 2^-k: exact scaling, no rounding of a or y.
+    let c = if amax > SCALE_ABOVE {
+        (-(amax.log2().ceil())).exp2()
+    } else {
+        1.0
+    };
+    let (y, r) = if c != 1.0 { (y * c, r * c * c) } else { (y, r) };
     let e = y - a
         .iter()
         .zip(theta.iter())
-        .map(|(ai, ti)| ai * ti)
+        .map(|(ai, ti)| c * ai * ti)
         .sum::<f64>();
+    let tr: f64 = w.iter().map(|v| v * v).sum();
+    let s = if tr * s_forget * s_forget > trace_max {
+        1.0
+    } else {
+        s_forget
+    };
     let mut ff = 0.0;
     for (j, fj) in f.iter_mut().enumerate() {
         let col = &w[j * n..(j + 1) * n];
-        *fj = s * col.iter().zip(a).map(|(wij, ai)| wij * ai).sum::<f64>();
+        *fj = s * c * col.iter().zip(a).map(|(wij, ai)| wij * ai).sum::<f64>();
         ff += *fj * *fj;
     }
     let alpha = r + ff;
-    // One division for both 1/α and γ = 1/(α + √(α r)): d = 1/(α (α + √(α r))).
-    let sum = alpha + (alpha * r).sqrt();
-    let d = 1.0 / (alpha * sum);
-    let inv_alpha = d * sum;
-    let gamma = d * alpha;
+    if !(alpha > 0.0 && alpha.is_finite()) {
+        return None;
+    }
+    let (inv_alpha, gamma) = if alpha < 1e150 {
+        // One division for both 1/α and γ = 1/(α + √(α r)): d = 1/(α (α + √(α r))).
+        let sum = alpha + (alpha * r).sqrt();
+        let d = 1.0 / (alpha * sum);
+        (d * sum, d * alpha)
+    } else {
+        // α² would overflow: two divisions, and √α √r for √(α r).
+        (1.0 / alpha, 1.0 / (alpha + alpha.sqrt() * r.sqrt()))
+    };
     wf.iter_mut().for_each(|v| *v = 0.0);
     for (j, fj) in f.iter().enumerate() {
         let col = &w[j * n..(j + 1) * n];
@@ -148,8 +211,15 @@ fn potter_step(
         }
     }
     let k = e * inv_alpha;
-    for (t, v) in theta.iter_mut().zip(wf.iter_mut()) {
+    let mut ok = k.is_finite();
+    for (t, v) in theta.iter().zip(wf.iter_mut()) {
         *v *= s;
+        ok &= (*t + k * *v).is_finite();
+    }
+    if !ok {
+        return None;
+    }
+    for (t, v) in theta.iter_mut().zip(wf.iter()) {
         *t += k * *v;
     }
     for (j, fj) in f.iter().enumerate() {
@@ -159,7 +229,7 @@ fn potter_step(
             *wij = s * *wij - g * v;
         }
     }
-    e
+    Some(e / c)
 }
 
 /// Potter square-root RLS of fixed size N (stack only; `update` allocates nothing).
@@ -171,6 +241,8 @@ pub struct PotterRls<const N: usize> {
     inv_sqrt_lambda: f64,
     p0: f64,
     r: f64,
+    skipped: u64,
+    trace_max: f64,
 }
 
 impl<const N: usize> PotterRls<N> {
@@ -191,14 +263,19 @@ impl<const N: usize> PotterRls<N> {
             inv_sqrt_lambda: 1.0 / forgetting.sqrt(),
             p0,
             r: noise_variance,
+            skipped: 0,
+            trace_max: N as f64 * p0,
         })
     }
 
     /// One measurement y = aᵀθ + v; returns the prior error y − aᵀθ (before the update).
+    /// A sample that cannot be used (non-finite data, or an update that would
+    /// overflow) leaves θ and W unchanged, is counted in [`Self::skipped`] and
+    /// returns NaN.
     #[inline]
     pub fn update(&mut self, a: &SVector<f64, N>, y: f64) -> f64 {
         let (mut f, mut wf) = ([0.0; N], [0.0; N]);
-        potter_step(
+        let out = potter_step(
             self.w.as_mut_slice(),
             self.theta.as_mut_slice(),
             &mut f,
@@ -207,7 +284,28 @@ impl<const N: usize> PotterRls<N> {
             y,
             self.inv_sqrt_lambda,
             self.r,
-        )
+            self.trace_max,
+        );
+        out.unwrap_or_else(|| {
+            self.skipped += 1;
+            f64::NAN
+        })
+    }
+
+    /// Samples skipped since construction or [`Self::reset`].
+    pub fn skipped(&self) -> u64 {
+        self.skipped
+    }
+
+    /// Sets the trace bound of forgetting (default n·p0; ∞ turns it off, which
+    /// gives the exact exponentially weighted least squares, windup included).
+    pub fn with_trace_bound(mut self, bound: f64) -> Result<Self, RlsError> {
+        self.trace_max = check_trace_bound(bound)?;
+        Ok(self)
+    }
+    /// The trace bound of forgetting.
+    pub fn trace_bound(&self) -> f64 {
+        self.trace_max
     }
 
     /// Current estimate θ.
@@ -230,6 +328,7 @@ impl<const N: usize> PotterRls<N> {
     pub fn reset(&mut self) {
         self.theta = SVector::zeros();
         self.w = SMatrix::identity() * self.p0.sqrt();
+        self.skipped = 0;
     }
 }
 
@@ -245,16 +344,31 @@ pub struct DynPotterRls {
     inv_sqrt_lambda: f64,
     p0: f64,
     r: f64,
+    skipped: u64,
+    trace_max: f64,
+}
+
+/// Checks a trace bound: > 0 (∞ allowed: no bound).
+fn check_trace_bound(bound: f64) -> Result<f64, RlsError> {
+    if bound > 0.0 {
+        Ok(bound)
+    } else {
+        Err(RlsError::Invalid {
+            field: "trace_bound",
+            value: bound,
+            expected: "a trace > 0 (inf: no bound)",
+        })
+    }
 }
 
 impl DynPotterRls {
-    /// n ≥ 1 parameters, θ = 0, P = p0·I; forgetting λ ∈ (0, 1], noise variance r > 0.
+    /// n ∈ 1..=[`N_MAX`] parameters, θ = 0, P = p0·I; forgetting λ ∈ (0, 1], noise variance r > 0.
     pub fn new(n: usize, forgetting: f64, p0: f64, noise_variance: f64) -> Result<Self, RlsError> {
-        if n == 0 {
+        if n == 0 || n > N_MAX {
             return Err(RlsError::Invalid {
                 field: "n",
-                value: 0.0,
-                expected: "an integer >= 1 (number of parameters)",
+                value: n as f64,
+                expected: "an integer in 1..=1024 (number of parameters)",
             });
         }
         check_settings(forgetting, p0, noise_variance)?;
@@ -267,7 +381,26 @@ impl DynPotterRls {
             inv_sqrt_lambda: 1.0 / forgetting.sqrt(),
             p0,
             r: noise_variance,
+            skipped: 0,
+            trace_max: n as f64 * p0,
         })
+    }
+
+    /// Sets the trace bound of forgetting (default n·p0; ∞ turns it off, which
+    /// gives the exact exponentially weighted least squares, windup included).
+    pub fn with_trace_bound(mut self, bound: f64) -> Result<Self, RlsError> {
+        self.trace_max = check_trace_bound(bound)?;
+        Ok(self)
+    }
+    /// The trace bound of forgetting.
+    pub fn trace_bound(&self) -> f64 {
+        self.trace_max
+    }
+
+    /// Samples skipped (an update that would overflow; θ and W kept) since
+    /// construction or [`Self::reset`].
+    pub fn skipped(&self) -> u64 {
+        self.skipped
     }
 
     /// Number of parameters.
@@ -275,7 +408,8 @@ impl DynPotterRls {
         self.theta.len()
     }
 
-    /// One measurement (`a` of length n); returns the prior error y − aᵀθ.
+    /// One measurement (`a` of length n); returns the prior error y − aᵀθ (NaN for
+    /// a skipped sample, counted in [`Self::skipped`]).
     pub fn update(&mut self, a: &[f64], y: f64) -> Result<f64, RlsError> {
         let n = self.n();
         if a.len() != n {
@@ -303,7 +437,7 @@ impl DynPotterRls {
     }
 
     fn update_unchecked(&mut self, a: &[f64], y: f64) -> f64 {
-        potter_step(
+        let out = potter_step(
             self.w.as_mut_slice(),
             self.theta.as_mut_slice(),
             self.f.as_mut_slice(),
@@ -312,7 +446,12 @@ impl DynPotterRls {
             y,
             self.inv_sqrt_lambda,
             self.r,
-        )
+            self.trace_max,
+        );
+        out.unwrap_or_else(|| {
+            self.skipped += 1;
+            f64::NAN
+        })
     }
 
     /// [`Self::fit`] for n = N known at compile time (state copied to the stack and back).
@@ -324,6 +463,8 @@ impl DynPotterRls {
             inv_sqrt_lambda: self.inv_sqrt_lambda,
             p0: self.p0,
             r: self.r,
+            skipped: self.skipped,
+            trace_max: self.trace_max,
         };
         let out = a
             .chunks_exact(N)
@@ -332,6 +473,7 @@ impl DynPotterRls {
             .collect();
         self.theta.copy_from_slice(fixed.theta.as_slice());
         self.w.copy_from_slice(fixed.w.as_slice());
+        self.skipped = fixed.skipped;
         out
     }
 
@@ -405,6 +547,7 @@ impl DynPotterRls {
         let n = self.n();
         self.theta.fill(0.0);
         self.w = DMatrix::identity(n, n) * self.p0.sqrt();
+        self.skipped = 0;
     }
 }
 
@@ -508,7 +651,12 @@ mod tests {
     fn matches_weighted_batch() {
         for &(lambda, r) in &[(1.0, 1.0), (0.99, 1.0), (0.95, 0.3)] {
             let (rows, y) = data(400, 7);
-            let mut rls = PotterRls::<4>::new(lambda, 1e6, r).unwrap();
+            // The exact weighted LS, so no trace bound (its P rises above the prior in
+            // directions the first samples leave unexcited).
+            let mut rls = PotterRls::<4>::new(lambda, 1e6, r)
+                .unwrap()
+                .with_trace_bound(f64::INFINITY)
+                .unwrap();
             for (row, &yk) in rows.iter().zip(&y) {
                 rls.update(&SVector::from_row_slice(row), yk);
             }
@@ -603,13 +751,110 @@ mod tests {
         assert_eq!(d.theta(), &[0.0, 0.0]);
     }
 
+    /// 1e6 updates at λ = 0.99 with a regressor that excites one direction only
+    /// (the others unexcited): without a bound P's unexcited block grows as
+    /// 0.99^-k and overflows after ~70 000 updates. With the trace bound P stays
+    /// finite, PSD, trace ≤ n p0 (+ rounding 1e-9 relative), and the estimator
+    /// still learns the excited parameter, then all four once excited.
+    #[test]
+    fn forgetting_windup_is_bounded_over_1e6_updates() {
+        let p0 = 1e3;
+        let mut rls = PotterRls::<4>::new(0.99, p0, 1.0).unwrap();
+        let a = SVector::<f64, 4>::new(1.0, 0.0, 0.0, 0.0);
+        for _ in 0..1_000_000 {
+            rls.update(&a, 2.0);
+        }
+        let p = rls.covariance();
+        let tr = p.trace();
+        assert!(p.iter().all(|v| v.is_finite()), "P not finite");
+        assert!(tr <= 4.0 * p0 * (1.0 + 1e-9), "trace {tr}");
+        assert!(is_psd_symmetric(&p).0);
+        // Noise-free y = 2: converges as p0/(1 + k p0) once forgetting is suspended.
+        assert!((rls.theta()[0] - 2.0).abs() < 1e-6, "{:?}", rls.theta());
+        assert_eq!(rls.skipped(), 0);
+        let (rows, y) = data(2000, 5);
+        for (row, &yk) in rows.iter().zip(&y) {
+            rls.update(&SVector::from_row_slice(row), yk);
+        }
+        let truth = [4.48, 23.2, 35.01, 14.54];
+        for (i, t) in truth.iter().enumerate() {
+            assert!(rel(rls.theta()[i], *t) < 1e-2, "theta[{i}] = {}", rls.theta()[i]);
+        }
+    }
+
+    /// |a| ≈ 1e40 (rescaled): the update equals the one on the plain data with
+    /// r / 1e80 (the same least squares), to 1e-6 relative; and |a| = 1e200 (where
+    /// fᵀf overflowed and θ, W went NaN) leaves θ and P finite.
+    #[test]
+    fn huge_regressors_are_rescaled_not_lost() {
+        let (rows, y) = data(50, 9);
+        let mut h = PotterRls::<4>::new(1.0, 1e6, 1.0).unwrap();
+        for (row, &yk) in rows.iter().zip(&y) {
+            h.update(&(SVector::from_row_slice(row) * 1e200), yk * 1e200);
+        }
+        assert!(h.theta().iter().all(|v| v.is_finite()));
+        assert!(h.covariance().iter().all(|v| v.is_finite()));
+        // r / 1e400 underflows to 0: exact data; P collapses, later samples are
+        // counted skips rather than NaN.
+        assert!(rel(h.theta()[0], 4.48) < 1e-2, "{:?}", h.theta());
+        let big = 1e40;
+        let mut a = PotterRls::<4>::new(1.0, 1e6, 1.0).unwrap();
+        for (row, &yk) in rows.iter().zip(&y) {
+            let e = a.update(&(SVector::from_row_slice(row) * big), yk * big);
+            assert!(e.is_finite());
+        }
+        // Reference: plain data, r scaled down by big² (a big·a, y big·y, r are the
+        // same problem as a, y, r / big²).
+        let mut b = PotterRls::<4>::new(1.0, 1e6, 1.0 / (big * big)).unwrap();
+        for (row, &yk) in rows.iter().zip(&y) {
+            b.update(&SVector::from_row_slice(row), yk);
+        }
+        assert_eq!(a.skipped(), 0);
+        for i in 0..4 {
+            assert!(a.theta()[i].is_finite());
+            assert!(rel(a.theta()[i], b.theta()[i]) < 1e-6, "theta[{i}]");
+        }
+        assert!(a.covariance().iter().all(|v| v.is_finite()));
+    }
+
+    /// An error y − aᵀθ at the edge of overflow cannot be used: skipped and counted,
+    /// θ and W unchanged; p0 beyond 1e100 and absurd n are refused.
+    #[test]
+    fn overflowing_update_is_a_counted_skip_and_sizes_are_bounded() {
+        let mut rls = PotterRls::<2>::new(1.0, 1e100, 1.0).unwrap();
+        let a0 = SVector::<f64, 2>::new(1.0, 0.0);
+        assert!(rls.update(&a0, f64::MAX).is_finite()); // θ₀ ≈ f64::MAX
+        let before = (rls.theta().clone_owned(), rls.factor().clone_owned());
+        let e = rls.update(&a0, -f64::MAX); // e = −MAX − θ₀ = −∞
+        assert!(e.is_nan());
+        assert_eq!(rls.skipped(), 1);
+        assert_eq!((rls.theta().clone_owned(), rls.factor().clone_owned()), before);
+        assert!(rls.theta().iter().all(|v| v.is_finite()));
+        // p0 = 1e100 still learns: two exact equations fix θ.
+        let mut rls = PotterRls::<2>::new(1.0, 1e100, 1.0).unwrap();
+        rls.update(&SVector::<f64, 2>::new(1.0, 1.0), 3.0);
+        rls.update(&SVector::<f64, 2>::new(1.0, -1.0), 1.0);
+        assert!((rls.theta()[0] - 2.0).abs() < 1e-6 && (rls.theta()[1] - 1.0).abs() < 1e-6);
+        assert!(PotterRls::<2>::new(1.0, 1e300, 1.0)
+            .unwrap_err()
+            .to_string()
+            .starts_with("p0 is 1000000000000000"));
+        for n in [100_000usize, usize::MAX] {
+            let e = DynPotterRls::new(n, 1.0, 1.0, 1.0).unwrap_err().to_string();
+            assert!(e.contains("expected an integer in 1..=1024"), "{e}");
+        }
+    }
+
     proptest! {
         /// For any data and λ, Potter's P equals the batch inverse (rel. 1e-6 of ‖P‖)
         /// and stays exactly symmetric-PSD.
         #[test]
         fn prop_covariance_is_batch_inverse(seed in 0u64..10_000, lambda in 0.9f64..=1.0, n in 5usize..60) {
             let (rows, y) = data(n, seed);
-            let mut rls = PotterRls::<4>::new(lambda, 100.0, 1.0).unwrap();
+            let mut rls = PotterRls::<4>::new(lambda, 100.0, 1.0)
+                .unwrap()
+                .with_trace_bound(f64::INFINITY)
+                .unwrap();
             for (row, &yk) in rows.iter().zip(&y) {
                 rls.update(&SVector::from_row_slice(row), yk);
             }

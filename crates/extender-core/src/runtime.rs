@@ -261,6 +261,9 @@ pub struct PipelineConfig {
     pub fs_cutoff: f64,
     /// Safety limits.
     pub safety: SafetyConfig,
+    /// Condition the controller's state on the applied voltage
+    /// ([`Controller::condition`]); off only to show what windup does.
+    pub anti_windup: bool,
 }
 
 impl Default for PipelineConfig {
@@ -270,6 +273,7 @@ impl Default for PipelineConfig {
             dt: 1e-3,
             fs_cutoff: 50.0,
             safety: SafetyConfig::default(),
+            anti_windup: true,
         }
     }
 }
@@ -498,7 +502,7 @@ impl<E: ExternalForceEstimator> Pipeline<E> {
             }
         };
         let u = self.safety.output_raw(u_cmd, u_raw, k);
-        if self.safety.latched().is_none() {
+        if self.cfg.anti_windup && self.safety.latched().is_none() {
             // Anti-windup: the controller's next state is conditioned on what the
             // motor received (after u_max and the slew limit), see `Controller::condition`.
             let _ = self.controller.condition(&[u]);

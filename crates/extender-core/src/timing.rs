@@ -217,6 +217,80 @@ pub fn pin_to_cpu(cpu: usize) -> Setup {
     }
 }
 
+/// What `extender-rt --realtime` asks of the OS. Each `None` takes the default of
+/// [`RealtimeRequest::defaults`]; the measured good configuration (issue notes: a
+/// 20 s idle run with spin 400 µs, SCHED_FIFO 50, a pinned CPU and mlockall had 0
+/// overruns and p99 jitter 1 µs, against 14-29 overruns per 10 s without them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RealtimeRequest {
+    /// Spin margin before each deadline, µs.
+    pub spin_us: u64,
+    /// SCHED_FIFO priority.
+    pub priority: i32,
+    /// CPU to pin the loop to (`None`: no CPU is available to pin to).
+    pub cpu: Option<usize>,
+    /// Lock all memory.
+    pub mlock: bool,
+}
+
+/// Default spin margin of `--realtime`, µs: 400 µs of busy-wait before each 1 ms
+/// deadline absorbs the scheduler's wake-up latency (tens to hundreds of µs).
+pub const DEFAULT_SPIN_US: u64 = 400;
+/// Default SCHED_FIFO priority of `--realtime`: 50, the middle of 1-99, above
+/// ordinary RT threads (IRQ threads run at 50 too, the kernel's default) and
+/// below the kernel's watchdogs at 99.
+pub const DEFAULT_RT_PRIORITY: i32 = 50;
+
+impl RealtimeRequest {
+    /// The good configuration, with explicit choices where given.
+    pub fn defaults(spin_us: Option<u64>, priority: Option<i32>, cpu: Option<usize>) -> Self {
+        RealtimeRequest {
+            spin_us: spin_us.unwrap_or(DEFAULT_SPIN_US),
+            priority: priority.unwrap_or(DEFAULT_RT_PRIORITY),
+            cpu: cpu.or_else(default_rt_cpu),
+            mlock: true,
+        }
+    }
+
+    /// Applies the priority, the pin and the memory lock; each item is reported
+    /// as granted (`Setup::Ok`) or not (`Setup::Warning`, the loop runs without it).
+    pub fn apply(&self) -> Vec<(&'static str, Setup)> {
+        let mut out = Vec::with_capacity(4);
+        if self.mlock {
+            out.push(("mlock", lock_memory()));
+        }
+        match self.cpu {
+            Some(c) => out.push(("cpu", pin_to_cpu(c))),
+            None => out.push((
+                "cpu",
+                Setup::Warning("no CPU in the affinity mask to pin to; not pinned".into()),
+            )),
+        }
+        out.push(("sched_fifo", set_fifo_priority(self.priority)));
+        out.push((
+            "spin",
+            Setup::Ok(format!("spin {} µs before each deadline", self.spin_us)),
+        ));
+        out
+    }
+}
+
+/// The CPU `--realtime` pins to by default: the highest-numbered CPU this process
+/// may run on (CPU 0 usually takes most interrupts and housekeeping); `None` if
+/// the affinity mask cannot be read.
+pub fn default_rt_cpu() -> Option<usize> {
+    // SAFETY: cpu_set_t is plain data; sched_getaffinity writes at most its size.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return None;
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .rev()
+            .find(|&c| libc::CPU_ISSET(c, &set))
+    }
+}
+
 /// A histogram of durations in whole µs, preallocated: bins of 1 µs up to
 /// `max_us`, one overflow bin, and the exact maximum. Recording allocates nothing.
 #[derive(Debug, Clone)]

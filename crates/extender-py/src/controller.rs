@@ -119,9 +119,38 @@ impl Controller {
         PyArray1::from_vec(py, us).reshape([samples, m])
     }
 
+    /// Anti-windup: the output actually applied after the last step (after any
+    /// clamp downstream), to condition the state on (Hanus, or conditional
+    /// integration; see `anti_windup`). A no-op after a faulted step.
+    fn condition(&mut self, u_applied: &Bound<'_, PyAny>) -> PyResult<()> {
+        let u: Vec<f64> = match u_applied.extract::<f64>() {
+            Ok(v) => vec![v],
+            Err(_) => u_applied.extract().map_err(|_| {
+                bad_arg(
+                    "u_applied",
+                    u_applied
+                        .get_type()
+                        .name()
+                        .map(|n| n.to_string())
+                        .unwrap_or_default(),
+                    "a float or a sequence of floats",
+                )
+            })?,
+        };
+        self.inner.condition(&u).map_err(CoreError::from)?;
+        Ok(())
+    }
+
     /// Zero state and output; clears the fault count.
     fn reset(&mut self) {
         self.inner.reset();
+    }
+
+    /// The anti-windup `condition` applies: "hanus", "freeze" (conditional
+    /// integration) or "none" (a static gain).
+    #[getter]
+    fn anti_windup(&self) -> &'static str {
+        self.inner.anti_windup().name()
     }
 
     /// Controller order n (number of states).
@@ -144,7 +173,9 @@ impl Controller {
     fn outputs(&self) -> usize {
         self.inner.outputs()
     }
-    /// Number of steps that received a non-finite input since the last reset.
+    /// Number of steps since the last reset that received a non-finite input or
+    /// would have produced a non-finite output or state (the last good output was
+    /// held and the state kept, as the runtime does before it trips).
     #[getter]
     fn faults(&self) -> u64 {
         self.inner.faults()

@@ -1,7 +1,7 @@
 //! Binds `extender_core::rls` (Potter square-root RLS, sized at run time).
 
 use crate::errors::bad_arg;
-use extender_core::rls::{DynPotterRls, RlsError};
+use extender_core::rls::{DynPotterRls, RlsError, N_MAX};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -28,16 +28,32 @@ pub struct PotterRls {
 #[pymethods]
 impl PotterRls {
     #[new]
-    #[pyo3(signature = (n, forgetting = 1.0, p0 = 1e6, noise_variance = 1.0))]
-    fn new(n: i64, forgetting: f64, p0: f64, noise_variance: f64) -> PyResult<Self> {
-        let n = usize::try_from(n)
-            .map_err(|_| bad_arg("n", n, "an integer >= 1 (number of parameters)"))?;
-        Ok(PotterRls {
-            inner: DynPotterRls::new(n, forgetting, p0, noise_variance).map_err(value_error)?,
-        })
+    #[pyo3(signature = (n, forgetting = 1.0, p0 = 1e6, noise_variance = 1.0, trace_bound = None))]
+    fn new(
+        n: &Bound<'_, PyAny>,
+        forgetting: f64,
+        p0: f64,
+        noise_variance: f64,
+        trace_bound: Option<f64>,
+    ) -> PyResult<Self> {
+        // Checked here, before any allocation, on the Python integer itself (any size).
+        let expected = "an integer in 1..=1024 (number of parameters)";
+        let n_int: i128 = n
+            .extract()
+            .map_err(|_| bad_arg("n", n.repr().map_or("?".into(), |r| r.to_string()), expected))?;
+        if !(1..=N_MAX as i128).contains(&n_int) {
+            return Err(bad_arg("n", n_int, expected));
+        }
+        let mut inner =
+            DynPotterRls::new(n_int as usize, forgetting, p0, noise_variance).map_err(value_error)?;
+        if let Some(b) = trace_bound {
+            inner = inner.with_trace_bound(b).map_err(value_error)?;
+        }
+        Ok(PotterRls { inner })
     }
 
-    /// One measurement y = a·theta + v; returns the prior error y - a·theta.
+    /// One measurement y = a·theta + v; returns the prior error y - a·theta
+    /// (NaN for a sample skipped because its update would overflow; see `skipped`).
     fn update(&mut self, a: Vec<f64>, y: f64) -> PyResult<f64> {
         self.inner.update(&a, y).map_err(value_error)
     }
@@ -104,6 +120,18 @@ impl PotterRls {
     #[getter]
     fn n(&self) -> usize {
         self.inner.n()
+    }
+    /// Samples skipped since the last reset (their update would have overflowed;
+    /// theta and the covariance were kept).
+    #[getter]
+    fn skipped(&self) -> u64 {
+        self.inner.skipped()
+    }
+    /// Trace bound of forgetting: forgetting is suspended on a step that would lift
+    /// trace P above it (default n·p0; inf: none).
+    #[getter]
+    fn trace_bound(&self) -> f64 {
+        self.inner.trace_bound()
     }
     /// Forgetting factor lambda.
     #[getter]

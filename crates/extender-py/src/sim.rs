@@ -56,7 +56,7 @@ fn non_negative(name: &str, v: i64) -> PyResult<u64> {
     fs_cutoff = 50.0, lookahead = 2, delta = 0.005, dead_zone = "paper",
     nan_at = None, silence_from = None, drop_prob = 0.0, delay = 0, drop_seed = 7, bias = 0.0, bias_from = 0,
     sat_window_s = None, sat_fraction = None, osc_cutoff_hz = None, osc_window_s = None,
-    osc_rms_fraction = None, growth_factor = None, growth_samples = None
+    osc_rms_fraction = None, growth_factor = None, growth_samples = None, anti_windup = true
 ))]
 #[allow(clippy::too_many_arguments)]
 fn simulate_closed_loop<'py>(
@@ -107,6 +107,7 @@ fn simulate_closed_loop<'py>(
     osc_rms_fraction: Option<f64>,
     growth_factor: Option<f64>,
     growth_samples: Option<u32>,
+    anti_windup: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     // Loop-behaviour detectors: None keeps the core's documented default (one place).
     let dflt = SafetyConfig::default();
@@ -162,6 +163,7 @@ fn simulate_closed_loop<'py>(
             growth_samples: growth_samples.unwrap_or(dflt.growth_samples),
             ..dflt
         },
+        anti_windup,
     };
     let est_cfg = EstimatorConfig {
         dt,

@@ -13,14 +13,14 @@ use clap::{Args, Parser, Subcommand};
 use extender_core::estimator::{DeadZone, EstimatorConfig};
 use extender_core::plant::{Encoder, LinkParams};
 use extender_core::runtime::{
-    install_stop_handler, run_loop, write_csv, LinkEstimator, LogRecord, LoopConfig, Pipeline,
-    PipelineConfig, PlantIo, RunStats,
+    check_alpha, install_stop_handler, run_loop, write_csv, LinkEstimator, LogRecord, LoopConfig,
+    Pipeline, PipelineConfig, PlantIo, RunStats, ALPHA_EXPECTED,
 };
-use extender_core::safety::SafetyConfig;
+use extender_core::safety::{SafetyConfig, WATCHDOG_SAMPLES_MAX};
 use extender_core::sim::{
     Environment, ExtenderSimConfig, HumanParams, HumanProfile, SimIo, Simulator,
 };
-use extender_core::timing::{self, BaselineStats, Percentiles, Setup};
+use extender_core::timing::{self, BaselineStats, Percentiles, RealtimeRequest, Setup};
 use extender_core::udp::{bind_server, serve, ServeOptions, UdpIo};
 use extender_core::{Controller, ControllerFile};
 use std::io::Write as _;
@@ -137,8 +137,8 @@ struct RunArgs {
     plant: String,
     #[command(flatten)]
     sim: SimArgs,
-    /// Force feedback ratio α.
-    #[arg(long, default_value_t = 0.1)]
+    /// Force feedback ratio α, in (0, 1] (the human feels α times the environment force).
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true, value_parser = parse_alpha)]
     alpha: f64,
     /// Duration, s.
     #[arg(long, default_value_t = 10.0)]
@@ -146,19 +146,21 @@ struct RunArgs {
     /// Write the per-sample log as CSV.
     #[arg(long)]
     log: Option<PathBuf>,
-    /// Run on absolute 1 ms deadlines (else as fast as possible).
+    /// Run on absolute 1 ms deadlines (else as fast as possible). By itself it also
+    /// spins the last 400 µs, asks for SCHED_FIFO 50, pins to the last allowed CPU
+    /// and locks memory, wherever the OS permits (the setup output says what was granted).
     #[arg(long)]
     realtime: bool,
-    /// Spin on the clock for the last N µs before each deadline.
-    #[arg(long, default_value_t = 0)]
-    spin_us: u64,
-    /// SCHED_FIFO priority (1-99).
-    #[arg(long)]
+    /// Spin on the clock for the last N µs before each deadline (0..=1000; --realtime: 400).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=1000))]
+    spin_us: Option<u64>,
+    /// SCHED_FIFO priority (1-99; --realtime: 50).
+    #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
     rt_priority: Option<i32>,
-    /// Pin the loop thread to this CPU.
+    /// Pin the loop thread to this CPU (--realtime: the last CPU of the affinity mask).
     #[arg(long)]
     cpu: Option<usize>,
-    /// Lock memory (mlockall).
+    /// Lock memory (mlockall; --realtime does it by default).
     #[arg(long)]
     mlock: bool,
     /// Print one JSON object instead of the text summary.
@@ -167,18 +169,40 @@ struct RunArgs {
     /// Also measure a naive thread::sleep(1 ms) loop for the same duration.
     #[arg(long)]
     baseline_sleep: bool,
-    /// Voltage limit of the safety layer, V.
-    #[arg(long, default_value_t = 10.0)]
+    /// Voltage limit of the safety layer, V, in (0, 10] (the amplifier's input range).
+    #[arg(long, default_value_t = 10.0, value_parser = parse_u_max)]
     u_max: f64,
-    /// Slew-rate limit, V/s.
-    #[arg(long, default_value_t = 20_000.0)]
+    /// Slew-rate limit, V/s (> 0; inf disables it).
+    #[arg(long, default_value_t = 20_000.0, value_parser = parse_slew)]
     slew: f64,
-    /// Over-force trip, N.
-    #[arg(long, default_value_t = 800.0)]
+    /// Over-force trip, N, in (0, 2000] (2000 N: the force sensor's range).
+    #[arg(long, default_value_t = 800.0, value_parser = parse_force_trip)]
     force_trip: f64,
-    /// Samples without a sensor frame before the watchdog trips.
-    #[arg(long, default_value_t = 20)]
+    /// Samples without a sensor frame before the watchdog trips (1..=1000).
+    #[arg(long, default_value_t = 20,
+          value_parser = clap::value_parser!(u32).range(1..=WATCHDOG_SAMPLES_MAX as i64))]
     watchdog_samples: u32,
+    /// Sustained-saturation trip: time constant of the saturation-duty average, s.
+    #[arg(long, default_value_t = SafetyConfig::default().sat_window_s)]
+    sat_window: f64,
+    /// Sustained-saturation trip: duty above which it trips (> 1 disables).
+    #[arg(long, default_value_t = SafetyConfig::default().sat_fraction)]
+    sat_fraction: f64,
+    /// Oscillation trip: lower edge of the band no human produces, Hz.
+    #[arg(long, default_value_t = SafetyConfig::default().osc_cutoff_hz)]
+    osc_cutoff: f64,
+    /// Oscillation trip: time constant of the mean square, s.
+    #[arg(long, default_value_t = SafetyConfig::default().osc_window_s)]
+    osc_window: f64,
+    /// Oscillation trip: RMS above the cutoff, as a fraction of --u-max (inf disables).
+    #[arg(long, default_value_t = SafetyConfig::default().osc_rms_fraction)]
+    osc_rms: f64,
+    /// Controller-growth trip: unclamped command beyond this factor x --u-max ... (inf disables).
+    #[arg(long, default_value_t = SafetyConfig::default().growth_factor)]
+    growth_factor: f64,
+    /// ... for this many samples in a row.
+    #[arg(long, default_value_t = SafetyConfig::default().growth_samples)]
+    growth_samples: u32,
     /// Without --realtime, how long a UDP read waits for a frame, ms.
     #[arg(long, default_value_t = 20.0)]
     udp_wait_ms: f64,
@@ -224,6 +248,70 @@ fn main() -> ExitCode {
     }
 }
 
+/// `--alpha`: the core's one rule ([`check_alpha`]), shared with Python's `simulate`.
+fn parse_alpha(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number; expected {ALPHA_EXPECTED}"))?;
+    check_alpha(v).map_err(|e| format!("is {}; expected {}", e.value, e.expected))?;
+    Ok(v)
+}
+
+/// A float flag in a range; the message names the value and the range (clap names the flag).
+fn parse_in(s: &str, ok: impl Fn(f64) -> bool, expected: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number; expected {expected}"))?;
+    if ok(v) {
+        Ok(v)
+    } else {
+        Err(format!("is {v}; expected {expected}"))
+    }
+}
+
+/// The amplifier's input range, V: the paper's servo amplifier takes ±10 V, and the
+/// exported controllers are limited to it; a larger u_max would be no limit at all.
+const AMPLIFIER_RANGE_V: f64 = 10.0;
+
+fn parse_u_max(s: &str) -> Result<f64, String> {
+    parse_in(
+        s,
+        |v| v > 0.0 && v <= AMPLIFIER_RANGE_V,
+        "a voltage in (0, 10] V (the amplifier's input range)",
+    )
+}
+
+fn parse_slew(s: &str) -> Result<f64, String> {
+    parse_in(s, |v| v > 0.0, "a slew rate > 0 V/s (inf disables the limit)")
+}
+
+fn parse_force_trip(s: &str) -> Result<f64, String> {
+    let max = SafetyConfig::default().f_sensor_max;
+    parse_in(
+        s,
+        |v| v > 0.0 && v <= max,
+        "a force in (0, 2000] N (the force sensor's range)",
+    )
+}
+
+/// The `extender-rt` flag of a `SafetyConfig` field (for error messages).
+fn safety_flag(field: &str) -> &'static str {
+    match field {
+        "u_max" => "--u-max",
+        "slew_v_per_s" => "--slew",
+        "force_trip" => "--force-trip",
+        "watchdog_samples" => "--watchdog-samples",
+        "sat_window_s" => "--sat-window",
+        "sat_fraction" => "--sat-fraction",
+        "osc_cutoff_hz" => "--osc-cutoff",
+        "osc_window_s" => "--osc-window",
+        "osc_rms_fraction" => "--osc-rms",
+        "growth_factor" => "--growth-factor",
+        "growth_samples" => "--growth-samples",
+        _ => "a safety setting",
+    }
+}
+
 fn resolve(spec: &str, field: &str) -> Result<SocketAddr, String> {
     spec.to_socket_addrs()
         .map_err(|e| format!("{field} is `{spec}`; expected HOST:PORT ({e})"))?
@@ -249,16 +337,35 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
     }
     let controller = Controller::from_file(&file);
     let dt = 1e-3;
+    let safety = SafetyConfig {
+        u_max: a.u_max,
+        slew_v_per_s: a.slew,
+        force_trip: a.force_trip,
+        watchdog_samples: a.watchdog_samples,
+        sat_window_s: a.sat_window,
+        sat_fraction: a.sat_fraction,
+        osc_cutoff_hz: a.osc_cutoff,
+        osc_window_s: a.osc_window,
+        osc_rms_fraction: a.osc_rms,
+        growth_factor: a.growth_factor,
+        growth_samples: a.growth_samples,
+        ..Default::default()
+    };
+    // Settings are checked here, so that an error names the flag (the pipeline's
+    // own check below would name the field and blame it on --controller).
+    safety.validate().map_err(|e| {
+        format!(
+            "{} is {}; expected {}",
+            safety_flag(e.field),
+            e.value,
+            e.expected
+        )
+    })?;
+    check_alpha(a.alpha).map_err(|e| format!("--alpha is {}; expected {}", e.value, e.expected))?;
     let cfg = PipelineConfig {
         alpha: a.alpha,
         dt,
-        safety: SafetyConfig {
-            u_max: a.u_max,
-            slew_v_per_s: a.slew,
-            force_trip: a.force_trip,
-            watchdog_samples: a.watchdog_samples,
-            ..Default::default()
-        },
+        safety,
         ..Default::default()
     };
     let sim_cfg = a.sim.config()?;
@@ -268,28 +375,35 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
         .map_err(|e| e.to_string())?;
     let mut pipeline =
         Pipeline::new(cfg, controller, est).map_err(|e| format!("--controller: {e}"))?;
-    if !(0.0..=1000.0).contains(&(a.spin_us as f64)) {
-        return Err(format!("--spin-us is {}; expected 0..=1000 µs", a.spin_us));
-    }
+    // --realtime by itself does the good configuration; without it only what was asked.
+    let (spin_us, setup): (u64, Vec<(&'static str, Setup)>) = if a.realtime {
+        let req = RealtimeRequest {
+            mlock: true,
+            ..RealtimeRequest::defaults(a.spin_us, a.rt_priority, a.cpu)
+        };
+        (req.spin_us, req.apply())
+    } else {
+        let mut setup = Vec::new();
+        if a.mlock {
+            setup.push(("mlock", timing::lock_memory()));
+        }
+        if let Some(cpu) = a.cpu {
+            setup.push(("cpu", timing::pin_to_cpu(cpu)));
+        }
+        if let Some(p) = a.rt_priority {
+            setup.push(("sched_fifo", timing::set_fifo_priority(p)));
+        }
+        (a.spin_us.unwrap_or(0), setup)
+    };
     let lcfg = LoopConfig {
         samples,
         realtime: a.realtime,
-        spin_ns: a.spin_us * 1000,
+        spin_ns: spin_us * 1000,
         period_ns: 1_000_000,
     };
 
     let stop = install_stop_handler();
-    let mut setup = Vec::new();
-    if a.mlock {
-        setup.push(timing::lock_memory());
-    }
-    if let Some(cpu) = a.cpu {
-        setup.push(timing::pin_to_cpu(cpu));
-    }
-    if let Some(p) = a.rt_priority {
-        setup.push(timing::set_fifo_priority(p));
-    }
-    for s in &setup {
+    for (_, s) in &setup {
         if let Setup::Warning(w) = s {
             eprintln!("extender-rt: warning: {w}");
         }
@@ -352,7 +466,7 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
             json_summary(&stats, baseline.as_ref(), &setup, a.realtime)
         );
     } else {
-        print_summary(&stats, baseline.as_ref(), a.realtime);
+        print_summary(&stats, baseline.as_ref(), &setup, a.realtime);
     }
     Ok(())
 }
@@ -372,10 +486,24 @@ fn pct_json(p: &Percentiles, with_tails: bool) -> serde_json::Value {
 fn json_summary(
     s: &RunStats,
     b: Option<&BaselineStats>,
-    setup: &[Setup],
+    setup: &[(&'static str, Setup)],
     realtime: bool,
 ) -> String {
-    let f = &s.faults;
+    let mut faults = serde_json::Map::new();
+    faults.insert("latched".into(), s.latched.map(|(f, _)| f.name()).into());
+    faults.insert("latched_at_sample".into(), s.latched.map(|(_, k)| k).into());
+    faults.insert(
+        "reason".into(),
+        s.latched.map(|(f, _)| f.describe()).into(),
+    );
+    for (k, v) in s.faults.entries() {
+        faults.insert(k.into(), v.into());
+    }
+    // What the OS granted, item by item (--realtime asks for all of them).
+    let granted: serde_json::Map<String, serde_json::Value> = setup
+        .iter()
+        .map(|(k, st)| (k.to_string(), matches!(st, Setup::Ok(_)).into()))
+        .collect();
     let mut v = serde_json::json!({
         "samples": s.samples,
         "overruns": s.overruns,
@@ -383,21 +511,10 @@ fn json_summary(
         "wall_s": s.wall_s,
         "jitter_us": pct_json(&s.jitter.percentiles(), true),
         "compute_us": pct_json(&s.compute.percentiles(), false),
-        "faults": {
-            "latched": s.latched.map(|(f, _)| f.name()),
-            "latched_at_sample": s.latched.map(|(_, k)| k),
-            "sensor_invalid": f.sensor_invalid,
-            "watchdog": f.watchdog,
-            "over_force": f.over_force,
-            "controller_nonfinite": f.controller_nonfinite,
-            "io": f.io,
-            "stale": f.stale,
-            "saturated": f.saturated,
-            "slew_limited": f.slew_limited,
-            "safe_output": f.safe_output,
-        },
+        "faults": faults,
         "stopped": s.stopped,
-        "setup": setup.iter().map(|x| x.to_string()).collect::<Vec<_>>(),
+        "setup": setup.iter().map(|(_, x)| x.to_string()).collect::<Vec<_>>(),
+        "setup_granted": granted,
     });
     if let Some(b) = b {
         v["baseline_sleep"] = serde_json::json!({
@@ -410,11 +527,18 @@ fn json_summary(
     v.to_string()
 }
 
-fn print_summary(s: &RunStats, b: Option<&BaselineStats>, realtime: bool) {
+fn print_summary(
+    s: &RunStats,
+    b: Option<&BaselineStats>,
+    setup: &[(&'static str, Setup)],
+    realtime: bool,
+) {
     let j = s.jitter.percentiles();
     let c = s.compute.percentiles();
-    let f = &s.faults;
     let mut o = std::io::stdout().lock();
+    for (k, st) in setup {
+        let _ = writeln!(o, "setup {k:<9}{st}");
+    }
     let _ = writeln!(
         o,
         "samples        {}{}",
@@ -447,14 +571,16 @@ fn print_summary(s: &RunStats, b: Option<&BaselineStats>, realtime: bool) {
         c.p50, c.p99, c.max
     );
     let latched = s.latched.map_or("none".to_string(), |(f, k)| {
-        format!("{} at sample {k}", f.name())
+        format!("{} at sample {k}: {}", f.name(), f.describe())
     });
     let _ = writeln!(o, "fault latched  {latched}");
-    let _ = writeln!(
-        o,
-        "events         sensor_invalid {} watchdog {} over_force {} controller_nonfinite {} io {} stale {} saturated {} slew_limited {} safe_output {}",
-        f.sensor_invalid, f.watchdog, f.over_force, f.controller_nonfinite, f.io, f.stale, f.saturated, f.slew_limited, f.safe_output
-    );
+    let events: Vec<String> = s
+        .faults
+        .entries()
+        .iter()
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
+    let _ = writeln!(o, "events         {}", events.join(" "));
     if let Some(b) = b {
         let p = b.period_error_us;
         let _ = writeln!(
