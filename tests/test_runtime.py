@@ -28,6 +28,10 @@ ROOT = Path(__file__).resolve().parents[1]
 BIN = ROOT / "target" / "release" / "extender-rt"
 
 
+#: The loop-behaviour trips switched off (to show what a case does without them).
+NO_LOOP_TRIPS = {"sat_fraction": 2.0, "osc_rms_fraction": math.inf, "growth_factor": math.inf}
+
+
 @pytest.fixture(scope="module")
 def rt_bin() -> Path:
     """The release binary, built if needed (cargo is incremental: ~1 s when up to date)."""
@@ -96,12 +100,13 @@ def test_over_force_trips(k: extender.Controller) -> None:
 
 def test_saturation_and_slew_rate_limit(tmp_path: Path) -> None:
     """A high-gain controller: the written voltage never leaves ±u_max and never moves
-    faster than slew·dt per sample; both are counted; neither is a fault."""
+    faster than slew·dt per sample; both are counted; neither is a fault by itself
+    (the loop-behaviour trips, which a 400 V command sets off, are off here)."""
     hot = extender.export_controller(control.tf([2.0], [1.0]), tmp_path / "p.json")
     u_max, slew = 2.0, 500.0
     r = extender.simulate(
-        hot, duration=1.0, env="spring:4000", human="sine:200:6", alpha=0.0, u_max=u_max,
-        slew=slew,
+        hot, duration=1.0, env="spring:4000", human="sine:200:6", alpha=1e-9, u_max=u_max,
+        slew=slew, safety=NO_LOOP_TRIPS,
     )  # fmt: skip
     assert np.abs(r.u).max() <= u_max + 1e-12
     assert np.abs(np.diff(r.u)).max() <= slew * 1e-3 + 1e-12
@@ -311,16 +316,39 @@ def test_python_cli_simulate(k_path: Path, tmp_path: Path) -> None:
 
 
 def test_unpermitted_rt_setup_warns_and_keeps_running(rt_bin: Path, k_path: Path) -> None:
-    """A CPU that does not exist and an out-of-range priority: clear warnings, the loop
-    still runs to the end."""
+    """A CPU that does not exist: a clear warning, the loop still runs to the end and
+    the JSON says the pin was not granted. An out-of-range priority is a flag error."""
     res = _run(
         rt_bin, "run", "--controller", str(k_path), "--duration", "0.2", "--realtime",
-        "--cpu", "999", "--rt-priority", "200", "--json",
+        "--cpu", "999", "--json",
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert "warning: pinning to CPU 999 failed" in res.stderr
-    assert "warning: rt-priority is 200; expected 1..=99" in res.stderr
-    assert json.loads(res.stdout)["samples"] == 200
+    out = json.loads(res.stdout)
+    assert out["samples"] == 200 and out["setup_granted"]["cpu"] is False
+    res = _run(rt_bin, "run", "--controller", str(k_path), "--rt-priority", "200")
+    assert res.returncode == 2 and "--rt-priority" in res.stderr and "1..=99" in res.stderr
+
+
+def test_realtime_alone_asks_for_the_good_configuration(rt_bin: Path, k_path: Path) -> None:
+    """`--realtime` by itself: spin 400 µs, SCHED_FIFO 50, a CPU pin and mlockall are all
+    requested, and the report says item by item what the OS granted (whatever this
+    machine permits; the run completes either way)."""
+    res = _run(
+        rt_bin, "run", "--controller", str(k_path), "--duration", "0.3", "--realtime", "--json"
+    )
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert set(out["setup_granted"]) == {"mlock", "cpu", "sched_fifo", "spin"}
+    assert all(isinstance(v, bool) for v in out["setup_granted"].values())
+    text = " | ".join(out["setup"])
+    assert "spin 400 µs" in text and "SCHED_FIFO priority 50" in text
+    assert "mlock" in text and "CPU" in text
+    for item, ok in out["setup_granted"].items():
+        if not ok:
+            assert "warning" in res.stderr, item
+    res = _run(rt_bin, "run", "--controller", str(k_path), "--duration", "0.2", "--realtime")
+    assert res.returncode == 0 and "setup sched_fifo" in res.stdout
 
 
 def test_two_measurement_controller_sees_fs_fh_and_fe_hat(tmp_path: Path) -> None:
@@ -337,3 +365,213 @@ def test_two_measurement_controller_sees_fs_fh_and_fe_hat(tmp_path: Path) -> Non
     b = extender.simulate(two, alpha=alpha, duration=1.0)
     np.testing.assert_allclose(b.u, a.u, rtol=0, atol=1e-12)
     assert np.abs(a.u).max() > 1e-2
+
+
+# --- loop-behaviour trips and anti-windup (issue 16 item 1) -----------------------
+
+
+def _export(tmp_path: Path, K: control.TransferFunction, name: str) -> extender.Controller:
+    return extender.export_controller(K, tmp_path / f"{name}.json", limits=(-10, 10))
+
+
+def _oscillating(tmp_path: Path) -> extender.Controller:
+    """Poles at +1 ± 50j (a band-pass at 8 Hz, unstable as a controller)."""
+    s = control.tf("s")
+    return _export(tmp_path, 1e-3 * 2501 * s / ((s - 1) ** 2 + 2500), "osc")
+
+
+def test_limit_cycle_against_the_spring_trips_oscillation(tmp_path: Path) -> None:
+    """The issue's case: poles at +1 ± 50j against the spring. Without the loop trips
+    (and without anti-windup, as before) it is a ±10 V limit cycle at ~8 Hz, saturated
+    most of the run, several hundred N on the human, and no fault. Now the oscillation
+    trip latches within 1 s (measured 0.66 s) and the output is 0 V from then on."""
+    k = _oscillating(tmp_path)
+    before = extender.simulate(
+        k, env="spring:4000", duration=5.0, safety={**NO_LOOP_TRIPS, "anti_windup": False}
+    )
+    sat = np.mean(np.abs(before.u) >= 10 - 1e-9)
+    cycles = np.count_nonzero(np.diff(np.sign(before.u)) != 0) / 2 / 5.0
+    assert before.latched is None and sat > 0.7 and 6 < cycles < 12
+    assert np.abs(before.f_h).max() > 400
+    r = extender.simulate(k, env="spring:4000", duration=5.0)
+    assert r.latched == "oscillation" and r.latched_at is not None
+    assert r.latched_at < 1000, r.latched_at
+    assert np.all(r.u[r.latched_at :] == 0.0)
+    assert r.events["oscillation"] == 1
+
+
+def test_unstable_pole_in_free_space_trips(tmp_path: Path) -> None:
+    """K = 5/(s − 5) (a pole at +5 rad/s) in free space: without the trips a limit cycle
+    saturated most of the run and no fault; now a loop trip within 1 s."""
+    s = control.tf("s")
+    k = _export(tmp_path, 5 / (s - 5), "p5")
+    before = extender.simulate(
+        k, env="free", duration=5.0, safety={**NO_LOOP_TRIPS, "anti_windup": False}
+    )
+    assert before.latched is None and np.mean(np.abs(before.u) >= 10 - 1e-9) > 0.5
+    r = extender.simulate(k, env="free", duration=5.0)
+    assert r.latched in {"oscillation", "sustained_saturation", "controller_growth"}
+    assert r.latched_at is not None and r.latched_at < 1000, (r.latched, r.latched_at)
+    assert np.all(r.u[r.latched_at :] == 0.0)
+
+
+def test_sustained_saturation_trips_at_the_documented_time(tmp_path: Path) -> None:
+    """A static gain (0.1 V/N) pushed into a 1 V limit by a steady 60 N push into the
+    spring and held there (no oscillation, the command ~4 V stays below 10 x u_max):
+    the trip comes in the sample where d_k = d_{k−1} + (s_k − d_{k−1}) dt/τ (τ = 1 s)
+    first exceeds 0.9; saturated throughout, that is k = ceil(ln 0.1 / ln(1 − 1e-3))
+    = 2302 samples after the first saturated one."""
+    k = _export(tmp_path, control.tf([0.1], [1.0]), "gain")
+    human = ([0.0, 10.0], [60.0, 60.0])
+    r = extender.simulate(
+        k, env="spring:4000", human=human, duration=4.0, noise_std=0.0, u_max=1.0
+    )
+    assert r.latched == "sustained_saturation", r.latched
+    # The documented average, recomputed here from the logged commands.
+    sat = np.abs(r.u_cmd) > 1.0
+    d, crossed = 0.0, None
+    for i, s_i in enumerate(sat):
+        d += (float(s_i) - d) * 1e-3
+        if d > 0.9:
+            crossed = i
+            break
+    assert crossed == r.latched_at, (crossed, r.latched_at)
+    # Mostly saturated from the first saturated sample: close to the closed form.
+    first = int(np.argmax(sat))
+    k_cross = math.ceil(math.log(0.1) / math.log(1 - 1e-3))
+    assert k_cross <= r.latched_at - first + 1 <= k_cross + 100, (first, r.latched_at)
+
+
+def test_runaway_command_trips_controller_growth(tmp_path: Path) -> None:
+    """An unclamped command beyond 10 x u_max for 50 samples in a row (5 V/N against a
+    1 V limit and a 30 N push: ~100 V asked of a 1 V actuator) trips
+    `controller_growth` in the 50th such sample, long before the saturation average."""
+    # No file limits: the logged command is the unclamped one the trip watches.
+    k = extender.export_controller(control.tf([5.0], [1.0]), tmp_path / "hot.json")
+    human = ([0.0, 10.0], [30.0, 30.0])
+    # The high-gain loop also chatters at the 1 V limit; the oscillation trip is off
+    # here to isolate the growth trip.
+    r = extender.simulate(
+        k, env="spring:4000", human=human, duration=2.0, noise_std=0.0, u_max=1.0,
+        safety={"osc_rms_fraction": math.inf},
+    )  # fmt: skip
+    assert r.latched == "controller_growth", r.latched
+    beyond = np.abs(r.u_cmd) > 10 * 1.0
+    at = r.latched_at
+    assert at is not None and at >= 50
+    # The trip sample ends the first run of 50 consecutive runaway samples.
+    assert beyond[at - 49 : at + 1].all() and not beyond[at - 50]
+    runs = np.convolve(beyond[:at].astype(int), np.ones(50, dtype=int), "valid")
+    assert runs.max() < 50, "no earlier run of 50"
+
+
+def test_windup_after_the_human_lets_go(tmp_path: Path) -> None:
+    """u_max 2 V (tighter than the file's ±10 V), the human pushes 100 N into the spring
+    for 2.5 s and lets go. Without anti-windup the integrator has wound up and the
+    output stays saturated for seconds; with it (the default) it leaves saturation
+    within 0.05 s of the release."""
+    from extender.simulate import demo_controller
+
+    k = demo_controller(tmp_path / "pi.json")
+    human = ([0.0, 0.5, 0.51, 3.0, 3.01, 15.0], [0.0, 0.0, 100.0, 100.0, 0.0, 0.0])
+
+    def release_time(anti_windup: bool) -> float:
+        r = extender.simulate(
+            k, env="spring:4000", human=human, duration=15.0, u_max=2.0,
+            safety={**NO_LOOP_TRIPS, "anti_windup": anti_windup},
+        )  # fmt: skip
+        assert r.latched is None
+        sat = np.abs(r.u) >= 2.0 - 1e-9
+        assert sat[(r.t > 1.0) & (r.t < 3.0)].mean() > 0.8, "saturated while pushing"
+        after = np.where(sat & (r.t > 3.01))[0]
+        return float(r.t[after[-1]] - 3.01) if len(after) else 0.0
+
+    assert release_time(False) > 1.0
+    assert release_time(True) < 0.05
+
+
+@pytest.mark.parametrize("name", ["spring", "wire"])
+def test_a_stabilising_design_does_not_trip_in_the_experiments(
+    k: extender.Controller, name: str
+) -> None:
+    """The paper's experiments (20 N intention at 0.5 rad/s, spring and wire) with a
+    stabilising controller run to the end without a loop trip; the largest of each
+    detector stays far from its threshold. (The μ designs' experiments run the same
+    pipeline in tests/test_reproduce.py.)"""
+    from extender.experiments import run_experiment
+
+    r = run_experiment(k, name, duration=20.0)
+    assert r.sim.latched is None and r.stable
+    assert r.sim.events["sustained_saturation"] == 0 and r.sim.events["oscillation"] == 0
+
+
+def test_alpha_has_one_rule(tmp_path: Path, k: extender.Controller, rt_bin: Path) -> None:
+    """0 < α ≤ 1 everywhere (the paper's "scaled down ratio"): simulate and extender-rt
+    refuse 0, −0.1, 1.5 and NaN, naming alpha / --alpha, and accept 1."""
+    for bad in (0.0, -0.1, 1.5, math.nan, math.inf):
+        with pytest.raises(ValueError, match=r"alpha is .*; expected a force feedback ratio in \(0, 1\]"):
+            extender.simulate(k, alpha=bad, duration=0.01)
+    assert extender.simulate(k, alpha=1.0, duration=0.01).latched is None
+    kp = tmp_path / "k.json"
+    extender.export_controller(control.tf([0.01], [1.0]), kp)
+    for bad in ("-0.1", "nan", "0", "1.5"):
+        res = _run(rt_bin, "run", "--controller", str(kp), "--alpha", bad, "--duration", "0.01")
+        assert res.returncode == 2, bad
+        assert f"'{bad}' for '--alpha" in res.stderr and "(0, 1]" in res.stderr, res.stderr
+        assert "--controller" not in res.stderr
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "expected"),
+    [
+        ("--watchdog-samples", "4294967295", "1..=1000"),
+        ("--watchdog-samples", "0", "1..=1000"),
+        ("--force-trip", "inf", "(0, 2000] N"),
+        ("--force-trip", "-5", "(0, 2000] N"),
+        ("--u-max", "1e9", "(0, 10] V"),
+        ("--u-max", "nan", "(0, 10] V"),
+        ("--slew", "nan", "> 0 V/s"),
+        ("--sat-fraction", "0", "--sat-fraction is 0"),
+        ("--osc-cutoff", "nan", "--osc-cutoff is NaN"),
+    ],
+)
+def test_flags_have_bounds(
+    rt_bin: Path, k_path: Path, flag: str, value: str, expected: str
+) -> None:
+    res = _run(rt_bin, "run", "--controller", str(k_path), flag, value, "--duration", "0.01")
+    assert res.returncode == 2, res.stdout
+    assert flag in res.stderr and expected in res.stderr, res.stderr
+
+
+def test_loop_trip_is_reported_with_its_reason(rt_bin: Path, tmp_path: Path) -> None:
+    """extender-rt names the trip and says why, in text and JSON."""
+    _oscillating(tmp_path)
+    kp = tmp_path / "osc.json"
+    res = _run(rt_bin, "run", "--controller", str(kp), "--duration", "3", "--json")
+    assert res.returncode == 0, res.stderr
+    f = json.loads(res.stdout)["faults"]
+    assert f["latched"] == "oscillation" and f["oscillation"] == 1
+    assert "faster than a human moves" in f["reason"]
+    res = _run(rt_bin, "run", "--controller", str(kp), "--duration", "3")
+    assert "fault latched  oscillation at sample" in res.stdout
+
+
+def test_controller_nonfinite_output_counts_and_holds(tmp_path: Path) -> None:
+    """A controller whose state overflows (x+ = 1e200 x + y): step/run count the fault
+    and hold the last good output, as the runtime does; nothing non-finite comes out."""
+    text = json.dumps(
+        {
+            "format": "extender.controller", "version": 1, "name": "blowup", "dt": 0.001,
+            "discretization": "zoh",
+            "inputs": [{"name": "force_error", "unit": "N"}],
+            "outputs": [{"name": "motor_voltage", "unit": "V"}],
+            "A": [[1e200]], "B": [[1.0]], "C": [[1.0]], "D": [[0.0]],
+        }
+    )  # fmt: skip
+    ctrl = extender.Controller.from_json(text)
+    U = ctrl.run(np.full(10, 1e200))
+    assert np.all(np.isfinite(U)) and ctrl.faults > 0
+    assert np.all(np.isfinite(ctrl.state))
+    ctrl.reset()
+    outs = [ctrl.step(1e200)[0] for _ in range(10)]
+    assert all(math.isfinite(u) for u in outs) and ctrl.faults > 0

@@ -92,7 +92,7 @@ def test_linear_loop_matches_exact_discretisation(
     n, amp, omega = 3000, 20.0, 6.0
     env = "free" if k_e == 0 else f"spring:{k_e}:{c_e}"
     r = extender.simulate(
-        pi_controller, env=env, alpha=0.0, human=f"sine:{amp}:{omega}", duration=n * DT,
+        pi_controller, env=env, alpha=1e-12, human=f"sine:{amp}:{omega}", duration=n * DT,
         noise_std=0.0, friction=False, gravity=False, counts_per_rev=0, substeps=8,
         u_sat=math.inf, u_max=1e6, slew=1e12,
     )  # fmt: skip
@@ -144,7 +144,7 @@ def test_passive_human_and_environment_dissipate(tmp_path: Path, env: str) -> No
     """
     zero = extender.export_controller(control.tf([0.0], [1.0]), tmp_path / "zero.json")
     r = extender.simulate(
-        zero, env=env, alpha=0.0, human=([0.0, 0.01, 0.02, 5.0], [0.0, 400.0, 0.0, 0.0]),
+        zero, env=env, alpha=0.1, human=([0.0, 0.01, 0.02, 5.0], [0.0, 400.0, 0.0, 0.0]),
         duration=3.0, noise_std=0.0, friction=False, gravity=False, counts_per_rev=0,
         substeps=8,
     )  # fmt: skip

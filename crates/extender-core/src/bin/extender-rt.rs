@@ -170,35 +170,35 @@ struct RunArgs {
     #[arg(long)]
     baseline_sleep: bool,
     /// Voltage limit of the safety layer, V, in (0, 10] (the amplifier's input range).
-    #[arg(long, default_value_t = 10.0, value_parser = parse_u_max)]
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true, value_parser = parse_u_max)]
     u_max: f64,
     /// Slew-rate limit, V/s (> 0; inf disables it).
-    #[arg(long, default_value_t = 20_000.0, value_parser = parse_slew)]
+    #[arg(long, default_value_t = 20_000.0, allow_negative_numbers = true, value_parser = parse_slew)]
     slew: f64,
     /// Over-force trip, N, in (0, 2000] (2000 N: the force sensor's range).
-    #[arg(long, default_value_t = 800.0, value_parser = parse_force_trip)]
+    #[arg(long, default_value_t = 800.0, allow_negative_numbers = true, value_parser = parse_force_trip)]
     force_trip: f64,
     /// Samples without a sensor frame before the watchdog trips (1..=1000).
     #[arg(long, default_value_t = 20,
           value_parser = clap::value_parser!(u32).range(1..=WATCHDOG_SAMPLES_MAX as i64))]
     watchdog_samples: u32,
     /// Sustained-saturation trip: time constant of the saturation-duty average, s.
-    #[arg(long, default_value_t = SafetyConfig::default().sat_window_s)]
+    #[arg(long, default_value_t = SafetyConfig::default().sat_window_s, allow_negative_numbers = true)]
     sat_window: f64,
     /// Sustained-saturation trip: duty above which it trips (> 1 disables).
-    #[arg(long, default_value_t = SafetyConfig::default().sat_fraction)]
+    #[arg(long, default_value_t = SafetyConfig::default().sat_fraction, allow_negative_numbers = true)]
     sat_fraction: f64,
     /// Oscillation trip: lower edge of the band no human produces, Hz.
-    #[arg(long, default_value_t = SafetyConfig::default().osc_cutoff_hz)]
+    #[arg(long, default_value_t = SafetyConfig::default().osc_cutoff_hz, allow_negative_numbers = true)]
     osc_cutoff: f64,
     /// Oscillation trip: time constant of the mean square, s.
-    #[arg(long, default_value_t = SafetyConfig::default().osc_window_s)]
+    #[arg(long, default_value_t = SafetyConfig::default().osc_window_s, allow_negative_numbers = true)]
     osc_window: f64,
     /// Oscillation trip: RMS above the cutoff, as a fraction of --u-max (inf disables).
-    #[arg(long, default_value_t = SafetyConfig::default().osc_rms_fraction)]
+    #[arg(long, default_value_t = SafetyConfig::default().osc_rms_fraction, allow_negative_numbers = true)]
     osc_rms: f64,
     /// Controller-growth trip: unclamped command beyond this factor x --u-max ... (inf disables).
-    #[arg(long, default_value_t = SafetyConfig::default().growth_factor)]
+    #[arg(long, default_value_t = SafetyConfig::default().growth_factor, allow_negative_numbers = true)]
     growth_factor: f64,
     /// ... for this many samples in a row.
     #[arg(long, default_value_t = SafetyConfig::default().growth_samples)]
