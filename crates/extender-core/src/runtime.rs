@@ -836,4 +836,68 @@ mod tests {
             Err(PipelineError::Period { .. })
         ));
     }
+
+    /// Random 2-state controllers (stable or not), random frames including NaN,
+    /// ±∞, huge and repeated sequence numbers: the written voltage never leaves
+    /// [−u_max, u_max] and is never non-finite, whatever trips.
+    mod prop {
+        use super::*;
+        use proptest::prelude::*;
+
+        fn two_state(p: &[f64]) -> Controller {
+            let m = |rows, cols, d: &[f64]| Matrix {
+                rows,
+                cols,
+                data: d.to_vec(),
+            };
+            let ss = StateSpaceMatrices {
+                a: m(2, 2, &p[0..4]),
+                b: m(2, 1, &p[4..6]),
+                c: m(1, 2, &p[6..8]),
+                d: m(1, 1, &p[8..9]),
+            };
+            Controller::new(&ss, 1e-3, &[])
+        }
+
+        fn value() -> impl Strategy<Value = f64> {
+            prop_oneof![
+                -1e3f64..1e3,
+                Just(f64::NAN),
+                Just(f64::INFINITY),
+                Just(f64::NEG_INFINITY),
+                Just(1e300),
+                Just(-1e300),
+                -1e-3f64..1e-3,
+            ]
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(64))]
+            #[test]
+            fn output_stays_bounded_and_finite(
+                coeffs in proptest::collection::vec(-3.0f64..3.0, 9),
+                gain in prop_oneof![Just(1.0), Just(1e6), Just(1e150)],
+                frames in proptest::collection::vec((value(), value(), 0u64..4, any::<bool>()), 1..300),
+                u_max in 0.1f64..10.0,
+                alpha in 0.01f64..=1.0,
+            ) {
+                let mut c = coeffs.clone();
+                c[8] *= gain;
+                let cfg = PipelineConfig {
+                    alpha,
+                    safety: SafetyConfig { u_max, ..Default::default() },
+                    ..Default::default()
+                };
+                let mut p = Pipeline::new(cfg, two_state(&c), NoEstimator::new(50.0, 1e-3)).unwrap();
+                let mut seq = 0u64;
+                for (q, f, step, none) in frames {
+                    seq += step;
+                    let fr = if none { None } else { frame(seq, q * 1e-3, f) };
+                    let s = p.step(fr, 0);
+                    prop_assert!(s.u.is_finite(), "u = {}", s.u);
+                    prop_assert!(s.u.abs() <= u_max, "u = {} beyond {}", s.u, u_max);
+                }
+            }
+        }
+    }
 }

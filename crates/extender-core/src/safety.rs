@@ -643,4 +643,93 @@ mod tests {
         assert_eq!(s.output(f64::INFINITY, 0), 0.0);
         assert_eq!(s.latched(), Some((Fault::ControllerNonFinite, 0)));
     }
+
+    fn loop_safety() -> Safety {
+        Safety::new(SafetyConfig::default(), 1e-3)
+    }
+
+    /// Saturated every sample from k = 0: the duty average 1 − (1 − dt/τ)^(k+1)
+    /// first exceeds 0.9 at k + 1 = ceil(ln 0.1 / ln(1 − 1e-3)) = 2302 (τ = 1 s).
+    #[test]
+    fn sustained_saturation_trips_at_the_closed_form_sample() {
+        let mut s = loop_safety();
+        let want = ((0.1f64).ln() / (1.0 - 1e-3f64).ln()).ceil() as u64 - 1;
+        let mut k = 0;
+        while s.latched().is_none() {
+            // Constant 20 V asked, 10 V applied: saturated, no oscillation, not 10x.
+            assert_eq!(s.output_raw(10.0, 20.0, k), if k == want { 0.0 } else { 10.0 });
+            k += 1;
+        }
+        assert_eq!(s.latched(), Some((Fault::SustainedSaturation, want)));
+        assert_eq!(s.counts().sustained_saturation, 1);
+    }
+
+    /// ±10 V square wave at 8 Hz (the limit cycle): trips `Oscillation`
+    /// within 0.1 s; a 10 V-amplitude sine at 0.5 Hz (a human's band) and a single
+    /// 10 V step never do.
+    #[test]
+    fn oscillation_band_trips_and_human_band_does_not() {
+        let mut s = loop_safety();
+        let mut k = 0u64;
+        while s.latched().is_none() && k < 5000 {
+            let t = k as f64 * 1e-3;
+            let u = if (t * 8.0).fract() < 0.5 { 9.9 } else { -9.9 };
+            s.output_raw(u, u, k);
+            k += 1;
+        }
+        let (f, at) = s.latched().unwrap();
+        assert_eq!(f, Fault::Oscillation);
+        assert!(at < 100, "tripped at sample {at}");
+        let mut s = loop_safety();
+        for k in 0..20_000u64 {
+            let u = 9.9 * (std::f64::consts::PI * k as f64 * 1e-3).sin();
+            s.output_raw(u, u, k);
+        }
+        assert!(s.latched().is_none(), "{:?} rms {}", s.latched(), s.monitor().oscillation_rms());
+        let mut s = loop_safety();
+        for k in 0..5000u64 {
+            let u = if k < 10 { 0.0 } else { 9.9 };
+            s.output_raw(u, u, k);
+        }
+        assert!(s.latched().is_none());
+    }
+
+    /// An unclamped command beyond 10 x u_max: trips in the 50th such sample in a
+    /// row; an interruption restarts the count.
+    #[test]
+    fn controller_growth_needs_a_run_of_samples() {
+        let mut s = loop_safety();
+        for k in 0..49 {
+            s.output_raw(10.0, 150.0, k);
+        }
+        s.output_raw(5.0, 5.0, 49);
+        for k in 50..99 {
+            s.output_raw(10.0, 150.0, k);
+            assert!(s.latched().is_none());
+        }
+        assert_eq!(s.output_raw(10.0, 150.0, 99), 0.0);
+        assert_eq!(s.latched(), Some((Fault::ControllerGrowth, 99)));
+    }
+
+    #[test]
+    fn config_validation_names_the_field() {
+        let bad = |f: fn(&mut SafetyConfig)| {
+            let mut c = SafetyConfig::default();
+            f(&mut c);
+            c.validate().unwrap_err().field
+        };
+        assert_eq!(bad(|c| c.watchdog_samples = u32::MAX), "watchdog_samples");
+        assert_eq!(bad(|c| c.force_trip = f64::INFINITY), "force_trip");
+        assert_eq!(bad(|c| c.u_max = f64::NAN), "u_max");
+        assert_eq!(bad(|c| c.osc_cutoff_hz = f64::NAN), "osc_cutoff_hz");
+        assert_eq!(bad(|c| c.sat_fraction = 0.0), "sat_fraction");
+        assert!(SafetyConfig::default().validate().is_ok());
+        let off = SafetyConfig {
+            sat_fraction: 2.0,
+            osc_rms_fraction: f64::INFINITY,
+            growth_factor: f64::INFINITY,
+            ..Default::default()
+        };
+        assert!(off.validate().is_ok());
+    }
 }
