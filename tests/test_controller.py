@@ -231,3 +231,27 @@ def test_random_json_never_crashes(changes):
     # Whatever loads must step without error on finite input.
     u = ctrl.step(np.zeros(ctrl.inputs))
     assert np.all(np.isfinite(u))
+
+
+def test_anti_windup_choice_and_hanus_conditioning(tmp_path):
+    """Hanus for a minimum-phase controller with D != 0: after conditioning on the
+    applied u, the state is A x + B y_r with y_r = y + (u_applied - u)/D (by hand);
+    a strictly proper ZOH controller (D = 0) falls back to conditional integration;
+    a static gain has nothing to condition."""
+    K = control.tf([2.0, 1.0], [1.0, 3.0])  # zero at -0.5: minimum phase, D = 2 (Tustin)
+    ctrl = extender.export_controller(K, tmp_path / "k.json")
+    assert ctrl.anti_windup == "hanus"
+    A, B, C, D = ctrl.discrete
+    u = ctrl.step(5.0)[0]
+    x_prev = np.zeros(A.shape[0])
+    ctrl.condition(1.0)
+    y_r = 5.0 + (1.0 - u) / D[0, 0]
+    np.testing.assert_allclose(ctrl.state, A @ x_prev + B[:, 0] * y_r, rtol=1e-12, atol=1e-15)
+    zoh = extender.export_controller(
+        control.tf([1.0], [1.0, 1.0]), tmp_path / "z.json", method="zoh"
+    )
+    assert zoh.anti_windup == "freeze"
+    gain = extender.export_controller(control.tf([2.0], [1.0]), tmp_path / "g.json")
+    assert gain.anti_windup == "none"
+    with pytest.raises(ValueError, match="u_applied"):
+        ctrl.condition([1.0, 2.0])

@@ -423,9 +423,7 @@ def test_sustained_saturation_trips_at_the_documented_time(tmp_path: Path) -> No
     = 2302 samples after the first saturated one."""
     k = _export(tmp_path, control.tf([0.1], [1.0]), "gain")
     human = ([0.0, 10.0], [60.0, 60.0])
-    r = extender.simulate(
-        k, env="spring:4000", human=human, duration=4.0, noise_std=0.0, u_max=1.0
-    )
+    r = extender.simulate(k, env="spring:4000", human=human, duration=4.0, noise_std=0.0, u_max=1.0)
     assert r.latched == "sustained_saturation", r.latched
     # The documented average, recomputed here from the logged commands.
     sat = np.abs(r.u_cmd) > 1.0
@@ -509,7 +507,9 @@ def test_alpha_has_one_rule(tmp_path: Path, k: extender.Controller, rt_bin: Path
     """0 < α ≤ 1 everywhere (the paper's "scaled down ratio"): simulate and extender-rt
     refuse 0, −0.1, 1.5 and NaN, naming alpha / --alpha, and accept 1."""
     for bad in (0.0, -0.1, 1.5, math.nan, math.inf):
-        with pytest.raises(ValueError, match=r"alpha is .*; expected a force feedback ratio in \(0, 1\]"):
+        with pytest.raises(
+            ValueError, match=r"alpha is .*; expected a force feedback ratio in \(0, 1\]"
+        ):
             extender.simulate(k, alpha=bad, duration=0.01)
     assert extender.simulate(k, alpha=1.0, duration=0.01).latched is None
     kp = tmp_path / "k.json"

@@ -158,7 +158,14 @@ impl Controller {
             u_max: (0..m).map(|i| lim(i).1.unwrap_or(f64::INFINITY)).collect(),
             faults: 0,
             fault_latched: false,
-            x_prev: vec![0.0; if anti_windup == AntiWindup::Freeze { n } else { 0 }],
+            x_prev: vec![
+                0.0;
+                if anti_windup == AntiWindup::Freeze {
+                    n
+                } else {
+                    0
+                }
+            ],
             anti_windup,
             aw_gain,
             conditionable: false,
@@ -273,10 +280,9 @@ impl Controller {
             &mut self.x_next,
             &mut self.u,
         );
-        // One sum per vector: non-finite if any entry is (inf − inf is NaN too).
-        let x_sum: f64 = self.x_next[..n].iter().sum();
-        let u_sum: f64 = self.u.iter().sum();
-        if !(x_sum.is_finite() && u_sum.is_finite()) {
+        // Σ v·0 is 0 when every entry is finite and NaN otherwise (∞·0 = NaN); a
+        // plain sum could overflow on large finite states.
+        if !(zero_sum(&self.x_next[..n]) + zero_sum(&self.u)).is_finite() {
             // The kernel wrote u: put back the last good (clamped) output.
             self.u.copy_from_slice(&self.u_raw);
             for (ui, (lo, hi)) in self.u.iter_mut().zip(self.u_min.iter().zip(&self.u_max)) {
@@ -401,7 +407,8 @@ fn hanus_gain(ss: &StateSpaceMatrices) -> (AntiWindup, Vec<f64>) {
     // well above rounding of ‖D‖ (else L is rounding noise amplified).
     let sv = d.clone().svd(false, false).singular_values;
     let (smax, smin) = (sv.max(), sv.min());
-    if !(smin > 1e-9 * smax.max(f64::MIN_POSITIVE)) || smax == 0.0 {
+    let full_rank = smin > 1e-9 * smax.max(f64::MIN_POSITIVE);
+    if !full_rank || smax == 0.0 {
         return (AntiWindup::Freeze, Vec::new());
     }
     let Some(ddt_inv) = (&d * d.transpose()).try_inverse() else {
@@ -416,7 +423,8 @@ fn hanus_gain(ss: &StateSpaceMatrices) -> (AntiWindup, Vec<f64>) {
         .fold(0.0, f64::max);
     // Strictly inside the unit circle with a margin for rounding: a conditioned
     // controller on the circle would hold its windup forever.
-    if !(rho < 1.0 - 1e-9) || l.iter().any(|v| !v.is_finite()) {
+    let stable = rho < 1.0 - 1e-9; // false for NaN too
+    if !stable || l.iter().any(|v| !v.is_finite()) {
         return (AntiWindup::Freeze, Vec::new());
     }
     // nalgebra is column-major: L's columns are contiguous, as `condition` reads them.
@@ -495,6 +503,21 @@ fn kernel<const FMA: bool>(
 #[target_feature(enable = "avx2,fma")]
 unsafe fn kernel_avx2(ab_blocks: &[f64], cd: &[f64], z: &[f64], x_next: &mut [f64], u: &mut [f64]) {
     kernel::<true>(ab_blocks, cd, z, x_next, u);
+}
+
+/// Σ a_i·0 in four independent accumulators (a single running sum is a latency
+/// chain of n adds): 0 if every entry is finite, NaN otherwise.
+#[inline(always)]
+fn zero_sum(a: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let mut chunks = a.chunks_exact(4);
+    for c in &mut chunks {
+        for k in 0..4 {
+            acc[k] += c[k] * 0.0;
+        }
+    }
+    let rest: f64 = chunks.remainder().iter().map(|v| v * 0.0).sum();
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
 }
 
 /// Dot product in four independent accumulators, so several multiply-adds are
@@ -607,7 +630,7 @@ mod tests {
         assert_eq!((u, k.raw_output()[0], k.state()[0]), (3.0, 3.0, 1.5));
         k.condition(&[1.0]).unwrap(); // applied 1 V: y_r = 1 + (1 − 3)/2 = 0
         assert_eq!(k.state()[0], 0.5 * 1.0 + 0.0); // A x_prev + B y_r
-        // Idempotent: a second call (no new step) changes nothing.
+                                                   // Idempotent: a second call (no new step) changes nothing.
         k.condition(&[0.0]).unwrap();
         assert_eq!(k.state()[0], 0.5);
         assert!(k.condition(&[0.0, 1.0]).is_err());
@@ -664,6 +687,25 @@ mod tests {
         // Non-minimum-phase: x+ = 0.5 x + y, u = 3 x + y → A − B C/D = −2.5: freeze.
         let k = Controller::new(&ss1(0.5, 1.0, 3.0, 1.0), 1e-3, &[]);
         assert_eq!(k.anti_windup(), AntiWindup::Freeze);
+    }
+
+    /// Large but finite states are not faults (a plain sum of them would overflow).
+    #[test]
+    fn large_finite_state_is_not_a_fault() {
+        let mut k = Controller::new(&ss1(0.0, 1e300, 1e-300, 0.0), 1e-3, &[]);
+        let mut k2 = Controller::new(
+            &StateSpaceMatrices {
+                a: mat(2, 2, &[0.0; 4]),
+                b: mat(2, 1, &[1.5e308, 1.5e308]),
+                c: mat(1, 2, &[0.0, 0.0]),
+                d: mat(1, 1, &[0.0]),
+            },
+            1e-3,
+            &[],
+        );
+        k.step(&[1.0]).unwrap();
+        k2.step(&[1.0]).unwrap();
+        assert_eq!((k.faults(), k2.faults()), (0, 0));
     }
 
     /// A diverging controller (x+ = 1e200 x + y) overflows: the fault is counted,

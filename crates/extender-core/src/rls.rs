@@ -778,7 +778,11 @@ mod tests {
         }
         let truth = [4.48, 23.2, 35.01, 14.54];
         for (i, t) in truth.iter().enumerate() {
-            assert!(rel(rls.theta()[i], *t) < 1e-2, "theta[{i}] = {}", rls.theta()[i]);
+            assert!(
+                rel(rls.theta()[i], *t) < 1e-2,
+                "theta[{i}] = {}",
+                rls.theta()[i]
+            );
         }
     }
 
@@ -828,7 +832,10 @@ mod tests {
         let e = rls.update(&a0, -f64::MAX); // e = −MAX − θ₀ = −∞
         assert!(e.is_nan());
         assert_eq!(rls.skipped(), 1);
-        assert_eq!((rls.theta().clone_owned(), rls.factor().clone_owned()), before);
+        assert_eq!(
+            (rls.theta().clone_owned(), rls.factor().clone_owned()),
+            before
+        );
         assert!(rls.theta().iter().all(|v| v.is_finite()));
         // p0 = 1e100 still learns: two exact equations fix θ.
         let mut rls = PotterRls::<2>::new(1.0, 1e100, 1.0).unwrap();

@@ -390,13 +390,11 @@ impl<E: ExternalForceEstimator> Pipeline<E> {
                 expected: "a cutoff in (0, π/dt) rad/s",
             });
         }
-        cfg.safety
-            .validate()
-            .map_err(|e| PipelineError::Invalid {
-                field: e.field,
-                value: e.value,
-                expected: e.expected,
-            })?;
+        cfg.safety.validate().map_err(|e| PipelineError::Invalid {
+            field: e.field,
+            value: e.value,
+            expected: e.expected,
+        })?;
         Ok(Pipeline {
             fs: butterworth2(cfg.fs_cutoff, cfg.dt),
             safety: Safety::new(cfg.safety, cfg.dt),

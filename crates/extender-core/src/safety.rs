@@ -657,7 +657,10 @@ mod tests {
         let mut k = 0;
         while s.latched().is_none() {
             // Constant 20 V asked, 10 V applied: saturated, no oscillation, not 10x.
-            assert_eq!(s.output_raw(10.0, 20.0, k), if k == want { 0.0 } else { 10.0 });
+            assert_eq!(
+                s.output_raw(10.0, 20.0, k),
+                if k == want { 0.0 } else { 10.0 }
+            );
             k += 1;
         }
         assert_eq!(s.latched(), Some((Fault::SustainedSaturation, want)));
@@ -685,7 +688,12 @@ mod tests {
             let u = 9.9 * (std::f64::consts::PI * k as f64 * 1e-3).sin();
             s.output_raw(u, u, k);
         }
-        assert!(s.latched().is_none(), "{:?} rms {}", s.latched(), s.monitor().oscillation_rms());
+        assert!(
+            s.latched().is_none(),
+            "{:?} rms {}",
+            s.latched(),
+            s.monitor().oscillation_rms()
+        );
         let mut s = loop_safety();
         for k in 0..5000u64 {
             let u = if k < 10 { 0.0 } else { 9.9 };

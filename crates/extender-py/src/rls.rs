@@ -38,14 +38,18 @@ impl PotterRls {
     ) -> PyResult<Self> {
         // Checked here, before any allocation, on the Python integer itself (any size).
         let expected = "an integer in 1..=1024 (number of parameters)";
-        let n_int: i128 = n
-            .extract()
-            .map_err(|_| bad_arg("n", n.repr().map_or("?".into(), |r| r.to_string()), expected))?;
+        let n_int: i128 = n.extract().map_err(|_| {
+            bad_arg(
+                "n",
+                n.repr().map_or("?".into(), |r| r.to_string()),
+                expected,
+            )
+        })?;
         if !(1..=N_MAX as i128).contains(&n_int) {
             return Err(bad_arg("n", n_int, expected));
         }
-        let mut inner =
-            DynPotterRls::new(n_int as usize, forgetting, p0, noise_variance).map_err(value_error)?;
+        let mut inner = DynPotterRls::new(n_int as usize, forgetting, p0, noise_variance)
+            .map_err(value_error)?;
         if let Some(b) = trace_bound {
             inner = inner.with_trace_bound(b).map_err(value_error)?;
         }

@@ -282,7 +282,11 @@ fn parse_u_max(s: &str) -> Result<f64, String> {
 }
 
 fn parse_slew(s: &str) -> Result<f64, String> {
-    parse_in(s, |v| v > 0.0, "a slew rate > 0 V/s (inf disables the limit)")
+    parse_in(
+        s,
+        |v| v > 0.0,
+        "a slew rate > 0 V/s (inf disables the limit)",
+    )
 }
 
 fn parse_force_trip(s: &str) -> Result<f64, String> {
@@ -492,10 +496,7 @@ fn json_summary(
     let mut faults = serde_json::Map::new();
     faults.insert("latched".into(), s.latched.map(|(f, _)| f.name()).into());
     faults.insert("latched_at_sample".into(), s.latched.map(|(_, k)| k).into());
-    faults.insert(
-        "reason".into(),
-        s.latched.map(|(f, _)| f.describe()).into(),
-    );
+    faults.insert("reason".into(), s.latched.map(|(f, _)| f.describe()).into());
     for (k, v) in s.faults.entries() {
         faults.insert(k.into(), v.into());
     }
