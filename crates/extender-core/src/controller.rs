@@ -233,10 +233,12 @@ impl Controller {
 
     /// One sample: returns u[k] and advances the state.
     ///
-    /// A non-finite entry in `y`, or a step whose output or next state would be
-    /// non-finite (overflow of a diverging controller), leaves the state
-    /// untouched, holds the last good output, latches the fault flag and counts
-    /// the fault, so a NaN can never reach the state or the motor.
+    /// A non-finite entry in `y`, or a step whose output would be non-finite
+    /// (overflow of a diverging controller), leaves the state untouched, holds
+    /// the last good output, latches the fault flag and counts the fault, so a
+    /// NaN can never reach the motor. (A state that overflowed in the previous
+    /// step makes this step's output non-finite: from then on every step faults
+    /// and holds until [`reset`](Self::reset).)
     #[inline]
     pub fn step(&mut self, y: &[f64]) -> Result<&[f64], ControllerError> {
         if y.len() != self.p {
@@ -280,9 +282,11 @@ impl Controller {
             &mut self.x_next,
             &mut self.u,
         );
-        // Σ v·0 is 0 when every entry is finite and NaN otherwise (∞·0 = NaN); a
-        // plain sum could overflow on large finite states.
-        if !(zero_sum(&self.x_next[..n]) + zero_sum(&self.u)).is_finite() {
+        // Only u is checked (a check of x_next costs as much as the rest of the step
+        // at order 12): a non-finite state shows in the next u = C x + D y anyway,
+        // since ∞·0 and NaN·c are NaN. That step then faults and holds, and so does
+        // every later one (the state stays as it was): latched until `reset`.
+        if !self.u.iter().all(|v| v.is_finite()) {
             // The kernel wrote u: put back the last good (clamped) output.
             self.u.copy_from_slice(&self.u_raw);
             for (ui, (lo, hi)) in self.u.iter_mut().zip(self.u_min.iter().zip(&self.u_max)) {
@@ -505,21 +509,6 @@ unsafe fn kernel_avx2(ab_blocks: &[f64], cd: &[f64], z: &[f64], x_next: &mut [f6
     kernel::<true>(ab_blocks, cd, z, x_next, u);
 }
 
-/// Σ a_i·0 in four independent accumulators (a single running sum is a latency
-/// chain of n adds): 0 if every entry is finite, NaN otherwise.
-#[inline(always)]
-fn zero_sum(a: &[f64]) -> f64 {
-    let mut acc = [0.0f64; 4];
-    let mut chunks = a.chunks_exact(4);
-    for c in &mut chunks {
-        for k in 0..4 {
-            acc[k] += c[k] * 0.0;
-        }
-    }
-    let rest: f64 = chunks.remainder().iter().map(|v| v * 0.0).sum();
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
-}
-
 /// Dot product in four independent accumulators, so several multiply-adds are
 /// in flight at once (a single running sum is latency-bound).
 #[inline(always)]
@@ -708,19 +697,19 @@ mod tests {
         assert_eq!((k.faults(), k2.faults()), (0, 0));
     }
 
-    /// A diverging controller (x+ = 1e200 x + y) overflows: the fault is counted,
-    /// the last good output held and the state left finite.
+    /// A diverging controller (x+ = 1e200 x + y) overflows: from the first
+    /// non-finite output on, every step counts a fault and holds the last good
+    /// output; `reset` clears it.
     #[test]
     fn nonfinite_output_or_state_holds_and_counts() {
         let mut k = Controller::new(&ss1(1e200, 1.0, 1.0, 0.0), 1e-3, &[]);
-        let mut last = 0.0;
-        for _ in 0..5 {
-            let u = k.step(&[1e200]).unwrap()[0];
-            assert!(u.is_finite());
-            last = u;
-        }
-        assert!(k.faults() >= 1 && k.fault_latched());
-        assert!(k.state().iter().all(|v| v.is_finite()));
-        assert_eq!(k.output()[0], last);
+        let outs: Vec<f64> = (0..6).map(|_| k.step(&[1e200]).unwrap()[0]).collect();
+        assert!(outs.iter().all(|u| u.is_finite()), "{outs:?}");
+        // x1 = 1e200, x2 = 1e200·1e200 + 1e200 = ∞: u2 = ∞ is the first fault.
+        assert_eq!(outs[..2], [0.0, 1e200]);
+        assert!(outs[2..].iter().all(|&u| u == 1e200), "held: {outs:?}");
+        assert_eq!(k.faults(), 4);
+        k.reset();
+        assert_eq!((k.faults(), k.step(&[1.0]).unwrap()[0]), (0, 0.0));
     }
 }

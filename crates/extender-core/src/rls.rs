@@ -163,6 +163,7 @@ fn potter_step(
     s_forget: f64,
     r: f64,
     trace_max: f64,
+    tr_est: &mut f64,
 ) -> Option<f64> {
     let n = theta.len();
     let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -178,9 +179,35 @@ fn potter_step(
         .zip(theta.iter())
         .map(|(ai, ti)| c * ai * ti)
         .sum::<f64>();
-    let tr: f64 = w.iter().map(|v| v * v).sum();
-    let s = if tr * s_forget * s_forget > trace_max {
-        1.0
+    // Only forgetting can wind P up; λ = 1 skips all of this. `tr_est` is an upper
+    // bound of trace P (a measurement update only lowers it, forgetting multiplies
+    // it by 1/λ), so the exact ‖W‖_F² (n² squares) is computed only when the bound
+    // says the limit may be near: rarely, unless P sits at the limit.
+    let s = if s_forget != 1.0 && trace_max.is_finite() {
+        let s2 = s_forget * s_forget;
+        let mut est = *tr_est * s2;
+        if est > trace_max {
+            let mut acc = [0.0f64; 4];
+            let mut chunks = w.chunks_exact(4);
+            for c in &mut chunks {
+                for k in 0..4 {
+                    acc[k] += c[k] * c[k];
+                }
+            }
+            let rest: f64 = chunks.remainder().iter().map(|v| v * v).sum();
+            let tr = (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest;
+            est = tr * s2;
+            if est > trace_max {
+                *tr_est = tr;
+                1.0
+            } else {
+                *tr_est = est;
+                s_forget
+            }
+        } else {
+            *tr_est = est;
+            s_forget
+        }
     } else {
         s_forget
     };
@@ -243,6 +270,8 @@ pub struct PotterRls<const N: usize> {
     r: f64,
     skipped: u64,
     trace_max: f64,
+    /// Upper bound of trace P (see `potter_step`).
+    tr_est: f64,
 }
 
 impl<const N: usize> PotterRls<N> {
@@ -265,6 +294,7 @@ impl<const N: usize> PotterRls<N> {
             r: noise_variance,
             skipped: 0,
             trace_max: N as f64 * p0,
+            tr_est: N as f64 * p0,
         })
     }
 
@@ -285,6 +315,7 @@ impl<const N: usize> PotterRls<N> {
             self.inv_sqrt_lambda,
             self.r,
             self.trace_max,
+            &mut self.tr_est,
         );
         out.unwrap_or_else(|| {
             self.skipped += 1;
@@ -329,6 +360,7 @@ impl<const N: usize> PotterRls<N> {
         self.theta = SVector::zeros();
         self.w = SMatrix::identity() * self.p0.sqrt();
         self.skipped = 0;
+        self.tr_est = N as f64 * self.p0;
     }
 }
 
@@ -346,6 +378,7 @@ pub struct DynPotterRls {
     r: f64,
     skipped: u64,
     trace_max: f64,
+    tr_est: f64,
 }
 
 /// Checks a trace bound: > 0 (∞ allowed: no bound).
@@ -383,6 +416,7 @@ impl DynPotterRls {
             r: noise_variance,
             skipped: 0,
             trace_max: n as f64 * p0,
+            tr_est: n as f64 * p0,
         })
     }
 
@@ -447,6 +481,7 @@ impl DynPotterRls {
             self.inv_sqrt_lambda,
             self.r,
             self.trace_max,
+            &mut self.tr_est,
         );
         out.unwrap_or_else(|| {
             self.skipped += 1;
@@ -465,6 +500,7 @@ impl DynPotterRls {
             r: self.r,
             skipped: self.skipped,
             trace_max: self.trace_max,
+            tr_est: self.tr_est,
         };
         let out = a
             .chunks_exact(N)
@@ -474,6 +510,7 @@ impl DynPotterRls {
         self.theta.copy_from_slice(fixed.theta.as_slice());
         self.w.copy_from_slice(fixed.w.as_slice());
         self.skipped = fixed.skipped;
+        self.tr_est = fixed.tr_est;
         out
     }
 
@@ -548,6 +585,7 @@ impl DynPotterRls {
         self.theta.fill(0.0);
         self.w = DMatrix::identity(n, n) * self.p0.sqrt();
         self.skipped = 0;
+        self.tr_est = n as f64 * self.p0;
     }
 }
 
