@@ -538,7 +538,7 @@ fn print_summary(
     let c = s.compute.percentiles();
     let mut o = std::io::stdout().lock();
     for (k, st) in setup {
-        let _ = writeln!(o, "setup {k:<9}{st}");
+        let _ = writeln!(o, "setup {k:<11}{st}");
     }
     let _ = writeln!(
         o,
