@@ -370,7 +370,7 @@ fn gain_pipeline() -> Pipeline<NoEstimator> {
         d: m(1, 1, vec![0.01]),
     };
     let cfg = PipelineConfig {
-        alpha: 0.0,
+        alpha: 0.1, // the one α rule: 0 < α ≤ 1 (NoEstimator gives f̂_e = 0 anyway)
         ..Default::default()
     };
     Pipeline::new(
