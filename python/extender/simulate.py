@@ -308,7 +308,8 @@ def simulate(
         link=link6, est_link=est, counts_per_rev=int(counts_per_rev),
         substeps=int(substeps), u_sat=float(u_sat), sensor_cutoff=sensor_cutoff,
         q0=float(q0), u_max=float(u_max), slew=float(slew), force_trip=float(force_trip),
-        watchdog_samples=int(watchdog_samples), dead_zone=str(dead_zone), **inj, **extra,
+        watchdog_samples=int(watchdog_samples), dead_zone=str(dead_zone), **inj,
+        **extra,  # type: ignore[arg-type]  # keys and values checked above
     )  # fmt: skip
     return SimResult(
         t=out["t"], f_h=out["f_h"], f_e=out["f_e"], f_e_hat=out["f_e_hat"], u=out["u"],

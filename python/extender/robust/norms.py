@@ -57,7 +57,9 @@ __all__ = ["hinfnorm", "statespace_data"]
 RTOL = 1e-7
 
 
-def statespace_data(sys: Any, name: str = "sys") -> tuple[np.ndarray, ...]:
+def statespace_data(
+    sys: Any, name: str = "sys"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """(A, B, C, D, dt) of a python-control system or an (A, B, C, D[, dt]) tuple.
 
     ``dt`` is 0.0 for continuous time; ``None`` (python-control's "unspecified") counts as
@@ -97,7 +99,7 @@ def statespace_data(sys: Any, name: str = "sys") -> tuple[np.ndarray, ...]:
     dt = float(dt)
     if not (math.isfinite(dt) and dt >= 0.0):
         raise ValueError(f"{name}.dt = {dt!r}; expected 0 (continuous) or a sample time > 0 s")
-    return A, B, C, D, np.float64(dt)
+    return A, B, C, D, dt
 
 
 def hinfnorm(sys: Any, *, tol: float = 1e-10) -> tuple[float, float]:
