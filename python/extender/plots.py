@@ -71,8 +71,9 @@ def _bode_mag(ax: Any, sys: Any, omega: np.ndarray, label: str, **kw: Any) -> No
     """|G(jω)| of a SISO system in dB against ω (rad/s) on ``ax``."""
     import control
 
+    # magnitude and phase, not ``.complex``: python-control 0.10.1 has no such attribute
     resp = control.frequency_response(sys, omega)
-    ax.semilogx(omega, 20 * np.log10(np.abs(np.asarray(resp.complex)).ravel()), label=label, **kw)
+    ax.semilogx(omega, 20 * np.log10(np.asarray(resp.magnitude).ravel()), label=label, **kw)
 
 
 def design_figures(result: Any, out: str | Path) -> dict[str, Path]:
@@ -145,8 +146,10 @@ def design_figures(result: Any, out: str | Path) -> dict[str, Path]:
     save("fig15", "fig15_mu_iterations.png", fig)
 
     K = result.K_reduced
-    resp = control.frequency_response(K, om)
-    H = np.asarray(resp.complex).reshape(K.noutputs, K.ninputs, om.size)
+    resp = control.frequency_response(K, om)  # magnitude · e^{j phase}: any 0.10.x
+    H = (np.asarray(resp.magnitude) * np.exp(1j * np.asarray(resp.phase))).reshape(
+        K.noutputs, K.ninputs, om.size
+    )
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6.5, 5.0), sharex=True)
     for j in range(K.ninputs):
         h = H[0, j]
