@@ -280,10 +280,11 @@ class _Problem:
         states whose Hankel singular values are below 1e-14 σ₁ gives G_r, within
         2 Σ_tail σ_i of G in exact arithmetic and well conditioned (on the loop of the
         module docstring: 98 of 122 states, TB05AD trusted). AB09AD's own rounding on a
-        realization with cond(A) = 1e17 still moves G_r by up to ~1e-4 relative (at DC on
-        one D-K loop), so G_r only says where the peaks are: its AB13DD frequency and the
-        local maxima of its grid within 1e-3 of its peak. Each is then maximised locally on
-        the original (LU with refinement), and the largest value is the norm."""
+        realization with cond(A) = 1e17 still moves G_r by up to ~1e-4 relative, and with
+        threaded BLAS it inflated G_r's DC gain above its true peak; so G_r only says where
+        the peaks may be: its AB13DD frequency and every local maximum of its grid. Each is
+        valued on the original, the four best are maximised locally there, and the largest
+        value (re-evaluated precisely) is the norm."""
         sub = None
         # the balanced realization first, then the one given: either can be the one whose
         # truncation TB05AD evaluates faithfully (the loop above: only the given one)
@@ -306,16 +307,22 @@ class _Problem:
             return None, math.nan
         sub.check_ab13dd(tol, RTOL)  # fills sub's grid
         grid, vals = sub._grid, sub._vals
-        top = float(vals.max())
-        cands = [int(i) for i in _local_maxima(vals) if vals[i] >= (1.0 - 1e-3) * top]
+        # every local maximum of G_r's grid (AB09AD's rounding can inflate one peak of G_r,
+        # e.g. at DC, so G_r's own ranking is not trusted), and G_r's AB13DD frequency: each
+        # valued on the original, and the best few maximised locally there
+        last = len(grid) - 1
+        windows = [
+            (grid[max(i - 1, 0)], grid[min(i + 1, last)], grid[i]) for i in _local_maxima(vals)
+        ]
         found = sub._ab13dd("N", tol)
-        best, w_best = self.dnorm, math.inf
-        windows = [(grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)], grid[i]) for i in cands]
         if found is not None and math.isfinite(found[1]):
             f = found[1]
             windows.append((f * 0.98, f * 1.02, f))
-        for lo, hi, w0 in windows:
-            s0 = self.sigma(float(w0))
+        scored = sorted(
+            ((self.sigma(float(w0)), lo, hi, w0) for lo, hi, w0 in windows), reverse=True
+        )
+        best, w_best = self.dnorm, math.inf
+        for s0, lo, hi, w0 in scored[:4]:
             if s0 > best:
                 best, w_best = s0, float(w0)
             if hi <= 0.0:
