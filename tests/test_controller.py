@@ -255,3 +255,26 @@ def test_anti_windup_choice_and_hanus_conditioning(tmp_path):
     assert gain.anti_windup == "none"
     with pytest.raises(ValueError, match="u_applied"):
         ctrl.condition([1.0, 2.0])
+
+
+def test_loading_a_controller_whose_schur_iteration_does_not_converge_terminates() -> None:
+    """Regression: a 69-state D-K controller (real k_e, α 0.2, 0-100 kN/m) on which
+    nalgebra's unbounded Schur iteration never converged, so Controller construction
+    (the Hanus anti-windup check) hung the loader and every sweep worker. Bounded
+    iterations: it loads, and falls back to conditional integration. In a subprocess
+    with a timeout, so a regression fails instead of hanging the suite."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).parent / "data" / "controller_schur_nonconvergent.json"
+    code = (
+        "import extender, sys; k = extender.load_controller(sys.argv[1]); "
+        "print(k.order, k.anti_windup)"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=60
+    )
+    assert res.returncode == 0, res.stderr
+    order, mode = res.stdout.split()
+    assert int(order) == 69 and mode != "hanus"

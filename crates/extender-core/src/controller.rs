@@ -409,7 +409,13 @@ fn hanus_gain(ss: &StateSpaceMatrices) -> (AntiWindup, Vec<f64>) {
     }
     // D⁺ = Dᵀ (D Dᵀ)⁻¹ needs D of full row rank: its smallest singular value must be
     // well above rounding of ‖D‖ (else L is rounding noise amplified).
-    let sv = d.clone().svd(false, false).singular_values;
+    // Bounded iterations everywhere here: nalgebra's plain `svd`/`complex_eigenvalues`
+    // iterate until convergence, and a 69-state D-K controller (α 0.2, 0-100 kN/m) never
+    // converged: the loader hung. Non-convergence means "no Hanus", not a hang.
+    let Some(svd) = d.clone().try_svd(false, false, f64::EPSILON, 10_000) else {
+        return (AntiWindup::Freeze, Vec::new());
+    };
+    let sv = svd.singular_values;
     let (smax, smin) = (sv.max(), sv.min());
     let full_rank = smin > 1e-9 * smax.max(f64::MIN_POSITIVE);
     if !full_rank || smax == 0.0 {
@@ -420,7 +426,10 @@ fn hanus_gain(ss: &StateSpaceMatrices) -> (AntiWindup, Vec<f64>) {
     };
     let l = &b * d.transpose() * ddt_inv;
     let acl = &a - &l * &c;
-    let rho = acl
+    let Some(schur) = nalgebra::linalg::Schur::try_new(acl, f64::EPSILON, 100 * n.max(10)) else {
+        return (AntiWindup::Freeze, Vec::new());
+    };
+    let rho = schur
         .complex_eigenvalues()
         .iter()
         .map(|z| z.norm())
