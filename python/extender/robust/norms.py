@@ -335,15 +335,14 @@ class _Problem:
         return best, w_best
 
     # -- step 4: local maxima and level sets -----------------------------------------
-    def _refine(self, a: float, b: float, *, precise: bool = False) -> tuple[float, float]:
-        """Local maximum of σ̄ on [a, b] (in log ω)."""
-        sig = self.sigma_precise if precise else self.sigma
+    def _refine(self, a: float, b: float) -> tuple[float, float]:
+        """Local maximum of σ̄ on [a, b] (in log ω), by the fast evaluator."""
         if a <= 0.0:
             a = b * 1e-6 if b > 0 else 1e-12
         if not math.isfinite(b):
             b = a * 1e6
         res = scipy.optimize.minimize_scalar(
-            lambda x: -sig(math.exp(x)),
+            lambda x: -self.sigma(math.exp(x)),
             bounds=(math.log(a), math.log(b)),
             method="bounded",
             options={"xatol": 1e-10},
