@@ -172,3 +172,88 @@ def test_mixed_sweep_upper_matches_the_lmi() -> None:
         assert sw.upper[i] <= ref * (1 + 7e-5), (om[i], sw.upper[i], ref)
         assert sw.upper[i] >= ref * (1 - 1e-4), (om[i], sw.upper[i], ref)
         _check_point(Ms[i], _PAPER_BLK, sw.bounds[i])
+
+
+@pytest.mark.parametrize(
+    "blk", [_PAPER_BLK, [[-1, 0], [1, 1], [2, 2]], [[-1, 0], [-1, 0], [1, 1]], [[-1, 0], [2, 2]]]
+)
+@pytest.mark.parametrize("seed", range(6))
+def test_mixed_lower_bound_at_the_peak(blk: list[list[int]], seed: int) -> None:
+    """Issue 13's target for mixed structures: the batched lower bound >= 90 % of the upper
+    at the peak, every certificate checked (I − MΔ singular, Δ structured with real
+    blocks exactly real). Before the vertex pass (real blocks at ±r closed into M, the
+    complex rest by the complex power iteration) the paper's structure gave 80-86 % on 3
+    of 12 seeds; measured now >= 98 % on these. Not held for purely real structures: there
+    the D-G upper bound is not tight and μ is discontinuous in M, so no ratio is
+    guaranteed (both bounds are still certified)."""
+    s = mm.parse_blk(blk)
+    rng = np.random.default_rng(seed)
+    p, m = int(s.cols.sum()), int(s.rows.sum())
+    if blk is _PAPER_BLK:
+        sys = _system(seed)
+    else:
+        Q, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+        A = Q @ np.diag(-np.logspace(-1, 1, 6)) @ Q.T
+        sys = control.ss(A, rng.standard_normal((6, m)), rng.standard_normal((p, 6)),
+                         rng.standard_normal((p, m)))  # fmt: skip
+    om = np.logspace(-2, 2, 40)
+    sw = mu_sweep(sys, blk, om)
+    k = int(np.argmax(sw.upper))
+    assert sw.lower[k] >= 0.9 * sw.upper[k], (sw.lower[k], sw.upper[k])
+    _check_point(mm.freqresp(sys, om)[k], blk, sw.bounds[k])
+
+
+def _brute_two_real(M: np.ndarray, radius: float, n: int = 801) -> float:
+    """μ of ``M`` (3×3) for blk [[-1,0],[-1,0],[1,1]] by exhaustive search: for real
+    (δ1, δ2) on an n×n grid of [-radius, radius]² (then Nelder-Mead from the best point)
+    the complex scalar that makes I − MΔ singular is 1/|M_eff|, M_eff the LFT of M with
+    the real blocks closed, so μ = 1/min max(|δ1|, |δ2|, 1/|M_eff|). Every point is a
+    singular perturbation, so the result is a lower bound independent of the code under
+    test; on a 801² grid it is μ to a few 1e-4 relative."""
+    from scipy.optimize import minimize
+
+    M11, M12, M21, m22 = M[:2, :2], M[:2, 2:], M[2:, :2], M[2, 2]
+
+    def radius_of(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
+        # (I − M11 Δr)^-1 of a 2×2 in closed form, vectorised over the grid
+        a, b = 1 - M11[0, 0] * d1, -M11[0, 1] * d2
+        c, d = -M11[1, 0] * d1, 1 - M11[1, 1] * d2
+        det = a * d - b * c
+        v1 = (d * M12[0, 0] - b * M12[1, 0]) / det
+        v2 = (-c * M12[0, 0] + a * M12[1, 0]) / det
+        meff = m22 + M21[0, 0] * d1 * v1 + M21[0, 1] * d2 * v2
+        return np.maximum(np.maximum(abs(d1), abs(d2)), 1 / np.abs(meff))
+
+    g = np.linspace(-radius, radius, n)
+    d1, d2 = (x.ravel() for x in np.meshgrid(g, g, indexing="ij"))
+    r = radius_of(d1, d2)
+    k = int(np.argmin(r))
+    res = minimize(
+        lambda x: float(radius_of(np.array([x[0]]), np.array([x[1]]))[0]),
+        [d1[k], d2[k]], method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-12},
+    )  # fmt: skip
+    return 1 / min(float(r[k]), float(res.fun))
+
+
+@pytest.mark.parametrize("seed", [3, 10, 17, 21, 22, 25])
+def test_two_real_lower_bound_against_exhaustive_search(seed: int) -> None:
+    """Two real scalars and a complex one, on the seeds (of 30 tried) where the D-G upper
+    bound is not tight: exhaustive search gives μ 8.83 where the upper bound is 10.91
+    (seed 10), 6.92 vs 13.26 (seed 21), 9.77 vs 11.62 (seed 25), so no lower bound reaches
+    90 % of the upper there. Against μ itself the batched lower bound is >= 0.89 (measured
+    0.894 on seed 21, >= 0.94 on the others); and the upper bound must not fall below the
+    exhaustive search's lower bound (a check of the upper bound too)."""
+    blk = [[-1, 0], [-1, 0], [1, 1]]
+    rng = np.random.default_rng(seed)
+    Q, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+    A = Q @ np.diag(-np.logspace(-1, 1, 6)) @ Q.T
+    sys = control.ss(A, rng.standard_normal((6, 3)), rng.standard_normal((3, 6)),
+                     rng.standard_normal((3, 3)))  # fmt: skip
+    om = np.logspace(-2, 2, 40)
+    sw = mu_sweep(sys, blk, om)
+    k = int(np.argmax(sw.upper))
+    M = mm.freqresp(sys, om)[k]
+    mu = _brute_two_real(M, 1.2 / sw.lower[k])
+    assert sw.lower[k] >= 0.88 * mu, (sw.lower[k], mu)
+    assert sw.upper[k] >= mu * (1 - 1e-9), (sw.upper[k], mu)
+    _check_point(M, blk, sw.bounds[k])

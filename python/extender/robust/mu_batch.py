@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .mu_lower import _lower_batch
+from .mu_lower import _lower_batch, _vertex_lower
 from .mu_structure import _LT_CLIP, BlockStructure, MuBounds, MuScalings, _Batch, _pad
 from .mu_upper import (
     _KAPPAS_WARM,
@@ -200,6 +200,9 @@ def _sweep_batch(Ms: np.ndarray, s: BlockStructure, rtol: float, iters: int) -> 
 #: bound pass started from the D-scaled matrix (:func:`_rescue_lower`).
 _RESCUE_GAP = 0.99
 _RESCUE_BAND = 0.5
+#: The vertex pass of mixed structures (:func:`~.mu_lower._vertex_lower`) redoes the
+#: points within this fraction of the peak (it costs ~50 batched lower bounds).
+_VERTEX_BAND = 0.8
 
 
 def _rescue_lower(
@@ -242,6 +245,24 @@ def _rescue_lower(
                 upper=b.upper, lower=float(lb2[k]), delta=D2[k], scalings=b.scalings,
                 q=Q2[k], hess=b.hess,
             )  # fmt: skip
+    if bt.nreal:
+        # mixed structures: the real blocks at a vertex, the rest a complex problem
+        rows = np.array(
+            [i for i in rows if out[i].lower < _RESCUE_GAP * out[i].upper
+             and out[i].upper >= _VERTEX_BAND * peak], int
+        )  # fmt: skip
+        if rows.size:
+            lb3, d3 = _vertex_lower(
+                bt, Ms[rows], Mp[rows], np.array([out[i].lower for i in rows]),
+                ups[rows], [out[i].delta for i in rows], iters, peak,
+            )  # fmt: skip
+            for k, i in enumerate(rows):
+                if lb3[k] > out[i].lower:
+                    b = out[i]
+                    out[i] = MuBounds(
+                        upper=b.upper, lower=float(lb3[k]), delta=d3[k], scalings=b.scalings,
+                        q=None, hess=b.hess,
+                    )  # fmt: skip
     return out
 
 

@@ -643,3 +643,176 @@ def _lower_batch(
             break
         consider(st_Qb[src], st_f[src], st_l[src], st_x[src], st_y[src], r)
     return lb, Qbest, Dbest, (st_Qb, st_f, st_l, st_x, st_y)
+
+
+# --------------------------------------------------------------------------------------
+# Mixed lower bound from the real blocks' vertices
+# --------------------------------------------------------------------------------------
+#: Sign patterns of the real blocks tried by :func:`_vertex_lower`: all of them up to
+#: this many, else the best Δ's own pattern and its one-flip neighbours.
+_VERTEX_MAX_PATTERNS = 16
+#: Radii tried per pattern, as fractions of 1/upper (then refined around the best).
+_VERTEX_FRACTIONS = (1.0, 0.9, 0.75, 0.6, 0.45, 0.3)
+#: Interior values (fractions of the vertex value) tried per real block.
+_VERTEX_INTERIOR = tuple(np.linspace(-0.9, 0.9, 13))
+#: Rows whose bound after the vertices is below this fraction of the upper bound and
+#: whose upper bound is within :data:`_VERTEX_PEAK` of the peak get the interior search.
+_VERTEX_GAP = 0.97
+_VERTEX_PEAK = 0.95
+
+
+def _sub_structure(s: BlockStructure) -> tuple[BlockStructure, np.ndarray, np.ndarray] | None:
+    """The structure of the non-real blocks and the padded entries of the real and the
+    complex part; None when every block is real."""
+    from .mu_structure import parse_blk  # local: mu_structure is a sibling, no cycle
+
+    keep = [i for i, k in enumerate(s.kind) if k != "real"]
+    if not keep:
+        return None
+    sub = parse_blk(s.blk[keep])
+    cent = np.concatenate([s.start[i] + np.arange(s.size[i]) for i in keep]).astype(int)
+    return sub, np.asarray(s.real_entries, int), cent
+
+
+def _vertex_lower(
+    bt: _Batch, Ms: np.ndarray, Mp: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+    deltas: Sequence[np.ndarray | None], iters: int, peak: float,
+) -> tuple[np.ndarray, list[np.ndarray | None]]:  # fmt: skip
+    """Lower bounds of mixed structures with the real blocks closed into M.
+
+    Why: the mixed power iteration (Young & Doyle) often stalls far below μ (the real
+    blocks make its fixed-point map discontinuous): on random 10-state systems with the
+    paper's structure it gave 80-86 % of the upper bound at the peak on 3 of 12 seeds.
+    Here the real blocks are set to Δ_R = r diag(v), max|v_i| = 1, and closed into M (an
+    LFT), leaving a purely complex problem
+    F = M_CC + M_CR Δ_R (I − M_RR Δ_R)⁻¹ M_RC whose lower bound L (the complex power
+    iteration, which is reliable) comes with Δ_C, σ̄(Δ_C) = 1/L, I − F Δ_C singular.
+    Since det(I − MΔ) = det(I − M_RR Δ_R) det(I − F Δ_C), Δ = diag(Δ_R, Δ_C) is a
+    destabilising perturbation of norm max(r, 1/L): every (v, r) certifies
+    min(1/r, L), checked like every other lower bound (σ_min(I − MΔ), structure exact).
+    Search: every vertex v ∈ {±1}ⁿ (up to :data:`_VERTEX_MAX_PATTERNS`), r on a grid
+    below 1/upper refined by the damped fixed point towards the crossing r L = 1; then,
+    where a gap remains near the peak, one real value at a time moved inside (−1, 1) on
+    the faces of each row's two best vertices
+    (the worst case often has one real parameter inside: a 2-real + 1-complex case with
+    μ ≈ 16.7 by brute force had it at (r, −0.81 r), where the vertices gave 10.3).
+    Purely real structures are left alone (no complex part to absorb the phase, so a
+    grid of v never makes I − MΔ exactly singular). Every result is verified, so a miss
+    costs tightness, never validity. Hand-written: no library computes mixed-μ lower
+    bounds.
+
+    ``lb``, ``ub``, ``deltas``: the rows' current bounds and Δ (unpadded); ``peak``: the
+    sweep's peak upper bound. Returns the improved lower bounds and Δ's (unchanged where
+    nothing better was verified).
+    """
+    s = bt.s
+    m = Ms.shape[0]
+    best_v = np.asarray(lb, float).copy()
+    best_d: list[np.ndarray | None] = list(deltas)
+    nr = int(np.sum(bt.isreal_b))
+    split = _sub_structure(s)
+    if nr == 0 or m == 0 or split is None:
+        return best_v, best_d
+    sub, _, cent = split
+    sbt = _Batch(sub)
+    R = np.asarray(s.real_entries, int)  # scalar-D structure: one padded entry per block
+    eye_r = np.eye(nr)
+    MRR = Mp[:, R][:, :, R]
+    MRC = Mp[:, R][:, :, cent]
+    MCR = Mp[:, cent][:, :, R]
+    MCC = Mp[:, cent][:, :, cent]
+    ubs = np.where(np.asarray(ub, float) > 0, np.asarray(ub, float), 1.0)
+
+    def evaluate(
+        V: np.ndarray, r: np.ndarray, rows: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(verified bound, unpadded Δ, the complex part's L) for rows at (V, r)."""
+        dr = r[:, None] * V
+        A = eye_r[None] - MRR[rows] * dr[:, None, :]
+        ok = np.linalg.cond(A) < 1e10
+        A = np.where(ok[:, None, None], A, eye_r[None])
+        F = MCC[rows] + (MCR[rows] * dr[:, None, :]) @ np.linalg.solve(A, MRC[rows])
+        L, _, Dc, _ = _lower_batch(sbt, F[:, sub.col_idx][:, :, sub.row_idx], F, iters, seed=2)
+        Dp = np.zeros((rows.size, s.n, s.n), complex)
+        Dp[:, R, R] = dr
+        dpc = np.zeros((rows.size, sub.n, sub.n), complex)
+        dpc[:, sub.row_idx[:, None], sub.col_idx[None, :]] = Dc
+        Dp[:, cent[:, None], cent[None, :]] = dpc
+        delta = Dp[:, s.row_idx][:, :, s.col_idx]
+        v = np.where(ok & (L > 0), _verify_batch(bt, Ms[rows], delta, tol=1e-8), 0.0)
+        return v, delta, np.where(ok, L, 0.0)
+
+    def search(V: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Best verified bound over r for directions V at rows (kept in best_*)."""
+        vals, Ls = [], []
+        for f in _VERTEX_FRACTIONS:
+            r = 1.0 / (ubs[rows] * f)
+            v, delta, L = evaluate(V, r, rows)
+            take(v, delta, rows)
+            vals.append(v)
+            Ls.append(L)
+        k = np.argmax(np.stack(vals), axis=0)
+        got = np.stack(vals)[k, np.arange(rows.size)]
+        r = 1.0 / (ubs[rows] * np.asarray(_VERTEX_FRACTIONS)[k])
+        L = np.stack(Ls)[k, np.arange(rows.size)]
+        for _ in range(3):
+            r = np.where(L > 0, np.sqrt(r / np.maximum(L, 1e-300)), r)
+            v, delta, L = evaluate(V, r, rows)
+            take(v, delta, rows)
+            got = np.maximum(got, v)
+        return got
+
+    best_V = np.ones((m, nr))
+    best_val = np.zeros(m)
+
+    def take(v: np.ndarray, delta: np.ndarray, rows: np.ndarray) -> None:
+        for k in np.flatnonzero(v > best_v[rows]):
+            best_v[rows[k]] = v[k]
+            best_d[rows[k]] = delta[k]
+
+    all_rows = np.arange(m)
+    if 2**nr <= _VERTEX_MAX_PATTERNS:
+        patterns = [
+            np.array([1.0 if (code >> j) & 1 else -1.0 for j in range(nr)]) for code in range(2**nr)
+        ]
+    else:  # all-ones, its one-flip neighbours, and all-minus
+        patterns = [np.ones(nr), -np.ones(nr)]
+        for j in range(nr):
+            p = np.ones(nr)
+            p[j] = -1.0
+            patterns.append(p)
+    second_V = -np.ones((m, nr))
+    second_val = np.zeros(m)
+    for S in patterns:
+        got = search(np.tile(S, (m, 1)), all_rows)
+        better = got > best_val
+        demoted = better | (got > second_val)
+        second_val[demoted] = np.where(better, best_val, got)[demoted]
+        second_V[demoted] = np.where(better[:, None], best_V, S)[demoted]
+        best_val[better], best_V[better] = got[better], S
+    # one real value at a time inside (−1, 1), from each row's best vertex, near the peak:
+    # a grid of fractions, then per row two halvings of the step around the best one (the
+    # bound is sharp in v: the 2-real case above gained 6.9 at 0.19, lost it at 0.1, 0.3)
+    rows = np.flatnonzero((best_v < _VERTEX_GAP * ubs) & (ubs >= _VERTEX_PEAK * peak))
+    h = float(_VERTEX_INTERIOR[1] - _VERTEX_INTERIOR[0])
+    faces = [(j, b) for b in (0, 1) for j in range(nr)] if rows.size else []
+    for j, b in faces:  # the faces of the two best vertices (2 reals: all four faces)
+        base = (best_V if b == 0 else second_V)[rows].copy()
+        tau_best = np.ones(rows.size)
+        val = best_val[rows].copy()
+        trials = [np.full(rows.size, t) for t in _VERTEX_INTERIOR]
+        for step in (None, h / 2, h / 4):
+            if step is not None:
+                trials = [tau_best - step, tau_best + step]
+            for tau in trials:
+                V = base.copy()
+                V[:, j] = np.clip(tau, -1.0, 1.0) * base[:, j]
+                got = search(V, rows)
+                better = got > val
+                val[better], tau_best[better] = got[better], np.clip(tau, -1, 1)[better]
+        V = base.copy()
+        V[:, j] = tau_best * base[:, j]
+        better = val > best_val[rows]
+        best_val[rows[better]] = val[better]
+        best_V[rows[better]] = V[better]
+    return best_v, best_d
