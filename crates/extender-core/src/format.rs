@@ -58,44 +58,74 @@ const SYSTEM_KEYS: &[&str] = &["A", "B", "C", "D"];
 const INPUT_KEYS: &[&str] = &["name", "unit"];
 const OUTPUT_KEYS: &[&str] = &["name", "unit", "min", "max"];
 
-/// Why a controller file was rejected.
+/// Which kind of file a [`FormatError`] is about (the loader is shared by the
+/// controller file and the plant file, `crate::lti_plant`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FileKind {
+    /// A controller file (`extender.controller`).
+    #[default]
+    Controller,
+    /// An LTI plant file (`extender.plant`).
+    Plant,
+}
+
+impl std::fmt::Display for FileKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            FileKind::Controller => "controller file",
+            FileKind::Plant => "plant file",
+        })
+    }
+}
+
+/// Why a controller (or plant) file was rejected.
 #[derive(Debug, Error)]
 pub enum FormatError {
     /// The file could not be read.
-    #[error("cannot read controller file `{path}`: {source}")]
+    #[error("cannot read {file} `{path}`: {source}")]
     Io {
+        /// Controller or plant file.
+        file: FileKind,
         /// The path given.
         path: String,
         /// The underlying error.
         source: std::io::Error,
     },
     /// The path is not a regular file (directory, FIFO, device).
-    #[error("controller file `{path}` is {kind}; expected a regular file")]
+    #[error("{file} `{path}` is {kind}; expected a regular file")]
     NotRegular {
+        /// Controller or plant file.
+        file: FileKind,
         /// The path given.
         path: String,
         /// What it is, e.g. "a directory".
         kind: &'static str,
     },
     /// The file holds more than [`MAX_FILE_BYTES`] (found by reading at most one byte more).
-    #[error("controller file `{path}` is larger than {max} bytes; expected at most {max} bytes")]
+    #[error("{file} `{path}` is larger than {max} bytes; expected at most {max} bytes")]
     FileTooLarge {
+        /// Controller or plant file.
+        file: FileKind,
         /// The path given.
         path: String,
         /// Cap, in bytes.
         max: u64,
     },
     /// The text is larger than [`MAX_FILE_BYTES`].
-    #[error("controller file is {size} bytes; expected at most {max} bytes")]
+    #[error("{file} is {size} bytes; expected at most {max} bytes")]
     TooLarge {
+        /// Controller or plant file.
+        file: FileKind,
         /// Size found, in bytes.
         size: u64,
         /// Cap, in bytes.
         max: u64,
     },
     /// The text is not JSON (this includes `NaN` and out-of-range numbers like `1e999`).
-    #[error("controller file is not valid JSON at line {line}, column {column}{near}: {message}")]
+    #[error("{file} is not valid JSON at line {line}, column {column}{near}: {message}")]
     Json {
+        /// Controller or plant file.
+        file: FileKind,
         /// 1-based line of the error.
         line: usize,
         /// 1-based column of the error.
@@ -106,8 +136,10 @@ pub enum FormatError {
         message: String,
     },
     /// A key appears twice in one object (JSON parsers disagree on which one wins).
-    #[error("controller file has the key `{key}` twice in {at} (line {line}, column {column}); expected each key once")]
+    #[error("{file} has the key `{key}` twice in {at} (line {line}, column {column}); expected each key once")]
     DuplicateKey {
+        /// Controller or plant file.
+        file: FileKind,
         /// The key.
         key: String,
         /// Where, e.g. `(root)`, `continuous`, `outputs[0]`.
@@ -118,8 +150,10 @@ pub enum FormatError {
         column: usize,
     },
     /// More JSON values than [`MAX_JSON_VALUES`].
-    #[error("controller file holds more than {max} JSON values (passed at line {line}, column {column}); expected at most {max} (an order-{MAX_ORDER} controller with {MAX_CHANNELS} channels, twice, and its metadata)")]
+    #[error("{file} holds more than {max} JSON values (passed at line {line}, column {column}); expected at most {max} (an order-{MAX_ORDER} system with {MAX_CHANNELS} channels, twice, and its metadata)")]
     TooManyValues {
+        /// Controller or plant file.
+        file: FileKind,
         /// The cap.
         max: usize,
         /// 1-based line.
@@ -140,7 +174,7 @@ pub enum FormatError {
 }
 
 impl FormatError {
-    fn invalid(
+    pub(crate) fn invalid(
         field: impl Into<String>,
         value: impl Into<String>,
         expected: impl Into<String>,
@@ -243,40 +277,12 @@ impl ControllerFile {
     /// Only regular files are read, and never more than [`MAX_FILE_BYTES`] + 1
     /// bytes, whatever the metadata says (`/dev/zero`, a FIFO, a growing file).
     pub fn from_path(path: impl AsRef<Path>) -> Result<Self, FormatError> {
-        let bytes = read_capped(path.as_ref(), MAX_FILE_BYTES).map_err(|e| match e {
-            ReadError::Io { path, source } => FormatError::Io { path, source },
-            ReadError::NotRegular { path, kind } => FormatError::NotRegular { path, kind },
-            ReadError::TooLarge { path, cap } => FormatError::FileTooLarge { path, max: cap },
-        })?;
-        Self::from_bytes(&bytes)
+        Self::from_value(&read_json_path(path.as_ref(), FileKind::Controller)?)
     }
 
     /// Parses and validates controller-file bytes (UTF-8 JSON).
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, FormatError> {
-        if bytes.len() as u64 > MAX_FILE_BYTES {
-            return Err(FormatError::TooLarge {
-                size: bytes.len() as u64,
-                max: MAX_FILE_BYTES,
-            });
-        }
-        let value = strict_json::parse(bytes, MAX_JSON_VALUES).map_err(|e| match e {
-            StrictJsonError::Syntax(e) => json_error(bytes, &e),
-            StrictJsonError::DuplicateKey {
-                key,
-                at,
-                line,
-                column,
-            } => FormatError::DuplicateKey {
-                key,
-                at,
-                line,
-                column,
-            },
-            StrictJsonError::TooManyValues { max, line, column } => {
-                FormatError::TooManyValues { max, line, column }
-            }
-        })?;
-        Self::from_value(&value)
+        Self::from_value(&parse_json_bytes(bytes, FileKind::Controller)?)
     }
 
     /// Parses and validates a controller-file JSON string.
@@ -335,36 +341,10 @@ impl ControllerFile {
 
         let discrete = state_space(root, "")?;
         let (n, p, m) = (discrete.order(), discrete.inputs(), discrete.outputs());
-        let continuous = match root.get("continuous") {
-            None | Some(Value::Null) => None,
-            Some(Value::Object(obj)) => {
-                known_keys(obj, "continuous.", SYSTEM_KEYS)?;
-                let ss = state_space(obj, "continuous.")?;
-                if (ss.order(), ss.inputs(), ss.outputs()) != (n, p, m) {
-                    return Err(FormatError::invalid(
-                        "continuous",
-                        format!(
-                            "a system of order {}, {} inputs, {} outputs",
-                            ss.order(),
-                            ss.inputs(),
-                            ss.outputs()
-                        ),
-                        format!("the same dimensions as the discrete one (order {n}, {p} inputs, {m} outputs)"),
-                    ));
-                }
-                Some(ss)
-            }
-            Some(other) => {
-                return Err(FormatError::invalid(
-                    "continuous",
-                    describe(other),
-                    "an object with A, B, C, D",
-                ))
-            }
-        };
+        let continuous = continuous(root, n, p, m)?;
 
-        let inputs = channels(root, "inputs", p, false)?;
-        let outputs = channels(root, "outputs", m, true)?;
+        let inputs = channels(root, "inputs", p, "y", false)?;
+        let outputs = channels(root, "outputs", m, "u", true)?;
         let design_json = root
             .get("design")
             .map(|v| v.to_string())
@@ -402,8 +382,89 @@ impl ControllerFile {
     }
 }
 
+/// The optional `continuous` object: the continuous system a discrete one came from,
+/// with the dimensions of the discrete one (order n, p inputs, m outputs).
+pub(crate) fn continuous(
+    root: &Map<String, Value>,
+    n: usize,
+    p: usize,
+    m: usize,
+) -> Result<Option<StateSpaceMatrices>, FormatError> {
+    match root.get("continuous") {
+        None | Some(Value::Null) => Ok(None),
+        Some(Value::Object(obj)) => {
+            known_keys(obj, "continuous.", SYSTEM_KEYS)?;
+            let ss = state_space(obj, "continuous.")?;
+            if (ss.order(), ss.inputs(), ss.outputs()) != (n, p, m) {
+                return Err(FormatError::invalid(
+                    "continuous",
+                    format!(
+                        "a system of order {}, {} inputs, {} outputs",
+                        ss.order(),
+                        ss.inputs(),
+                        ss.outputs()
+                    ),
+                    format!("the same dimensions as the discrete one (order {n}, {p} inputs, {m} outputs)"),
+                ));
+            }
+            Ok(Some(ss))
+        }
+        Some(other) => Err(FormatError::invalid(
+            "continuous",
+            describe(other),
+            "an object with A, B, C, D",
+        )),
+    }
+}
+
+/// Reads a user-named file (capped, regular files only) and parses it as strict JSON.
+pub(crate) fn read_json_path(path: &Path, file: FileKind) -> Result<Value, FormatError> {
+    let bytes = read_capped(path, MAX_FILE_BYTES).map_err(|e| match e {
+        ReadError::Io { path, source } => FormatError::Io { file, path, source },
+        ReadError::NotRegular { path, kind } => FormatError::NotRegular { file, path, kind },
+        ReadError::TooLarge { path, cap } => FormatError::FileTooLarge {
+            file,
+            path,
+            max: cap,
+        },
+    })?;
+    parse_json_bytes(&bytes, file)
+}
+
+/// Parses bytes as strict JSON (no duplicate keys, at most [`MAX_JSON_VALUES`] values).
+pub(crate) fn parse_json_bytes(bytes: &[u8], file: FileKind) -> Result<Value, FormatError> {
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(FormatError::TooLarge {
+            file,
+            size: bytes.len() as u64,
+            max: MAX_FILE_BYTES,
+        });
+    }
+    strict_json::parse(bytes, MAX_JSON_VALUES).map_err(|e| match e {
+        StrictJsonError::Syntax(e) => json_error(bytes, &e, file),
+        StrictJsonError::DuplicateKey {
+            key,
+            at,
+            line,
+            column,
+        } => FormatError::DuplicateKey {
+            file,
+            key,
+            at,
+            line,
+            column,
+        },
+        StrictJsonError::TooManyValues { max, line, column } => FormatError::TooManyValues {
+            file,
+            max,
+            line,
+            column,
+        },
+    })
+}
+
 /// Refuses a key not in `allowed`, naming it (the first in key order).
-fn known_keys(obj: &Map<String, Value>, prefix: &str, allowed: &[&str]) -> Result<(), FormatError> {
+pub(crate) fn known_keys(obj: &Map<String, Value>, prefix: &str, allowed: &[&str]) -> Result<(), FormatError> {
     match obj.keys().find(|k| !allowed.contains(&k.as_str())) {
         None => Ok(()),
         Some(k) => Err(FormatError::invalid(
@@ -414,13 +475,13 @@ fn known_keys(obj: &Map<String, Value>, prefix: &str, allowed: &[&str]) -> Resul
     }
 }
 
-fn req<'a>(obj: &'a Map<String, Value>, key: &str) -> Result<&'a Value, FormatError> {
+pub(crate) fn req<'a>(obj: &'a Map<String, Value>, key: &str) -> Result<&'a Value, FormatError> {
     obj.get(key)
         .ok_or_else(|| FormatError::invalid(key, "missing", "present"))
 }
 
 /// A short description of a JSON value for error messages (truncated).
-fn describe(v: &Value) -> String {
+pub(crate) fn describe(v: &Value) -> String {
     let kind = match v {
         Value::Null => "null",
         Value::Bool(_) => "a boolean",
@@ -442,7 +503,7 @@ fn describe(v: &Value) -> String {
     }
 }
 
-fn state_space(obj: &Map<String, Value>, prefix: &str) -> Result<StateSpaceMatrices, FormatError> {
+pub(crate) fn state_space(obj: &Map<String, Value>, prefix: &str) -> Result<StateSpaceMatrices, FormatError> {
     let a = matrix(obj, prefix, "A", None, None)?;
     let n = a.rows;
     if a.cols != n {
@@ -577,13 +638,15 @@ fn matrix(
     })
 }
 
-fn channels(
+/// The channel list `key` (`count` objects); absent: `default_name` + index, no unit.
+/// `limits`: the objects may carry `min`/`max` (a controller's outputs).
+pub(crate) fn channels(
     root: &Map<String, Value>,
     key: &str,
     count: usize,
+    default_name: &str,
     limits: bool,
 ) -> Result<Vec<Channel>, FormatError> {
-    let default_name = if limits { "u" } else { "y" };
     let Some(value) = root.get(key) else {
         return Ok((0..count)
             .map(|i| Channel {
@@ -665,7 +728,7 @@ fn channels(
 /// Spectral radius of A from its eigenvalues (nalgebra's real Schur form).
 /// Used only for a warning; a Schur iteration that does not converge reports
 /// infinity, which warns.
-fn spectral_radius(a: &Matrix) -> f64 {
+pub(crate) fn spectral_radius(a: &Matrix) -> f64 {
     let m = nalgebra::DMatrix::from_row_slice(a.rows, a.cols, &a.data);
     match m.try_schur(1e-14, 10_000) {
         Some(schur) => schur
@@ -680,7 +743,7 @@ fn spectral_radius(a: &Matrix) -> f64 {
 /// Turns a serde_json error into [`FormatError::Json`], naming the last key
 /// before the error position when there is one, so a `NaN` or `1e999` entry
 /// is reported with its field.
-fn json_error(bytes: &[u8], e: &serde_json::Error) -> FormatError {
+fn json_error(bytes: &[u8], e: &serde_json::Error, file: FileKind) -> FormatError {
     let (line, column) = (e.line(), e.column());
     let mut near = String::new();
     if line > 0 {
@@ -702,6 +765,7 @@ fn json_error(bytes: &[u8], e: &serde_json::Error) -> FormatError {
         message.truncate(pos);
     }
     FormatError::Json {
+        file,
         line,
         column,
         near,

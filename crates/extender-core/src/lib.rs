@@ -10,7 +10,9 @@
 //! - [`rls`], [`estimator`], [`plant`], [`integrate`]: Potter RLS, the force
 //!   estimator of Eqs. 4-8, the link of Eq. 2 and its fixed-step integrator;
 //! - [`sim`], [`runtime`], [`safety`], [`timing`], [`filters`], [`udp`]: the
-//!   extender simulator and the 1 kHz loop (binary `extender-rt`).
+//!   extender simulator and the 1 kHz loop (binary `extender-rt`);
+//! - [`lti_plant`], [`lti_loop`]: a user's discrete LTI plant (the plant file)
+//!   and the controller run against it, wired by channel name (`--plant lti:`).
 //!
 //! Design happens in Python (`python/extender`); the controller file is the only
 //! contract between the two halves.
@@ -21,6 +23,8 @@ pub mod estimator;
 pub mod filters;
 pub mod format;
 pub mod integrate;
+pub mod lti_loop;
+pub mod lti_plant;
 pub mod plant;
 pub mod rls;
 pub mod runtime;

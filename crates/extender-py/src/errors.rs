@@ -56,7 +56,7 @@ fn os_error(kind: std::io::ErrorKind, errno: i32, message: String, path: &str) -
 impl From<FormatError> for CoreError {
     fn from(e: FormatError) -> Self {
         CoreError(match &e {
-            FormatError::Io { path, source } => os_error(
+            FormatError::Io { path, source, .. } => os_error(
                 source.kind(),
                 source.raw_os_error().unwrap_or(0),
                 e.to_string(),
@@ -65,6 +65,7 @@ impl From<FormatError> for CoreError {
             FormatError::NotRegular {
                 path,
                 kind: "a directory",
+                ..
             } => os_error(
                 std::io::ErrorKind::IsADirectory,
                 EISDIR,
