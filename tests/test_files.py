@@ -17,8 +17,6 @@ import pytest
 import extender
 from extender import ControllerFileError
 
-ROOT = Path(__file__).resolve().parents[1]
-BIN = ROOT / "target" / "release" / "extender-rt"
 
 GOOD = {
     "format": "extender.controller",
@@ -29,14 +27,6 @@ GOOD = {
     "C": [[1.0]],
     "D": [[0.0]],
 }
-
-
-@pytest.fixture(scope="module")
-def rt_bin() -> Path:
-    subprocess.run(
-        ["cargo", "build", "--release", "-q", "--bin", "extender-rt"], cwd=ROOT, check=True
-    )
-    return BIN
 
 
 @pytest.fixture

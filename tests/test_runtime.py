@@ -24,30 +24,10 @@ import pytest
 import extender
 from extender.simulate import FAULT_CODES
 
-ROOT = Path(__file__).resolve().parents[1]
-BIN = ROOT / "target" / "release" / "extender-rt"
 
 
 #: The loop-behaviour trips switched off (to show what a case does without them).
 NO_LOOP_TRIPS = {"sat_fraction": 2.0, "osc_rms_fraction": math.inf, "growth_factor": math.inf}
-
-
-@pytest.fixture(scope="module")
-def rt_bin() -> Path:
-    """The release binary, built if needed (cargo is incremental: ~1 s when up to date)."""
-    subprocess.run(
-        ["cargo", "build", "--release", "-q", "--bin", "extender-rt"], cwd=ROOT, check=True
-    )
-    return BIN
-
-
-@pytest.fixture(scope="module")
-def k_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A stabilising PI with roll-off (not the μ design), as a controller file."""
-    s = control.tf("s")
-    path = tmp_path_factory.mktemp("k") / "pi.json"
-    extender.export_controller(0.03 * (s + 5) / s * 100 / (s + 100), path, limits=(-10, 10))
-    return path
 
 
 @pytest.fixture(scope="module")

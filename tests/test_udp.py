@@ -19,25 +19,7 @@ import pytest
 
 import extender
 
-ROOT = Path(__file__).resolve().parents[1]
-BIN = ROOT / "target" / "release" / "extender-rt"
 SIM = ["--env", "spring:4000", "--human", "sine:20:6", "--noise", "0.3", "--seed", "5"]
-
-
-@pytest.fixture(scope="module")
-def rt_bin() -> Path:
-    subprocess.run(
-        ["cargo", "build", "--release", "-q", "--bin", "extender-rt"], cwd=ROOT, check=True
-    )
-    return BIN
-
-
-@pytest.fixture(scope="module")
-def k_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    s = control.tf("s")
-    path = tmp_path_factory.mktemp("k") / "pi.json"
-    extender.export_controller(0.03 * (s + 5) / s * 100 / (s + 100), path, limits=(-10, 10))
-    return path
 
 
 @pytest.fixture(scope="module")

@@ -13,12 +13,15 @@ from ._core import (
     ControllerFileError,
     ExtenderError,
     ForceEstimator,
+    LoopMismatchError,
+    LtiPlant,
+    PlantFileError,
     PotterRls,
     simulate_link,
 )
-from .export import discretize, export_controller, load_controller
+from .export import discretize, export_controller, export_plant, load_controller, load_plant
 from .models import ExtenderProblem
-from .simulate import SimResult, simulate
+from .simulate import LtiSimResult, SimResult, simulate
 from .sweeps import sweep
 
 try:
@@ -32,13 +35,19 @@ __all__ = [
     "ExtenderError",
     "ExtenderProblem",
     "ForceEstimator",
+    "LoopMismatchError",
+    "LtiPlant",
+    "LtiSimResult",
+    "PlantFileError",
     "PotterRls",
     "SimResult",
     "__version__",
     "discretize",
     "export_controller",
+    "export_plant",
     "ident",
     "load_controller",
+    "load_plant",
     "robust",
     "simulate",
     "simulate_link",

@@ -12,6 +12,9 @@ __all__ = [
     "ControllerFileError",
     "ExtenderError",
     "ForceEstimator",
+    "LoopMismatchError",
+    "LtiPlant",
+    "PlantFileError",
     "PotterRls",
     "__version__",
     "check_alpha",
@@ -21,12 +24,15 @@ __all__ = [
     "rt_main",
     "simulate_closed_loop",
     "simulate_link",
+    "simulate_lti",
 ]
 
 __version__: str
 
 class ExtenderError(Exception): ...
 class ControllerFileError(ExtenderError): ...
+class PlantFileError(ExtenderError): ...
+class LoopMismatchError(ExtenderError): ...
 
 @final
 class Controller:
@@ -235,3 +241,76 @@ def simulate_closed_loop(
 def fault_codes() -> list[tuple[str, int]]: ...
 def rt_main(argv: list[str]) -> int: ...
 def check_alpha(alpha: float) -> None: ...
+
+@final
+class LtiPlant:
+    @staticmethod
+    def from_file(path: str | PathLike[str]) -> LtiPlant: ...
+    @staticmethod
+    def from_json(text: str) -> LtiPlant: ...
+    def step(self, u: float | npt.ArrayLike) -> npt.NDArray[np.float64]: ...
+    def run(self, us: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
+    def reset(self) -> None: ...
+    @property
+    def order(self) -> int: ...
+    @property
+    def dt(self) -> float: ...
+    @property
+    def inputs(self) -> int: ...
+    @property
+    def outputs(self) -> int: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def discretization(self) -> str: ...
+    @property
+    def input_channels(self) -> list[tuple[str, str]]: ...
+    @property
+    def output_channels(self) -> list[tuple[str, str]]: ...
+    @property
+    def warnings(self) -> list[str]: ...
+    @property
+    def state(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def x0(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def metadata(self) -> Any: ...
+    @property
+    def discrete(
+        self,
+    ) -> tuple[
+        npt.NDArray[np.float64],
+        npt.NDArray[np.float64],
+        npt.NDArray[np.float64],
+        npt.NDArray[np.float64],
+    ]: ...
+    @property
+    def continuous(
+        self,
+    ) -> (
+        tuple[
+            npt.NDArray[np.float64],
+            npt.NDArray[np.float64],
+            npt.NDArray[np.float64],
+            npt.NDArray[np.float64],
+        ]
+        | None
+    ): ...
+
+def simulate_lti(
+    controller: Controller,
+    plant: LtiPlant,
+    *,
+    samples: int,
+    inputs: list[tuple[str, str | list[float]]] | None = None,
+    u_max: float | None = None,
+    slew: float | None = None,
+    sat_window_s: float | None = None,
+    sat_fraction: float | None = None,
+    osc_cutoff_hz: float | None = None,
+    osc_window_s: float | None = None,
+    osc_rms_fraction: float | None = None,
+    growth_factor: float | None = None,
+    growth_samples: int | None = None,
+    anti_windup: bool = True,
+) -> dict[str, Any]: ...

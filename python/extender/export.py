@@ -1,7 +1,9 @@
-"""Discretise a continuous controller and write the controller file (format 1).
+"""Discretise a continuous controller (or plant) and write its file (format 1).
 
-The file is the one contract between design (Python) and the 1 kHz runtime
-(Rust); see ``docs/controller-format.md``. Every file written is read
+The controller file is the one contract between design (Python) and the 1 kHz runtime
+(Rust); see ``docs/controller-format.md``. The plant file (``docs/plant-format.md``) is
+its sibling for a user's own discrete LTI plant, which ``extender-rt run --plant lti:``
+and ``simulate(ctrl, plant=...)`` run a controller against. Every file written is read
 back through the Rust loader before this function returns, so a file that the
 runtime would reject is never left behind silently.
 """
@@ -23,9 +25,17 @@ from . import _core
 from .fileio import atomic_write_text
 from .provenance import provenance
 
-__all__ = ["METHODS", "discretize", "export_controller", "load_controller", "as_statespace"]
+__all__ = [
+    "METHODS",
+    "as_statespace",
+    "discretize",
+    "export_controller",
+    "export_plant",
+    "load_controller",
+    "load_plant",
+]
 
-#: Discretisation methods accepted by :func:`export_controller`.
+#: Discretisation methods accepted by :func:`export_controller` and :func:`export_plant`.
 METHODS = ("tustin", "tustin-prewarp", "zoh")
 
 
@@ -261,3 +271,188 @@ def load_controller(path: str | os.PathLike[str]) -> _core.Controller:
     field `version` is the number 7; expected one of the supported versions [1]
     """
     return _core.Controller.from_file(os.fspath(path))
+
+
+def _channels(
+    given: Sequence[tuple[str, str] | str] | None, labels: Sequence[str], field: str
+) -> list[tuple[str, str]]:
+    """(name, unit) pairs for a plant's channels: given (a bare name has no unit), or
+    the system's own labels without units."""
+    if given is None:
+        return [(str(n), "") for n in labels]
+    if isinstance(given, str) or len(given) != len(labels):
+        n = 1 if isinstance(given, str) else len(given)
+        raise ValueError(f"{field} has {n} entries; expected {len(labels)} (G's {field} count)")
+    out: list[tuple[str, str]] = []
+    for i, ch in enumerate(given):
+        if isinstance(ch, str):
+            out.append((ch, ""))
+        elif isinstance(ch, tuple | list) and len(ch) == 2 and all(isinstance(v, str) for v in ch):
+            out.append((ch[0], ch[1]))
+        else:
+            raise ValueError(f"{field}[{i}] is {ch!r}; expected a (name, unit) pair of strings")
+    return out
+
+
+def export_plant(
+    G: Any,
+    path: str | os.PathLike[str],
+    dt: float = 1e-3,
+    method: str = "zoh",
+    prewarp: float | None = None,
+    *,
+    name: str = "plant",
+    inputs: Sequence[tuple[str, str] | str] | None = None,
+    outputs: Sequence[tuple[str, str] | str] | None = None,
+    x0: Any = None,
+    **metadata: Any,
+) -> _core.LtiPlant:
+    """Write a discrete LTI plant x[k+1] = A x + B u, y = C x + D u as a plant file.
+
+    The plant file (``docs/plant-format.md``) is the controller file's sibling: the same
+    versioning, strict JSON, unknown keys refused, written atomically and read back
+    through the Rust loader. ``extender-rt run --controller K.json --plant lti:G.json``
+    and ``extender.simulate(ctrl, plant=...)`` run a controller against it, wired by
+    channel name: plant inputs named like controller outputs are driven by the
+    controller, the others are exogenous (a reference, a disturbance); plant outputs
+    named like controller inputs feed the controller.
+
+    Parameters
+    ----------
+    G : control.StateSpace | control.TransferFunction | (A, B, C, D)
+        The plant, continuous (discretised here) or discrete (its dt must equal ``dt``).
+    path : path-like
+        File to write (JSON).
+    dt : float
+        Sample period, s: the controller's (1e-3 for the 1 kHz runtime).
+    method : {"zoh", "tustin", "tustin-prewarp"}
+        Discretisation of a continuous G (ZOH by default: a plant behind a DAC holds
+        its input over the sample), through :func:`scipy.signal.cont2discrete`.
+    prewarp : float, optional
+        Match frequency for ``"tustin-prewarp"``, rad/s.
+    inputs, outputs : sequence of (name, unit) or of names, optional
+        Channel names and units (SI strings such as ``"N"``, ``"m"``); default G's own
+        signal labels without units. Names must be unique: they wire the loop.
+    x0 : array_like, optional
+        Initial state x[0] of the discrete realisation written (default zeros).
+    **metadata
+        Stored under ``design``.
+
+    Returns
+    -------
+    LtiPlant
+        The file read back through the Rust loader.
+
+    Raises
+    ------
+    ValueError
+        A discrete G whose dt differs from ``dt``, channel lists of the wrong length,
+        non-finite matrices; :class:`extender.PlantFileError` for anything the loader
+        refuses (duplicate channel names, ...).
+
+    Warns
+    -----
+    UnstableSystemWarning
+        The discrete A has spectral radius >= 1 (allowed: feedback is for that).
+
+    Examples
+    --------
+    A mass on a spring, force in, position out, at 1 kHz:
+
+    >>> import control, os, tempfile
+    >>> G = control.tf([1.0], [1.0, 2.0, 40.0])
+    >>> path = os.path.join(tempfile.mkdtemp(), "G.json")
+    >>> g = export_plant(G, path, inputs=[("force", "N")], outputs=[("position", "m")])
+    >>> (g.order, g.dt, g.discretization, g.input_channels)
+    (2, 0.001, 'zoh', [('force', 'N')])
+    """
+    import warnings
+
+    from .robust import systems
+
+    Gs = systems.as_system(G, "G", allow_frd=False)
+    if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt is {dt!r}; expected a finite number > 0 (s)")
+    cont = None
+    if systems.is_discrete(Gs):
+        if not math.isclose(float(Gs.dt), float(dt), rel_tol=1e-9, abs_tol=0.0):
+            raise ValueError(
+                f"G.dt is {Gs.dt!r} s; expected the requested dt = {dt!r} s (a discrete plant "
+                "is written as it is, not resampled: convert it first, or pass dt=G.dt)"
+            )
+        Ad, Bd, Cd, Dd = (np.asarray(getattr(Gs, m), dtype=float) for m in "ABCD")
+        how = "discrete"
+    else:
+        Ad, Bd, Cd, Dd = discretize(Gs, dt, method, prewarp)
+        cont = Gs
+        how = method if prewarp is None else f"{method}@{prewarp:g}rad/s"
+    n, p = Ad.shape[0], Cd.shape[0]
+    ins = _channels(inputs, list(Gs.input_labels), "inputs")
+    outs = _channels(outputs, list(Gs.output_labels), "outputs")
+    for nm, M in zip("ABCD", (Ad, Bd, Cd, Dd), strict=True):
+        if not np.all(np.isfinite(M)):
+            raise ValueError(f"discrete {nm} has non-finite entries after {how}")
+    doc: dict[str, Any] = {
+        "format": "extender.plant",
+        "version": 1,
+        "name": name,
+        "dt": float(dt),
+        "discretization": how,
+        "inputs": [{"name": nm, "unit": u} for nm, u in ins],
+        "outputs": [{"name": nm, "unit": u} for nm, u in outs],
+        "A": _rows(Ad) if n else [],
+        "B": _rows(Bd) if n else [],
+        "C": _rows(Cd) if n else [[] for _ in range(p)],
+        "D": _rows(Dd),
+    }
+    if x0 is not None:
+        x = np.asarray(x0, dtype=float).ravel()
+        if x.size != n or not np.all(np.isfinite(x)):
+            raise ValueError(f"x0 has {x.size} entries; expected {n} finite numbers (the order)")
+        doc["x0"] = [float(v) for v in x]
+    if cont is not None:
+        doc["continuous"] = {
+            "A": _rows(cont.A) if cont.nstates else [],
+            "B": _rows(cont.B) if cont.nstates else [],
+            "C": _rows(cont.C) if cont.nstates else [[] for _ in range(p)],
+            "D": _rows(cont.D),
+        }
+    from . import __version__
+
+    doc["design"] = {
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "extender_version": __version__,
+        "provenance": provenance(),
+        **_jsonable(metadata),
+    }
+    out = atomic_write_text(path, json.dumps(doc, indent=1))
+    plant = load_plant(out)
+    for w in plant.warnings:
+        warnings.warn(f"export_plant: {w}", systems.UnstableSystemWarning, stacklevel=2)
+    return plant
+
+
+def load_plant(path: str | os.PathLike[str]) -> _core.LtiPlant:
+    """Load a plant file through the Rust loader (``docs/plant-format.md``).
+
+    Raises
+    ------
+    FileNotFoundError, PermissionError, IsADirectoryError
+        ``path`` cannot be opened as a file.
+    PlantFileError
+        The file was refused; the message names the field, the value and what was
+        expected.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> from extender import PlantFileError
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "bad.json"
+    >>> _ = path.write_text('{"format": "extender.plant", "version": 1, "dt": 0.001, "A": []}')
+    >>> try:
+    ...     load_plant(path)
+    ... except PlantFileError as err:
+    ...     print(err)
+    field `B` is missing; expected a matrix (list of rows)
+    """
+    return _core.LtiPlant.from_file(os.fspath(path))

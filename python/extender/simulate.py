@@ -1,9 +1,14 @@
-"""Closed-loop simulation of the extender at full speed, through the Rust runtime.
+"""Closed-loop simulation at full speed, through the Rust runtime.
 
 :func:`simulate` runs exactly the per-sample pipeline of the ``extender-rt`` binary
 (read -> estimate -> control -> safety -> write) against the Rust extender
 simulator (link of Eq. 2, human arm of Eq. 1, environment, force sensor, encoder),
 without the real-time clock. Use it for tests, figures and robustness sweeps.
+
+With ``plant=G`` it runs the controller against the user's own discrete LTI plant
+instead (a plant file, ``docs/plant-format.md``): the loop of ``extender-rt run
+--plant lti:G.json``, wired by channel name, with the same safety layer
+(:class:`LtiSimResult`).
 
 Conventions (SI at the grip, lever arm 1): positions m (= rad), forces N,
 voltages V. ``f_e > 0`` resists positive motion; ``f_h > 0`` pushes forward.
@@ -23,7 +28,15 @@ import numpy.typing as npt
 from . import _core
 from .compat import check_extender_controller
 
-__all__ = ["FAULT_CODES", "SimResult", "demo_controller", "env_spec", "human_spec", "simulate"]
+__all__ = [
+    "FAULT_CODES",
+    "LtiSimResult",
+    "SimResult",
+    "demo_controller",
+    "env_spec",
+    "human_spec",
+    "simulate",
+]
 
 #: Per-sample fault codes in :attr:`SimResult.faults` (0 = none).
 FAULT_CODES: dict[str, int] = dict(_core.fault_codes())
@@ -86,6 +99,152 @@ class SimResult:
     latched: str | None = None
     latched_at: int | None = None
     wall_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class LtiSimResult:
+    """A controller run against an LTI plant (``simulate(ctrl, plant=G)``), per sample.
+
+    Attributes
+    ----------
+    t : ndarray (N,)
+        Time k·dt, s.
+    y : ndarray (N, p)
+        Plant outputs y[k] (every output, in the plant file's order and units).
+    u : ndarray (N, m)
+        Plant inputs u[k] as applied: the controller's outputs after the safety layer,
+        and the exogenous signals.
+    u_cmd : ndarray (N, mc)
+        The controller's outputs after its file's limits, before the safety layer (0 once
+        a fault latched; NaN in a sample where the controller faulted).
+    faults : ndarray of uint8 (N,)
+        Latched-fault code per sample (0 = none; see :data:`FAULT_CODES`).
+    output_names, input_names, command_names : tuple of str
+        Column names of ``y``, ``u`` and ``u_cmd``.
+    output_units, input_units : tuple of str
+        Units of the plant's outputs and inputs.
+    events : dict
+        Safety counters over the run (saturated, slew_limited, ...).
+    latched : str or None
+        Name of the first latched fault, and ``latched_at`` its sample index.
+    compute_us : dict
+        Per-sample compute time (µs): ``p50``, ``p99``, ``max``, ``mean``.
+    wall_s : float
+        Wall-clock duration of the run, s.
+    """
+
+    t: Array
+    y: Array
+    u: Array
+    u_cmd: Array
+    faults: npt.NDArray[np.uint8]
+    output_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    command_names: tuple[str, ...]
+    output_units: tuple[str, ...]
+    input_units: tuple[str, ...]
+    events: dict[str, int] = field(default_factory=dict)
+    latched: str | None = None
+    latched_at: int | None = None
+    compute_us: dict[str, float] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+    def output(self, name: str) -> Array:
+        """The plant output ``name`` over time (its unit: ``output_units``)."""
+        return self.y[:, _index(self.output_names, name, "output")]
+
+    def input(self, name: str) -> Array:
+        """The plant input ``name`` over time, as applied."""
+        return self.u[:, _index(self.input_names, name, "input")]
+
+
+def _index(names: tuple[str, ...], name: str, what: str) -> int:
+    if name not in names:
+        raise KeyError(f"{name!r} is not a plant {what}; the plant's {what}s are {list(names)}")
+    return names.index(name)
+
+
+def _plant(plant: Any, ctrl: _core.Controller, tmp: str) -> _core.LtiPlant:
+    """``plant`` as a loaded plant file at the controller's period."""
+    from .export import export_plant, load_plant
+
+    if isinstance(plant, _core.LtiPlant):
+        return plant
+    if isinstance(plant, str | os.PathLike):
+        return load_plant(plant)
+    # A python-control system carries names but no units: the controller's units are
+    # taken for the channels it shares with the plant (export_plant with explicit units
+    # has them checked instead).
+    from .robust import systems
+
+    G = systems.as_system(plant, "plant", allow_frd=False)
+    units = {n: u for n, u in ctrl.input_channels}
+    units.update({n: u for n, u, _, _ in ctrl.output_channels})
+    ins = [(str(n), units.get(str(n), "")) for n in G.input_labels]
+    outs = [(str(n), units.get(str(n), "")) for n in G.output_labels]
+    return export_plant(
+        G, os.path.join(tmp, "plant.json"), dt=ctrl.dt, name="plant", inputs=ins, outputs=outs
+    )
+
+
+def _signal(name: str, value: Any, t: Array) -> str | list[float]:
+    """An exogenous input as the runtime takes it: a spec string, or one value per sample."""
+    if isinstance(value, str):
+        return value
+    if callable(value):
+        return [float(value(float(tk))) for tk in t]
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return [float(arr)] * t.size
+    if arr.ndim != 1 or arr.size != t.size:
+        raise ValueError(
+            f"inputs[{name!r}] has shape {arr.shape}; expected ({t.size},): one value per "
+            "sample, a constant, a spec string such as 'step:0.01', or a callable of t (s)"
+        )
+    return [float(v) for v in arr]
+
+
+def _simulate_lti(
+    ctrl: _core.Controller,
+    plant: Any,
+    inputs: Mapping[str, Any] | None,
+    duration: float,
+    u_max: float | None,
+    slew: float | None,
+    safety: Mapping[str, float | bool] | None,
+) -> LtiSimResult:
+    import tempfile
+
+    if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration is {duration!r}; expected a finite time > 0 s")
+    extra = dict(safety or {})
+    known = {
+        "sat_window_s", "sat_fraction", "osc_cutoff_hz", "osc_window_s",
+        "osc_rms_fraction", "growth_factor", "growth_samples", "anti_windup",
+    }  # fmt: skip
+    if set(extra) - known:
+        raise ValueError(
+            f"safety has keys {sorted(set(extra) - known)}; expected some of {sorted(known)}"
+        )
+    samples = max(1, int(round(duration / ctrl.dt)))
+    t = np.arange(samples) * ctrl.dt
+    with tempfile.TemporaryDirectory() as tmp:
+        g = _plant(plant, ctrl, tmp)
+    sig = [(str(k), _signal(str(k), v, t)) for k, v in (inputs or {}).items()]
+    out = _core.simulate_lti(
+        ctrl, g, samples=samples, inputs=sig, u_max=u_max, slew=slew,
+        **extra,  # type: ignore[arg-type]  # keys checked above
+    )  # fmt: skip
+    return LtiSimResult(
+        t=out["t"], y=out["y"], u=out["u"], u_cmd=out["u_cmd"], faults=out["fault"],
+        output_names=tuple(n for n, _ in g.output_channels),
+        input_names=tuple(n for n, _ in g.input_channels),
+        command_names=tuple(c[0] for c in ctrl.output_channels),
+        output_units=tuple(u for _, u in g.output_channels),
+        input_units=tuple(u for _, u in g.input_channels),
+        events=dict(out["faults"]), latched=out["latched"], latched_at=out["latched_at"],
+        compute_us=dict(out["compute_us"]), wall_s=out["wall_s"],
+    )  # fmt: skip
 
 
 def env_spec(env: str | Mapping[str, Any] | None) -> str:
@@ -162,6 +321,8 @@ def _controller(controller: Any) -> _core.Controller:
 def simulate(
     controller: Any,
     *,
+    plant: Any = None,
+    inputs: Mapping[str, Any] | None = None,
     env: str | Mapping[str, Any] | None = "spring:4000",
     alpha: float = 0.1,
     human: str | tuple[npt.ArrayLike, npt.ArrayLike] | None = "sine:20:6",
@@ -178,21 +339,39 @@ def simulate(
     u_sat: float = 10.0,
     sensor_cutoff: float | None = None,
     q0: float = 0.0,
-    u_max: float = 10.0,
-    slew: float = 20_000.0,
+    u_max: float | None = None,
+    slew: float | None = None,
     force_trip: float = 800.0,
     watchdog_samples: int = 20,
     inject: Mapping[str, Any] | None = None,
     dead_zone: str = "paper",
     safety: Mapping[str, float | bool] | None = None,
-) -> SimResult:
-    """Run the extender closed loop at full speed through the Rust runtime.
+) -> Any:
+    """Run the extender closed loop (or your own LTI plant) at full speed through Rust.
 
     Parameters
     ----------
     controller : extender.Controller or path-like
         A discrete controller (period 1 ms) from measurement y (N) to voltage u (V);
-        1 input (``y = Fs f_h − α f̂_e``) or 2 (``[Fs f_h, f̂_e]``).
+        1 input (``y = Fs f_h − α f̂_e``) or 2 (``[Fs f_h, f̂_e]``). With ``plant``: any
+        controller file whose channels the plant has (below).
+    plant : LtiPlant, path-like, control.StateSpace, control.TransferFunction or (A, B, C, D), optional
+        Run against this discrete LTI plant instead of the extender: a plant file
+        (:func:`extender.export_plant`), or a python-control system exported on the
+        fly at the controller's dt (ZOH if continuous; a discrete one must have that
+        dt). Channels are wired by name (``docs/plant-format.md``): the plant inputs
+        named like the controller's outputs are driven by it, the others by ``inputs``
+        (default 0); the outputs named like the controller's inputs feed it. Names,
+        units (a python-control system has none: the controller's are taken) and dt
+        must agree, else :class:`extender.LoopMismatchError` names both sides. Only
+        ``inputs``, ``duration``, ``u_max``, ``slew`` and ``safety`` apply then; the
+        extender's settings (env, alpha, human, link, estimator, ...) are ignored.
+        Returns an :class:`LtiSimResult`.
+    inputs : mapping of str to spec, number, array or callable, optional
+        With ``plant``: the exogenous plant inputs by name, each a spec string
+        (``"zero"``, ``"const:V"``, ``"step:AMP[:T0]"``, ``"sine:AMP:OMEGA"``, as
+        ``extender-rt --input``), a constant, one value per sample, or a callable of
+        t (s); in the input's unit.
     env : str or mapping or None
         Environment (see :func:`env_spec`); stiffness N/m, damping N s/m, offset m.
     alpha : float
@@ -226,8 +405,11 @@ def simulate(
     q0 : float
         Initial position, m.
     u_max, slew, force_trip, watchdog_samples
-        Safety layer: voltage limit (V), slew limit (V/s), over-force trip (N), and
-        samples without a frame before the watchdog trips.
+        Safety layer: voltage limit (V, default 10), slew limit (V/s, default 20000),
+        over-force trip (N), and samples without a frame before the watchdog trips.
+        With ``plant``: ``u_max`` bounds every controller output in its own unit
+        (default: each output's limits from the controller file) and ``slew`` is off
+        unless given (per second, in the output's unit).
     inject : mapping, optional
         Faults to inject: ``nan_at`` (sample), ``silence_from`` (sample),
         ``drop_prob``, ``delay`` (samples), ``drop_seed``, ``bias`` (N) from ``bias_from``.
@@ -248,7 +430,17 @@ def simulate(
 
     Returns
     -------
-    SimResult
+    SimResult, or LtiSimResult with ``plant``
+
+    Raises
+    ------
+    ValueError
+        A controller that does not fit the extender's loop (its dt is not 1 ms, its
+        channels are not force in, voltage out), or a bad setting.
+    LoopMismatchError
+        With ``plant``: names, units or dt of the controller and the plant disagree,
+        or the plant has feedthrough from a controller-driven input to an output the
+        controller reads (an algebraic loop).
 
     Examples
     --------
@@ -260,8 +452,27 @@ def simulate(
     >>> r = simulate(k, env="spring:4000", alpha=0.1, human="sine:20:6", duration=1.0)
     >>> (r.t.shape, r.latched)
     ((1000,), None)
+
+    Your own plant: x'' = f − 2 x' − 40 x at 1 kHz, its tracking error e = r − x fed
+    to a PI controller, r a 1 cm step:
+
+    >>> G = control.ss([[0, 1], [-40, -2]], [[0, 0], [1, 0]], [[-1, 0], [1, 0]],
+    ...                [[0, 1], [0, 0]], inputs=["f", "r"], outputs=["e", "x"])
+    >>> pi = export_controller(200 * (s + 5) / s, os.path.join(tempfile.mkdtemp(), "pi.json"),
+    ...                        inputs=[("e", "m")], outputs=[("f", "N")], limits=(-20, 20))
+    >>> r = simulate(pi, plant=G, inputs={"r": "step:0.01"}, duration=3.0)
+    >>> (r.output_names, r.latched, round(float(r.output("x")[-1]), 4))
+    (('e', 'x'), None, 0.01)
     """
     ctrl = _controller(controller)
+    if plant is not None:
+        return _simulate_lti(ctrl, plant, inputs, duration, u_max, slew, safety)
+    if inputs is not None:
+        raise ValueError(
+            "inputs is only for plant=...: the extender's own inputs are env and human"
+        )
+    u_max = 10.0 if u_max is None else u_max
+    slew = 20_000.0 if slew is None else slew
     # the controller must fit this loop (1 kHz; forces in, volts out), as extender-rt asks
     check_extender_controller(ctrl)
     if not isinstance(alpha, int | float):

@@ -10,21 +10,22 @@ use pyo3::prelude::*;
 #[pyclass(module = "extender._core")]
 pub struct Controller {
     inner: extender_core::Controller,
-    file: ControllerFile,
+    /// The validated file (the LTI loop wires channels by its names and units).
+    pub(crate) file: ControllerFile,
 }
 
-fn matrix_to_py<'py>(py: Python<'py>, m: &Matrix) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub(crate) fn matrix_to_py<'py>(py: Python<'py>, m: &Matrix) -> PyResult<Bound<'py, PyArray2<f64>>> {
     PyArray1::from_slice(py, &m.data).reshape([m.rows, m.cols])
 }
 
-type Abcd<'py> = (
+pub(crate) type Abcd<'py> = (
     Bound<'py, PyArray2<f64>>,
     Bound<'py, PyArray2<f64>>,
     Bound<'py, PyArray2<f64>>,
     Bound<'py, PyArray2<f64>>,
 );
 
-fn ss_to_py<'py>(py: Python<'py>, ss: &StateSpaceMatrices) -> PyResult<Abcd<'py>> {
+pub(crate) fn ss_to_py<'py>(py: Python<'py>, ss: &StateSpaceMatrices) -> PyResult<Abcd<'py>> {
     Ok((
         matrix_to_py(py, &ss.a)?,
         matrix_to_py(py, &ss.b)?,

@@ -1,7 +1,7 @@
 //! The one place where core errors become Python exceptions.
 
 use extender_core::controller::ControllerError;
-use extender_core::format::FormatError;
+use extender_core::format::{FileKind, FormatError};
 use pyo3::create_exception;
 use pyo3::exceptions::{
     PyException, PyFileNotFoundError, PyIsADirectoryError, PyOSError, PyPermissionError,
@@ -21,6 +21,18 @@ create_exception!(
     ExtenderError,
     "A controller file was rejected; the message names the field, the value and what was expected."
 );
+create_exception!(
+    _core,
+    PlantFileError,
+    ExtenderError,
+    "A plant file was rejected; the message names the field, the value and what was expected."
+);
+create_exception!(
+    _core,
+    LoopMismatchError,
+    ExtenderError,
+    "A controller and a plant do not fit one loop (channel names, units, periods, feedthrough); the message names both sides."
+);
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ExtenderError", m.py().get_type::<ExtenderError>())?;
@@ -28,6 +40,8 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
         "ControllerFileError",
         m.py().get_type::<ControllerFileError>(),
     )?;
+    m.add("PlantFileError", m.py().get_type::<PlantFileError>())?;
+    m.add("LoopMismatchError", m.py().get_type::<LoopMismatchError>())?;
     Ok(())
 }
 
@@ -55,6 +69,14 @@ fn os_error(kind: std::io::ErrorKind, errno: i32, message: String, path: &str) -
 
 impl From<FormatError> for CoreError {
     fn from(e: FormatError) -> Self {
+        CoreError::file(e, FileKind::Controller)
+    }
+}
+
+impl CoreError {
+    /// A loader error of a controller or plant file: OS errors as the matching
+    /// `OSError` subclass, everything else as that file's own exception.
+    pub fn file(e: FormatError, kind: FileKind) -> Self {
         CoreError(match &e {
             FormatError::Io { path, source, .. } => os_error(
                 source.kind(),
@@ -72,7 +94,10 @@ impl From<FormatError> for CoreError {
                 e.to_string(),
                 path,
             ),
-            _ => ControllerFileError::new_err(e.to_string()),
+            _ => match kind {
+                FileKind::Controller => ControllerFileError::new_err(e.to_string()),
+                FileKind::Plant => PlantFileError::new_err(e.to_string()),
+            },
         })
     }
 }

@@ -8,6 +8,7 @@ use pyo3::prelude::*;
 mod controller;
 mod errors;
 mod estimator;
+mod lti;
 mod plant;
 mod rls;
 mod rt;
@@ -21,6 +22,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     rls::register(m)?;
     estimator::register(m)?;
     plant::register(m)?;
+    lti::register(m)?;
     sim::register(m)?;
     rt::register(m)?;
     Ok(())

@@ -11,10 +11,20 @@
 //! extender-rt plant-server --listen 127.0.0.1:9000 --env spring:4000 --human sine:20:6 \
 //!     [--key plant.key]
 //! extender-rt run --controller K.json --plant udp:127.0.0.1:9000 [--key plant.key]
+//! extender-rt run --controller K.json --plant lti:G.json --input r=step:0.01 \
+//!     --duration 10 [--log run.csv] [--realtime] [--json]
 //! ```
+//!
+//! With `--plant lti:G.json` the controller runs against the user's discrete LTI
+//! plant (a plant file, `docs/plant-format.md`), wired by channel name
+//! ([`extender_core::lti_loop`]), at the controller's own period, with the same
+//! safety layer and timing report; the extender's force estimator and its
+//! `--env/--human/--alpha/--force-trip` settings do not apply there.
 
 use clap::{Args, Parser, Subcommand};
 use extender_core::estimator::{DeadZone, EstimatorConfig};
+use extender_core::lti_loop::{run_lti_loop, write_lti_csv, LtiLog, LtiLoop, LtiOptions, Signal};
+use extender_core::lti_plant::PlantFile;
 use extender_core::plant::{Encoder, LinkParams};
 use extender_core::runtime::{
     check_alpha, install_stop_handler, run_loop, write_csv, LinkEstimator, LogRecord, LoopConfig,
@@ -136,9 +146,14 @@ struct RunArgs {
     /// Controller file (format 1, from extender.export_controller).
     #[arg(long)]
     controller: PathBuf,
-    /// Plant: sim | udp:HOST:PORT.
+    /// Plant: sim | udp:HOST:PORT | lti:FILE.json (a plant file from extender.export_plant).
     #[arg(long, default_value = "sim")]
     plant: String,
+    /// With --plant lti: the signal driving an exogenous plant input, NAME=SPEC with SPEC
+    /// zero | const:V | step:AMP[:T0] | sine:AMP:OMEGA (the input's unit, s, rad/s);
+    /// repeat for several inputs; inputs not given are 0.
+    #[arg(long = "input", value_name = "NAME=SPEC")]
+    inputs: Vec<String>,
     #[command(flatten)]
     sim: SimArgs,
     /// Force feedback ratio α, in (0, 1] (the human feels α times the environment force).
@@ -173,12 +188,15 @@ struct RunArgs {
     /// Also measure a naive thread::sleep(1 ms) loop for the same duration.
     #[arg(long)]
     baseline_sleep: bool,
-    /// Voltage limit of the safety layer, V, in (0, 10] (the amplifier's input range).
-    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true, value_parser = parse_u_max)]
-    u_max: f64,
-    /// Slew-rate limit, V/s (> 0; inf disables it).
-    #[arg(long, default_value_t = 20_000.0, allow_negative_numbers = true, value_parser = parse_slew)]
-    slew: f64,
+    /// Output limit of the safety layer: for the extender a voltage in (0, 10] V (the
+    /// amplifier's input range; default 10); with --plant lti: a bound in each controller
+    /// output's unit (default: the controller file's own limits).
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_u_max)]
+    u_max: Option<f64>,
+    /// Slew-rate limit, per second (> 0; inf disables it): V/s for the extender (default
+    /// 20000); with --plant lti: the controller output's unit per s (default: none).
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_slew)]
+    slew: Option<f64>,
     /// Over-force trip, N, in (0, 2000] (2000 N: the force sensor's range).
     #[arg(long, default_value_t = 800.0, allow_negative_numbers = true, value_parser = parse_force_trip)]
     force_trip: f64,
@@ -307,19 +325,19 @@ fn parse_in(s: &str, ok: impl Fn(f64) -> bool, expected: &str) -> Result<f64, St
 /// exported controllers are limited to it; a larger u_max would be no limit at all.
 const AMPLIFIER_RANGE_V: f64 = 10.0;
 
+/// What `--u-max` accepts, in words (the range depends on the plant).
+const U_MAX_EXPECTED: &str = "a voltage in (0, 10] V (the amplifier's input range) for the \
+extender, or a finite bound > 0 in the controller output's unit for --plant lti:";
+
 fn parse_u_max(s: &str) -> Result<f64, String> {
-    parse_in(
-        s,
-        |v| v > 0.0 && v <= AMPLIFIER_RANGE_V,
-        "a voltage in (0, 10] V (the amplifier's input range)",
-    )
+    parse_in(s, |v| v > 0.0 && v.is_finite(), U_MAX_EXPECTED)
 }
 
 fn parse_slew(s: &str) -> Result<f64, String> {
     parse_in(
         s,
         |v| v > 0.0,
-        "a slew rate > 0 V/s (inf disables the limit)",
+        "a slew rate > 0 V/s (per second in the output's unit for --plant lti:; inf disables the limit)",
     )
 }
 
@@ -357,21 +375,91 @@ fn resolve(spec: &str, field: &str) -> Result<SocketAddr, String> {
         .ok_or_else(|| format!("{field} is `{spec}`; expected HOST:PORT that resolves"))
 }
 
-fn samples_of(duration: f64) -> Result<u64, String> {
+/// Samples of period `dt` (s) in `duration` (s), at least one.
+fn samples_of(duration: f64, dt: f64) -> Result<u64, String> {
     if !(duration > 0.0 && duration.is_finite() && duration <= 86_400.0) {
         return Err(format!(
             "--duration is {duration}; expected a duration in (0, 86400] s"
         ));
     }
-    Ok((duration * 1000.0).round().max(1.0) as u64)
+    Ok((duration / dt).round().max(1.0) as u64)
+}
+
+/// What `--realtime` (or the individual flags) asked of the OS, and what was granted.
+fn realtime_setup(a: &RunArgs) -> (u64, Vec<(&'static str, Setup)>) {
+    // --realtime by itself does the good configuration; without it only what was asked.
+    if a.realtime {
+        let req = RealtimeRequest {
+            mlock: true,
+            ..RealtimeRequest::defaults(a.spin_us, a.rt_priority, a.cpu)
+        };
+        (req.spin_us, req.apply())
+    } else {
+        let mut setup = Vec::new();
+        if a.mlock {
+            setup.push(("mlock", timing::lock_memory()));
+        }
+        if let Some(cpu) = a.cpu {
+            setup.push(("cpu", timing::pin_to_cpu(cpu)));
+        }
+        if let Some(p) = a.rt_priority {
+            setup.push(("sched_fifo", timing::set_fifo_priority(p)));
+        }
+        (a.spin_us.unwrap_or(0), setup)
+    }
+}
+
+/// The loop-behaviour settings of the safety layer from the flags (u_max and the
+/// slew limit as given; the caller fills in their plant's defaults).
+fn safety_from_flags(a: &RunArgs, u_max: f64, slew: f64) -> Result<SafetyConfig, String> {
+    let safety = SafetyConfig {
+        u_max,
+        slew_v_per_s: slew,
+        force_trip: a.force_trip,
+        watchdog_samples: a.watchdog_samples,
+        sat_window_s: a.sat_window,
+        sat_fraction: a.sat_fraction,
+        osc_cutoff_hz: a.osc_cutoff,
+        osc_window_s: a.osc_window,
+        osc_rms_fraction: a.osc_rms,
+        growth_factor: a.growth_factor,
+        growth_samples: a.growth_samples,
+        ..Default::default()
+    };
+    // Settings are checked here, so that an error names the flag (the loop's own
+    // check would name the field and blame it on --controller).
+    safety.validate().map_err(|e| {
+        format!(
+            "{} is {}; expected {}",
+            safety_flag(e.field),
+            e.value,
+            e.expected
+        )
+    })?;
+    Ok(safety)
 }
 
 fn cmd_run(a: RunArgs) -> Result<(), String> {
-    let samples = samples_of(a.duration)?;
     let file =
         ControllerFile::from_path(&a.controller).map_err(|e| format!("--controller: {e}"))?;
     for w in &file.warnings {
         eprintln!("extender-rt: warning: controller file: {w}");
+    }
+    if let Some(path) = a.plant.strip_prefix("lti:") {
+        return cmd_run_lti(&a, &file, Path::new(path));
+    }
+    if !a.inputs.is_empty() {
+        return Err(format!(
+            "--input is `{}`; expected it only with --plant lti:FILE (the extender's inputs are --env and --human)",
+            a.inputs[0]
+        ));
+    }
+    let samples = samples_of(a.duration, 1e-3)?;
+    let u_max = a.u_max.unwrap_or(AMPLIFIER_RANGE_V);
+    if u_max > AMPLIFIER_RANGE_V {
+        return Err(format!(
+            "--u-max is {u_max}; expected a voltage in (0, 10] V (the amplifier's input range)"
+        ));
     }
     // Before any work: a bad --log must not cost a run, nor overwrite an input.
     let log_file = match &a.log {
@@ -395,30 +483,7 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
     };
     let controller = Controller::from_file(&file);
     let dt = 1e-3;
-    let safety = SafetyConfig {
-        u_max: a.u_max,
-        slew_v_per_s: a.slew,
-        force_trip: a.force_trip,
-        watchdog_samples: a.watchdog_samples,
-        sat_window_s: a.sat_window,
-        sat_fraction: a.sat_fraction,
-        osc_cutoff_hz: a.osc_cutoff,
-        osc_window_s: a.osc_window,
-        osc_rms_fraction: a.osc_rms,
-        growth_factor: a.growth_factor,
-        growth_samples: a.growth_samples,
-        ..Default::default()
-    };
-    // Settings are checked here, so that an error names the flag (the pipeline's
-    // own check below would name the field and blame it on --controller).
-    safety.validate().map_err(|e| {
-        format!(
-            "{} is {}; expected {}",
-            safety_flag(e.field),
-            e.value,
-            e.expected
-        )
-    })?;
+    let safety = safety_from_flags(&a, u_max, a.slew.unwrap_or(20_000.0))?;
     check_alpha(a.alpha).map_err(|e| format!("--alpha is {}; expected {}", e.value, e.expected))?;
     let cfg = PipelineConfig {
         alpha: a.alpha,
@@ -433,26 +498,7 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
         .map_err(|e| e.to_string())?;
     let mut pipeline =
         Pipeline::new(cfg, controller, est).map_err(|e| format!("--controller: {e}"))?;
-    // --realtime by itself does the good configuration; without it only what was asked.
-    let (spin_us, setup): (u64, Vec<(&'static str, Setup)>) = if a.realtime {
-        let req = RealtimeRequest {
-            mlock: true,
-            ..RealtimeRequest::defaults(a.spin_us, a.rt_priority, a.cpu)
-        };
-        (req.spin_us, req.apply())
-    } else {
-        let mut setup = Vec::new();
-        if a.mlock {
-            setup.push(("mlock", timing::lock_memory()));
-        }
-        if let Some(cpu) = a.cpu {
-            setup.push(("cpu", timing::pin_to_cpu(cpu)));
-        }
-        if let Some(p) = a.rt_priority {
-            setup.push(("sched_fifo", timing::set_fifo_priority(p)));
-        }
-        (a.spin_us.unwrap_or(0), setup)
-    };
+    let (spin_us, setup) = realtime_setup(&a);
     let lcfg = LoopConfig {
         samples,
         realtime: a.realtime,
@@ -512,7 +558,7 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
         st
     } else {
         return Err(format!(
-            "--plant is `{}`; expected sim or udp:HOST:PORT",
+            "--plant is `{}`; expected sim, udp:HOST:PORT or lti:FILE.json",
             a.plant
         ));
     };
@@ -529,15 +575,141 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
         write_csv(&mut w, &log).map_err(|e| format!("--log `{}`: {e}", path.display()))?;
     }
     if a.json {
-        println!(
-            "{}",
-            json_summary(&stats, baseline.as_ref(), &setup, a.realtime, udp.as_ref())
-        );
+        let mut v = json_summary(&stats, baseline.as_ref(), &setup, a.realtime, udp.as_ref());
+        v["plant"] = serde_json::json!({"kind": if udp.is_some() { "udp" } else { "sim" }});
+        println!("{v}");
     } else {
-        print_summary(&stats, baseline.as_ref(), &setup, a.realtime, udp.as_ref());
+        print_summary(&stats, baseline.as_ref(), &setup, a.realtime, udp.as_ref(), dt);
     }
     Ok(())
 }
+
+/// `--input NAME=SPEC` flags as (name, signal).
+fn parse_inputs(flags: &[String]) -> Result<Vec<(String, Signal)>, String> {
+    flags
+        .iter()
+        .map(|f| {
+            let (name, spec) = f.split_once('=').ok_or_else(|| {
+                format!("--input is `{f}`; expected NAME=SPEC, e.g. r=step:0.01")
+            })?;
+            let sig = Signal::parse(spec)
+                .map_err(|exp| format!("--input {name} is `{spec}`; expected {exp}"))?;
+            Ok((name.trim().to_string(), sig))
+        })
+        .collect()
+}
+
+/// `run --plant lti:FILE`: the controller against a plant file (module docs).
+fn cmd_run_lti(a: &RunArgs, file: &ControllerFile, path: &Path) -> Result<(), String> {
+    let plant = PlantFile::from_path(path).map_err(|e| format!("--plant lti: {e}"))?;
+    for w in &plant.warnings {
+        eprintln!("extender-rt: warning: plant file: {w}");
+    }
+    if a.key.is_some() {
+        eprintln!("extender-rt: warning: --key is used only with --plant udp:HOST:PORT");
+    }
+    let dt = file.dt;
+    let samples = samples_of(a.duration, dt)?;
+    let log_file = match &a.log {
+        Some(log) => Some(open_log(
+            log,
+            &[
+                ("--controller", Some(a.controller.as_path())),
+                ("--plant lti:", Some(path)),
+            ],
+        )?),
+        None => None,
+    };
+    // u_max: the flag, else each output's own limits (LtiOptions); the check of the
+    // other settings needs some finite value meanwhile.
+    let safety = safety_from_flags(a, a.u_max.unwrap_or(1.0), a.slew.unwrap_or(f64::INFINITY))?;
+    let opts = LtiOptions {
+        u_max: a.u_max,
+        safety,
+        anti_windup: true,
+    };
+    let signals = parse_inputs(&a.inputs)?;
+    let mut lp = LtiLoop::new(file, &plant, &opts, signals).map_err(|e| e.to_string())?;
+    let (spin_us, setup) = realtime_setup(a);
+    let lcfg = LoopConfig {
+        samples,
+        realtime: a.realtime,
+        spin_ns: spin_us * 1000,
+        period_ns: (dt * 1e9).round() as u64,
+    };
+    let stop = install_stop_handler();
+    for (_, s) in &setup {
+        if let Setup::Warning(w) = s {
+            eprintln!("extender-rt: warning: {w}");
+        }
+    }
+    let mut log = LtiLog::with_capacity(&lp, if a.log.is_some() { samples as usize } else { 0 });
+    let logref = if a.log.is_some() { Some(&mut log) } else { None };
+    let stats = run_lti_loop(&mut lp, &lcfg, logref, stop);
+    let baseline = if a.baseline_sleep && !stop.load(Ordering::Relaxed) {
+        Some(timing::baseline_sleep_loop(lcfg.period_ns, samples, &|| {
+            stop.load(Ordering::Relaxed)
+        }))
+    } else {
+        None
+    };
+    if let (Some(log_path), Some(f)) = (&a.log, log_file) {
+        let mut w = std::io::BufWriter::new(f);
+        write_lti_csv(&mut w, &log, &plant, file)
+            .map_err(|e| format!("--log `{}`: {e}", log_path.display()))?;
+    }
+    let exo: Vec<String> = lp.exogenous().map(|i| plant.inputs[i].name.clone()).collect();
+    let outputs: serde_json::Map<String, serde_json::Value> = plant
+        .outputs
+        .iter()
+        .zip(lp.outputs())
+        .map(|(c, v)| (c.name.clone(), (*v).into()))
+        .collect();
+    let info = serde_json::json!({
+        "kind": "lti",
+        "path": path.display().to_string(),
+        "name": plant.name,
+        "dt": dt,
+        "order": plant.discrete.order(),
+        "inputs": plant.inputs.iter().map(|c| serde_json::json!({"name": c.name, "unit": c.unit})).collect::<Vec<_>>(),
+        "outputs": plant.outputs.iter().map(|c| serde_json::json!({"name": c.name, "unit": c.unit})).collect::<Vec<_>>(),
+        "exogenous": exo,
+        "final_outputs": outputs,
+        "estimator": serde_json::Value::Null,
+        "estimator_note": LTI_ESTIMATOR_NOTE,
+    });
+    if a.json {
+        let mut v = json_summary(&stats, baseline.as_ref(), &setup, a.realtime, None);
+        v["plant"] = info;
+        println!("{v}");
+    } else {
+        let mut o = std::io::stdout().lock();
+        let _ = writeln!(
+            o,
+            "plant          lti `{}` ({}): order {}, dt {} s, exogenous inputs {}",
+            plant.name,
+            path.display(),
+            plant.discrete.order(),
+            dt,
+            if exo.is_empty() { "none".into() } else { exo.join(", ") }
+        );
+        let _ = writeln!(o, "estimator      {LTI_ESTIMATOR_NOTE}");
+        drop(o);
+        print_summary(&stats, baseline.as_ref(), &setup, a.realtime, None, dt);
+        let finals: Vec<String> = plant
+            .outputs
+            .iter()
+            .zip(lp.outputs())
+            .map(|(c, v)| format!("{} {v:.6} {}", c.name, c.unit))
+            .collect();
+        println!("final outputs  {}", finals.join(", "));
+    }
+    Ok(())
+}
+
+/// Why the LTI run has no force estimator (text and JSON reports).
+const LTI_ESTIMATOR_NOTE: &str =
+    "none: the extender's force estimator (Eqs. 4-8) needs the extender's link; a generic LTI plant has none";
 
 /// Checks `--log` before the run and opens it: not a directory, not one of the
 /// run's input files (same device and inode, so links and `./K.json` spellings
@@ -584,7 +756,7 @@ fn json_summary(
     setup: &[(&'static str, Setup)],
     realtime: bool,
     udp: Option<&(UdpStats, Option<String>)>,
-) -> String {
+) -> serde_json::Value {
     let mut faults = serde_json::Map::new();
     faults.insert("latched".into(), s.latched.map(|(f, _)| f.name()).into());
     faults.insert("latched_at_sample".into(), s.latched.map(|(_, k)| k).into());
@@ -631,7 +803,7 @@ fn json_summary(
             "missed": b.missed,
         });
     }
-    v.to_string()
+    v
 }
 
 fn print_summary(
@@ -640,6 +812,7 @@ fn print_summary(
     setup: &[(&'static str, Setup)],
     realtime: bool,
     udp: Option<&(UdpStats, Option<String>)>,
+    dt: f64,
 ) {
     let j = s.jitter.percentiles();
     let c = s.compute.percentiles();
@@ -661,7 +834,7 @@ fn print_summary(
         o,
         "wall time      {:.3} s ({:.0}x real time)",
         s.wall_s,
-        s.samples as f64 * 1e-3 / s.wall_s.max(1e-12)
+        s.samples as f64 * dt / s.wall_s.max(1e-12)
     );
     if realtime {
         let _ = writeln!(o, "overruns       {}", s.overruns);
@@ -710,7 +883,7 @@ fn print_summary(
 }
 
 fn cmd_baseline(duration: f64, json: bool) -> Result<(), String> {
-    let n = samples_of(duration)?;
+    let n = samples_of(duration, 1e-3)?;
     let stop = install_stop_handler();
     let b = timing::baseline_sleep_loop(1_000_000, n, &|| stop.load(Ordering::Relaxed));
     if json {
