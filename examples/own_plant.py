@@ -9,15 +9,24 @@ Run it (about half a minute on a 2-core machine):
 
     python examples/own_plant.py
 
-Every step uses the same functions as the extender's own design (README): nothing here is
-specific to the extender except the last part, which shows that its 1 kHz runtime refuses
-this controller (it measures metres and commands newtons, the extender loop forces and
-volts), and then runs the exported 1 kHz controller, stepped by the Rust controller
-runtime, against this plant sampled at 1 kHz (zero-order hold).
+Every step uses the same functions as the extender's own design (README). The extender's
+simulator refuses this controller (it measures metres and commands newtons, the extender
+loop forces and volts); the plant is exported instead, one plant file per stiffness
+(``extender.export_plant``, ZOH at 1 kHz), and the exported controller runs against it
+through the Rust runtime twice: ``extender.simulate(ctrl, plant=...)`` and the real-time
+binary, ``extender-rt run --controller K.json --plant lti:G.json --input r=step:0.01``.
+They are wired by channel name: the plant's input ``force`` is the controller's output,
+its input ``r`` is exogenous (the reference step), its output ``position_error`` is the
+controller's input, and ``position`` is logged.
 """
 
 from __future__ import annotations
 
+import csv
+import json
+import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -55,20 +64,35 @@ def model() -> U.UncertainPlant:
     return U.assemble(parts, inputs=["r", "n", "u"], outputs=["e_p", "e_u", "y"])
 
 
-def run_loop(ctrl: extender.Controller, k: float, seconds: float = 10.0) -> np.ndarray:
-    """Step r = 1 cm through the exported controller and the ZOH-sampled plant (k in N/m)."""
-    G = control.ss(control.tf([1.0], [M, C, k]))
-    Gd = control.c2d(G, DT, method="zoh")
-    A, B, Cm, D = (np.asarray(getattr(Gd, m)) for m in "ABCD")
-    ctrl.reset()
-    x = np.zeros(A.shape[0])
-    pos = np.empty(int(seconds / DT))
-    for i in range(pos.size):
-        xp = float((Cm @ x)[0])  # D = 0 for this plant: the output does not need u
-        u = float(ctrl.step(0.01 - xp)[0])  # the Rust controller step, limits applied
-        x = A @ x + B[:, 0] * u
-        pos[i] = xp
-    return pos
+def plant(k: float) -> control.StateSpace:
+    """The plant the controller runs against: inputs force (N) and the reference r (m),
+    outputs the position error r − x (m, the controller's input) and the position x (m)."""
+    A = [[0.0, 1.0], [-k / M, -C / M]]
+    B = [[0.0, 0.0], [1.0 / M, 0.0]]
+    return control.ss(A, B, [[-1.0, 0.0], [1.0, 0.0]], [[0.0, 1.0], [0.0, 0.0]])
+
+
+def rt_command() -> list[str]:
+    """``extender-rt``: on PATH after ``pip install``, else the cargo build."""
+    found = shutil.which("extender-rt") or shutil.which(
+        "extender-rt", path=str(Path(sys.executable).parent)
+    )
+    if found:
+        return [found]
+    built = Path(__file__).resolve().parents[1] / "target" / "release" / "extender-rt"
+    if built.exists():
+        return [str(built)]
+    raise SystemExit("extender-rt not found: pip install . or cargo build --release")
+
+
+def step_metrics(pos: np.ndarray) -> tuple[float, float, float]:
+    """Final position (mean of the last second, m), overshoot (%) and 2 % settling time (s)
+    of a 1 cm step response sampled at DT."""
+    final = float(pos[-1000:].mean())
+    over = float((pos.max() - 0.01) / 0.01 * 100)
+    settle = np.flatnonzero(np.abs(pos - 0.01) > 0.02 * 0.01)
+    t_s = float((settle[-1] + 1) * DT) if settle.size else 0.0
+    return final, over, t_s
 
 
 def main() -> None:
@@ -117,15 +141,37 @@ def main() -> None:
     except ValueError as err:
         print(f"extender.simulate refuses it, as it should: {err}")
 
+    rt = rt_command()
     for k in (30.0, 40.0, 50.0):
-        pos = run_loop(ctrl, k)
-        final = pos[-1000:].mean()
-        over = (pos.max() - 0.01) / 0.01 * 100
-        settle = np.flatnonzero(np.abs(pos - 0.01) > 0.02 * 0.01)
-        t_s = (settle[-1] + 1) * DT if settle.size else 0.0
+        g_path = out / f"G_k{k:.0f}.json"
+        extender.export_plant(
+            plant(k), g_path, DT, name=f"msd-k{k:.0f}",
+            inputs=[("force", "N"), ("r", "m")],
+            outputs=[("position_error", "m"), ("position", "m")],
+        )  # fmt: skip
+        res = extender.simulate(ctrl, plant=g_path, inputs={"r": "step:0.01"}, duration=10.0)
+        pos = res.output("position")
+        final, over, t_s = step_metrics(pos)
         print(
             f"run at 1 kHz, k = {k:.0f} N/m: final {final * 1000:.3f} mm of 10, overshoot "
-            f"{over:.1f} %, 2 % settling {t_s:.2f} s"
+            f"{over:.1f} %, 2 % settling {t_s:.2f} s (safety: {res.latched or 'no trip'}, "
+            f"{res.events['saturated']} samples clamped)"
+        )
+        # the same loop through the real-time binary, from the files alone
+        log = out / f"run_k{k:.0f}.csv"
+        cmd = [
+            *rt, "run", "--controller", str(out / "K.json"), "--plant", f"lti:{g_path}",
+            "--input", "r=step:0.01", "--duration", "10", "--log", str(log), "--json",
+        ]  # fmt: skip
+        done = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        summary = json.loads(done.stdout)
+        with log.open() as fh:
+            rows = list(csv.DictReader(fh))
+        rt_pos = np.array([float(r["position"]) for r in rows])
+        print(
+            f"  extender-rt --plant lti:{g_path.name}: {summary['samples']} samples, fault "
+            f"{summary['faults']['latched'] or 'none'}, max |position − simulate's| = "
+            f"{np.abs(rt_pos - pos).max():.1e} m, compute p99 {summary['compute_us']['p99']:.0f} µs"
         )
     print(f"total {time.perf_counter() - t0:.1f} s")
 

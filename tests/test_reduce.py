@@ -155,3 +155,89 @@ def test_balred_errors(order, kwargs, match):
         balred(sys, order, **kwargs)
     with pytest.raises(ValueError, match="non-finite"):
         balred(control.ss([[np.nan]], [[1.0]], [[1.0]], [[0.0]]), 1)
+
+
+# --- discrete systems (dt > 0): Stein Gramians, the bound on the unit circle ----------
+
+
+def _random_discrete(seed: int, n: int = 8, m: int = 2, p: int = 2, dt: float = 1e-3):
+    rng = np.random.default_rng(seed)
+    # well-separated Hankel singular values: modes at radii 0.3 ... 0.97
+    Q = sla.qr(rng.standard_normal((n, n)))[0]
+    A = Q @ np.diag(np.linspace(0.3, 0.97, n) * rng.choice([-1, 1], n)) @ Q.T
+    B, C, D = rng.standard_normal((n, m)), rng.standard_normal((p, n)), rng.standard_normal((p, m))
+    return control.ss(A, B, C, D, dt)
+
+
+def _discrete_hsv(sys: control.StateSpace) -> np.ndarray:
+    Wc = sla.solve_discrete_lyapunov(sys.A, sys.B @ sys.B.T)
+    Wo = sla.solve_discrete_lyapunov(sys.A.T, sys.C.T @ sys.C)
+    return np.sort(np.sqrt(np.abs(np.linalg.eigvals(Wc @ Wo))))[::-1]
+
+
+def _unit_circle(sys: control.StateSpace, theta: np.ndarray) -> np.ndarray:
+    """G(e^{jθ}) by a dense solve per point (independent of robust.systems.freqresp)."""
+    n = sys.A.shape[0]
+    return np.array([
+        sys.C @ np.linalg.solve(np.exp(1j * t) * np.eye(n) - sys.A, sys.B) + sys.D
+        for t in theta
+    ])  # fmt: skip
+
+
+def test_discrete_hsvd_matches_the_stein_gramians() -> None:
+    sys = _random_discrete(1)
+    np.testing.assert_allclose(hsvd(sys), _discrete_hsv(sys), rtol=1e-8)
+
+
+@pytest.mark.parametrize("order", [2, 4, 6])
+def test_discrete_balred_error_is_within_the_bound_on_the_unit_circle(order: int) -> None:
+    sys = _random_discrete(2)
+    hsv = _discrete_hsv(sys)
+    red = balred(sys, order)
+    assert red.dt == sys.dt and red.nstates == order
+    assert np.all(np.abs(np.linalg.eigvals(red.A)) < 1)
+    theta = np.concatenate([np.linspace(0, np.pi, 4001), np.angle(np.linalg.eigvals(sys.A))])
+    theta = np.abs(theta)
+    err = np.max(np.linalg.norm(_unit_circle(sys, theta) - _unit_circle(red, theta), 2, axis=(1, 2)))
+    bound = 2 * hsv[order:].sum()
+    # Glover's bound from above, the Hankel norm of the error (>= σ_{r+1}) from below
+    assert hsv[order] * (1 - 1e-6) <= err <= bound * (1 + 1e-9), (err, hsv[order], bound)
+    np.testing.assert_array_equal(red.D, sys.D)  # truncation keeps the feedthrough
+
+
+def test_discrete_balred_tol_and_matchdc() -> None:
+    sys = _random_discrete(3)
+    hsv = _discrete_hsv(sys)
+    tol = float(np.sqrt(hsv[3] * hsv[4]))  # between the 4th and 5th values
+    assert balred(sys, tol=tol).nstates == 4
+    red = balred(sys, 4, method="matchdc")
+    # singular perturbation keeps the gain at DC, z = 1, within the same bound elsewhere
+    np.testing.assert_allclose(_unit_circle(red, [0.0]), _unit_circle(sys, [0.0]), atol=1e-9)
+    assert red.dt == sys.dt and np.all(np.abs(np.linalg.eigvals(red.A)) < 1)
+    theta = np.linspace(0, np.pi, 2001)
+    err = np.linalg.norm(_unit_circle(sys, theta) - _unit_circle(red, theta), 2, axis=(1, 2))
+    assert err.max() <= 2 * hsv[4:].sum() * (1 + 1e-9)
+
+
+def test_discrete_balred_keeps_the_unstable_part_and_names() -> None:
+    stable = _random_discrete(4, n=5, m=1, p=1)
+    A = sla.block_diag(stable.A, [[1.0]], [[1.2]])  # an integrator at z = 1 and a pole at 1.2
+    B = np.vstack([stable.B, [[1.0]], [[0.5]]])
+    C = np.hstack([stable.C, [[1.0, 1.0]]])
+    sys = control.ss(A, B, C, stable.D, 1e-3, inputs=["e"], outputs=["f"])
+    assert hsvd(sys).size == 5
+    red = balred(sys, 4)
+    poles = np.linalg.eigvals(red.A)
+    for kept in (1.0, 1.2):
+        assert np.min(np.abs(poles - kept)) < 1e-9, poles
+    assert red.input_labels == ["e"] and red.output_labels == ["f"]
+    with pytest.raises(ValueError, match=r"order = 1: expected 2 <= order <= 7 .*unit circle"):
+        balred(sys, 1)
+    with pytest.raises(ValueError, match=r"alpha = 1.5: expected a stability radius in \[0, 1\]"):
+        balred(sys, 4, alpha=1.5)
+    # balreal of a stable discrete system: equal, diagonal Stein Gramians
+    bal = balreal(stable)
+    Wc = sla.solve_discrete_lyapunov(bal.A, bal.B @ bal.B.T)
+    Wo = sla.solve_discrete_lyapunov(bal.A.T, bal.C.T @ bal.C)
+    np.testing.assert_allclose(Wc, Wo, atol=1e-9 * np.abs(Wc).max())
+    np.testing.assert_allclose(Wc, np.diag(np.diag(Wc)), atol=1e-9 * np.abs(Wc).max())

@@ -16,6 +16,12 @@ unchanged, and only G_s is reduced. SLICOT AB09MD (truncation) and AB09ND (singu
 perturbation, which matches the DC gain) do exactly this; they are called through slycot
 rather than re-implemented.
 
+Discrete systems (dt > 0, the sampled designs the 1 kHz runtime runs) go through the same
+routines with DICO = 'D': the Gramians solve the Stein equations A Wc Aᵀ − Wc + B Bᵀ = 0
+and Aᵀ Wo A − Wo + Cᵀ C = 0, the stable part is |z| < alpha (alpha = 1 by default: poles
+on the unit circle, integrators at z = 1, are kept), and the same bound
+‖G − G_r‖∞ ≤ 2 Σ_{i>r} σ_i holds on the unit circle. The result keeps the system's dt.
+
 When not to use it: for frequency-weighted reduction (controller reduction with the
 plant as weight) use SLICOT AB09ID; plain balanced truncation ignores the loop.
 """
@@ -34,38 +40,66 @@ __all__ = ["balred", "balreal", "hsvd"]
 
 
 def _as_statespace(sys: Any, name: str = "sys") -> control.StateSpace:
-    """Return ``sys`` as a continuous-time StateSpace with finite matrices, or raise."""
+    """Return ``sys`` as a StateSpace (continuous, or discrete with dt > 0) with finite
+    matrices, or raise."""
     from .systems import as_system  # StateSpace, tf, (A, B, C, D); errors name `name`
 
     try:
         sys = cast(control.StateSpace, as_system(sys, name, allow_frd=False))
     except TypeError as exc:
         raise ValueError(str(exc)) from None
-    if not sys.isctime():
-        raise ValueError(f"{name}: expected a continuous-time system, got dt={sys.dt!r}")
     for label, mat in (("A", sys.A), ("B", sys.B), ("C", sys.C), ("D", sys.D)):
         if not np.all(np.isfinite(mat)):
             raise ValueError(f"{name}.{label} contains non-finite entries (NaN or inf)")
     return sys
 
 
-def _n_unstable(a: np.ndarray, alpha: float) -> int:
-    """Number of eigenvalues of ``a`` with real part >= alpha (the part that is kept)."""
+def _dico(sys: control.StateSpace) -> str:
+    """SLICOT's DICO: 'D' for a discrete system (dt > 0), else 'C'."""
+    from .systems import is_discrete
+
+    return "D" if is_discrete(sys) else "C"
+
+
+def _alpha(alpha: float | None, dico: str) -> float:
+    """The stability boundary: Re s < alpha <= 0 (continuous, rad/s) or |z| < alpha in
+    [0, 1] (discrete); None is the stability boundary itself (0, or 1)."""
+    if alpha is None:
+        return 1.0 if dico == "D" else 0.0
+    if dico == "D":
+        if not (isinstance(alpha, int | float) and 0.0 <= alpha <= 1.0):
+            raise ValueError(
+                f"alpha = {alpha!r}: expected a stability radius in [0, 1] for a discrete "
+                "system (the stable part is |z| < alpha)"
+            )
+    elif not (isinstance(alpha, int | float) and np.isfinite(alpha) and alpha <= 0):
+        raise ValueError(f"alpha = {alpha!r}: expected a finite stability boundary <= 0 (rad/s)")
+    return float(alpha)
+
+
+def _n_unstable(a: np.ndarray, alpha: float, dico: str = "C") -> int:
+    """Number of eigenvalues of ``a`` outside the alpha-stable domain (the part that is
+    kept): real part >= alpha (continuous) or modulus >= alpha (discrete)."""
     if a.shape[0] == 0:
         return 0
-    return int(np.sum(np.linalg.eigvals(a).real >= alpha))
+    ev = np.linalg.eigvals(a)
+    return int(np.sum((np.abs(ev) if dico == "D" else ev.real) >= alpha))
 
 
-def hsvd(sys: control.StateSpace | control.TransferFunction, *, alpha: float = 0.0) -> np.ndarray:
-    """Hankel singular values of the stable part of a continuous-time system.
+def hsvd(
+    sys: control.StateSpace | control.TransferFunction, *, alpha: float | None = None
+) -> np.ndarray:
+    """Hankel singular values of the stable part of a continuous or discrete system.
 
     Parameters
     ----------
     sys : control.StateSpace or control.TransferFunction
-        Continuous-time system; may have unstable poles or integrators.
+        Continuous-time, or discrete-time with dt > 0; may have unstable poles or
+        integrators.
     alpha : float, optional
-        Stability boundary (rad/s): eigenvalues with real part < ``alpha`` form the stable
-        part. Default 0 (integrators count as unstable and are excluded).
+        Stability boundary: eigenvalues with real part < ``alpha`` (continuous, rad/s,
+        <= 0; default 0) or modulus < ``alpha`` (discrete, in [0, 1]; default 1) form the
+        stable part (integrators count as unstable and are excluded).
 
     Returns
     -------
@@ -82,16 +116,21 @@ def hsvd(sys: control.StateSpace | control.TransferFunction, *, alpha: float = 0
     >>> sys = control.ss([[1., -2.], [3., -4.]], [[5.], [7.]], [[6., 8.]], [[9.]])
     >>> hsvd(sys).round(4).tolist()
     [24.4269, 0.5731]
+
+    A discrete first-order system 1/(z − a) has the single value 1/(1 − a²):
+
+    >>> hsvd(control.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 0.1)).round(6).tolist()
+    [1.333333]
     """
     sys = _as_statespace(sys)
-    if not np.isfinite(alpha) or alpha > 0:
-        raise ValueError(f"alpha = {alpha!r}: expected a finite stability boundary <= 0 (rad/s)")
+    dico = _dico(sys)
+    alpha = _alpha(alpha, dico)
     n, m, p = sys.nstates, sys.ninputs, sys.noutputs
-    nu = _n_unstable(sys.A, alpha)
+    nu = _n_unstable(sys.A, alpha, dico)
     if n == 0 or nu == n or m == 0 or p == 0:
         return np.zeros(n - nu) if (m == 0 or p == 0) else np.zeros(0)
     _, _, _, _, ns, hsv = slycot.ab09md(
-        "C", "B", "S", n, m, p, sys.A.copy(), sys.B.copy(), sys.C.copy(), alpha=alpha, tol=0.0
+        dico, "B", "S", n, m, p, sys.A.copy(), sys.B.copy(), sys.C.copy(), alpha=alpha, tol=0.0
     )
     return np.asarray(hsv[:ns], dtype=float)
 
@@ -102,19 +141,21 @@ def balred(
     *,
     tol: float | None = None,
     method: str = "truncate",
-    alpha: float = 0.0,
+    alpha: float | None = None,
 ) -> control.StateSpace:
-    """Balanced reduction of a continuous-time system, keeping any unstable part.
+    """Balanced reduction of a continuous or discrete system, keeping any unstable part.
 
     Square-root balanced truncation (``method="truncate"``, SLICOT AB09MD) or singular
     perturbation approximation (``method="matchdc"``, SLICOT AB09ND, which preserves the
     DC gain of the stable part) of the alpha-stable part; the unstable part (poles with
-    real part >= ``alpha``, integrators included) is separated and kept exactly.
+    real part >= ``alpha``, or modulus >= ``alpha`` for a discrete system, integrators
+    included) is separated and kept exactly.
 
     Parameters
     ----------
     sys : control.StateSpace or control.TransferFunction
-        Continuous-time system of order n.
+        System of order n, continuous-time or discrete-time (dt > 0: the reduction is in
+        the discrete domain, SLICOT's DICO = 'D', and the result has the same dt).
     order : int, optional
         Order of the result, counting the kept unstable poles: n_unstable <= order <= n.
         If the stable part has fewer than ``order - n_unstable`` states in a minimal
@@ -128,13 +169,15 @@ def balred(
         Truncation (exact at infinite frequency, D kept) or singular perturbation
         (exact at DC).
     alpha : float, optional
-        Stability boundary (rad/s), <= 0. Default 0.
+        Stability boundary: Re s < alpha (continuous, rad/s, <= 0; default 0) or
+        |z| < alpha (discrete, in [0, 1]; default 1).
 
     Returns
     -------
     control.StateSpace
-        The reduced system, with the input and output names of ``sys``. For the stable
-        part, ‖G − G_r‖∞ <= 2 Σ of the discarded Hankel singular values.
+        The reduced system, with the input and output names (and dt) of ``sys``. For the
+        stable part, ‖G − G_r‖∞ <= 2 Σ of the discarded Hankel singular values (on the
+        jω axis, or on the unit circle for a discrete system).
 
     Raises
     ------
@@ -160,8 +203,18 @@ def balred(
     [0.2094, 0.0991, 0.0474, 0.0054]
     >>> balred(sys, tol=0.01).nstates
     3
+
+    The same system sampled at 10 Hz, reduced in the discrete domain:
+
+    >>> sysd = control.c2d(sys, 0.1)
+    >>> hsvd(sysd).round(4).tolist()
+    [0.2305, 0.1025, 0.0492, 0.0071]
+    >>> red = balred(sysd, tol=0.01)
+    >>> (red.nstates, red.dt, bool(np.all(abs(np.linalg.eigvals(red.A)) < 1)))
+    (3, 0.1, True)
     """
     sys = _as_statespace(sys)
+    dico = _dico(sys)
     if (order is None) == (tol is None):
         raise ValueError(f"balred: order = {order!r}, tol = {tol!r}; give exactly one of them")
     if tol is not None:
@@ -169,40 +222,46 @@ def balred(
             raise ValueError(f"balred: tol = {tol!r}; expected a finite number > 0")
         if not np.isfinite(tol):
             raise ValueError(f"balred: tol = {tol!r}; expected a finite number > 0")
-        order = _n_unstable(sys.A, alpha) + int(np.sum(hsvd(sys, alpha=alpha) > tol))
+        a = _alpha(alpha, dico)
+        order = _n_unstable(sys.A, a, dico) + int(np.sum(hsvd(sys, alpha=a) > tol))
     if method not in ("truncate", "matchdc"):
         raise ValueError(f"method = {method!r}: expected 'truncate' or 'matchdc'")
-    if not np.isfinite(alpha) or alpha > 0:
-        raise ValueError(f"alpha = {alpha!r}: expected a finite stability boundary <= 0 (rad/s)")
+    alpha = _alpha(alpha, dico)
     n, m, p = sys.nstates, sys.ninputs, sys.noutputs
     if isinstance(order, bool) or not isinstance(order, (int, np.integer)):
         raise ValueError(f"order = {order!r}: expected an integer")
     order = int(order)
-    nu = _n_unstable(sys.A, alpha)
+    nu = _n_unstable(sys.A, alpha, dico)
     if order < nu or order > n:
+        where = "on or outside the unit circle" if dico == "D" else "unstable or on the imaginary axis"
         raise ValueError(
             f"order = {order}: expected {nu} <= order <= {n} (the system has {n} states, "
-            f"{nu} of them unstable or on the imaginary axis, which balred keeps)"
+            f"{nu} of them {where}, which balred keeps)"
         )
     names = {"inputs": sys.input_labels, "outputs": sys.output_labels}
+    dt = sys.dt
     if n == 0 or m == 0 or p == 0:
-        return control.ss(sys.A, sys.B, sys.C, sys.D, **names)
+        return control.ss(sys.A, sys.B, sys.C, sys.D, dt, **names)
     if method == "truncate":
         nr, ar, br, cr, _, _ = slycot.ab09md(
-            "C", "B", "S", n, m, p, sys.A.copy(), sys.B.copy(), sys.C.copy(),
+            dico, "B", "S", n, m, p, sys.A.copy(), sys.B.copy(), sys.C.copy(),
             alpha=alpha, nr=order, tol=0.0,
         )  # fmt: skip
         dr = sys.D.copy()
     else:
+        # Discrete systems use the balancing-free square-root SPA (JOB = 'N'): with
+        # DICO = 'D' and JOB = 'B', slycot 0.7.1's AB09ND returned a model whose gain at
+        # z = 1 was off by 10 % (tests/test_reduce.py), while 'N' matches it to 1e-12 and
+        # differs from 'B' only by the state basis (the transfer function is the same).
         nr, ar, br, cr, dr, _, _ = slycot.ab09nd(
-            "C", "B", "S", n, m, p, sys.A.copy(), sys.B.copy(), sys.C.copy(), sys.D.copy(),
-            alpha=alpha, nr=order, tol1=0.0, tol2=0.0,
+            dico, "N" if dico == "D" else "B", "S", n, m, p, sys.A.copy(), sys.B.copy(),
+            sys.C.copy(), sys.D.copy(), alpha=alpha, nr=order, tol1=0.0, tol2=0.0,
         )  # fmt: skip
-    return control.ss(ar[:nr, :nr], br[:nr, :], cr[:, :nr], dr, **names)
+    return control.ss(ar[:nr, :nr], br[:nr, :], cr[:, :nr], dr, dt, **names)
 
 
 def balreal(sys: control.StateSpace | control.TransferFunction) -> control.StateSpace:
-    """Balanced minimal realisation of a stable continuous-time system.
+    """Balanced minimal realisation of a stable system (continuous, or discrete: dt > 0).
 
     Square-root balancing (SLICOT AB09AD at full order): the Gramians of the result are
     equal and diagonal (the Hankel singular values), and states below the numerical
@@ -212,12 +271,12 @@ def balreal(sys: control.StateSpace | control.TransferFunction) -> control.State
     Parameters
     ----------
     sys : control.StateSpace or control.TransferFunction
-        Stable continuous-time system.
+        Stable system: poles in the open left half plane, or inside the unit circle.
 
     Returns
     -------
     control.StateSpace
-        Balanced realisation with the input and output names of ``sys``.
+        Balanced realisation with the input and output names (and dt) of ``sys``.
 
     Raises
     ------
@@ -234,14 +293,16 @@ def balreal(sys: control.StateSpace | control.TransferFunction) -> control.State
     1.0
     """
     sys = _as_statespace(sys)
+    dico = _dico(sys)
     n, m, p = sys.nstates, sys.ninputs, sys.noutputs
     names = {"inputs": sys.input_labels, "outputs": sys.output_labels}
     if n == 0 or m == 0 or p == 0:
-        return control.ss(sys.A, sys.B, sys.C, sys.D, **names)
-    if _n_unstable(sys.A, 0.0) > 0:
+        return control.ss(sys.A, sys.B, sys.C, sys.D, sys.dt, **names)
+    if _n_unstable(sys.A, _alpha(None, dico), dico) > 0:
+        where = "inside the unit circle" if dico == "D" else "in the open left half plane"
         raise ValueError(
-            f"balreal: the system has poles {np.linalg.eigvals(sys.A)!r}; expected all in the "
-            "open left half plane (use balred, which separates the unstable part)"
+            f"balreal: the system has poles {np.linalg.eigvals(sys.A)!r}; expected all {where} "
+            "(use balred, which separates the unstable part)"
         )
     with warnings.catch_warnings():
         # AB09AD warns when nr = n exceeds the minimal order and returns the minimal
@@ -249,6 +310,6 @@ def balreal(sys: control.StateSpace | control.TransferFunction) -> control.State
         # carry a near pole-zero cancellation), so the warning says nothing new.
         warnings.simplefilter("ignore", SlycotResultWarning)
         nr, ar, br, cr, _ = slycot.ab09ad(
-            "C", "B", "S", n, m, p, sys.A.copy(), sys.B.copy(), sys.C.copy(), nr=n, tol=0.0
+            dico, "B", "S", n, m, p, sys.A.copy(), sys.B.copy(), sys.C.copy(), nr=n, tol=0.0
         )
-    return control.ss(ar[:nr, :nr], br[:nr, :], cr[:, :nr], sys.D, **names)
+    return control.ss(ar[:nr, :nr], br[:nr, :], cr[:, :nr], sys.D, sys.dt, **names)
