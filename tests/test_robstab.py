@@ -280,12 +280,12 @@ def test_musyn_takes_an_uncertain_plant_and_names_the_missing_performance_block(
 
 
 def test_every_python_control_type_reaches_mussv_mu_sweep_and_balred() -> None:
-    # static StateSpace into mussv = its D; a dynamic one is sent to mu_sweep
+    # static StateSpace into mussv = its D; a dynamic one is swept (tests/test_mussv_systems.py)
     M = np.array([[1.0, 2.0], [0.5, -1.0]])
     b = mussv(control.ss([], [], [], M), [[2, 2]])
     assert b.upper == pytest.approx(np.linalg.norm(M, 2), rel=1e-6)
-    with pytest.raises(TypeError, match="mu_sweep"):
-        mussv(control.tf([1.0], [1.0, 1.0]), [[1, 1]])
+    sw = mussv(control.tf([1.0], [1.0, 1.0]), [[1, 1]], omega=[1.0])
+    assert sw.upper[0] == pytest.approx(1 / math.sqrt(2), rel=1e-6)
     # TransferFunction and tuple into mu_sweep: 2/(s + 1), μ = |G|
     om = np.logspace(-2, 2, 20)
     sw_tf = mu_sweep(control.tf([2.0], [1.0, 1.0]), [[1, 1]], om)

@@ -94,18 +94,31 @@ def mussv(
     M: Any,
     blk: Any,
     *,
+    omega: Any = None,
     restarts: int = 4,
     init: MuScalings | MuBounds | None = None,
     maxiter: int = 200,
     rtol: float = 1e-6,
     seed: int | None = 0,
-) -> MuBounds:
+) -> MuBounds | MuSweep:
     """Upper and lower bounds on the structured singular value μ_Δ(M) (dimensionless).
+
+    Of a matrix (a :class:`MuBounds`), or, as MATLAB's ``mussv`` on an frd, of a dynamic
+    system at every frequency of a grid (a :class:`MuSweep`, computed by
+    :func:`mu_sweep`).
 
     Parameters
     ----------
-    M : array_like, shape (Σc_i, Σr_i)
-        Complex matrix (for a frequency response: the value at one frequency).
+    M : array_like, shape (Σc_i, Σr_i), or an LTI system
+        Complex matrix (for a frequency response: the value at one frequency); or a
+        ``control.StateSpace``, ``control.TransferFunction`` or ``(A, B, C, D)`` tuple,
+        continuous (evaluated on s = jω) or discrete (dt > 0, on z = e^{jω dt}), or a
+        ``control.FrequencyResponseData`` (its own data). A static system without
+        ``omega`` is its gain matrix.
+    omega : array_like, optional
+        Frequencies, rad/s, for an LTI ``M`` (default: the FRD's own frequencies, or
+        :func:`~extender.robust.systems.default_grid`, up to π/dt when discrete). Not
+        for a plain matrix.
     blk : array_like of int, shape (k, 2)
         Block structure, MATLAB ``mussv`` convention: ``[-n, 0]`` real repeated scalar,
         ``[n, 0]`` complex repeated scalar, ``[r, c]`` full complex r × c block.
@@ -124,12 +137,19 @@ def mussv(
     Returns
     -------
     MuBounds
-        ``.upper`` certified by ``.scalings``, ``.lower`` certified by ``.delta``.
+        For a matrix: ``.upper`` certified by ``.scalings``, ``.lower`` certified by
+        ``.delta``.
+    MuSweep
+        For an LTI system: per-frequency ``.upper`` and ``.lower`` (arrays over
+        ``.omega``) and each point's ``MuBounds`` in ``.bounds``; ``restarts`` and
+        ``rtol`` apply at each frequency, ``init``, ``maxiter`` and ``seed`` are the
+        sweep's own.
 
     Raises
     ------
     ValueError
-        Non-finite M, ``blk`` not matching M's shape, or an unknown block kind.
+        Non-finite M, ``blk`` not matching M's shape, an unknown block kind, ``omega``
+        with a plain matrix, or ``init`` with a system.
 
     Examples
     --------
@@ -145,15 +165,57 @@ def mussv(
 
     >>> mussv(np.array([[2j]]), [[-1, 0]]).upper
     0.0
+
+    A system: one pair of bounds per frequency (here 2/(s+1) with a full block, μ = |G|).
+
+    >>> import control
+    >>> sw = mussv(control.tf([2.0], [1.0, 1.0]), [[1, 1]], omega=[0.0, 1.0])
+    >>> np.round(sw.upper, 6).tolist()
+    [2.0, 1.414214]
     """
     from . import systems as _systems
 
+    if _is_system(M) and (omega is not None or _is_dynamic(M)):
+        if init is not None:
+            raise ValueError(
+                "init is a warm start for one matrix; a frequency sweep warm-starts itself "
+                "(pass init=None with a system)"
+            )
+        sys = _systems.as_system(M, "M")
+        om = _systems.default_grid(sys) if omega is None else omega
+        return mu_sweep(sys, blk, om, restarts=restarts, rtol=rtol)
+    if omega is not None:
+        raise ValueError(
+            f"omega is given but M is a {type(M).__name__}, one matrix; expected a "
+            "StateSpace, TransferFunction, (A, B, C, D) or FrequencyResponseData with omega"
+        )
     M = _systems.as_matrix(M, "M")  # a static StateSpace/tf is its D (robust/systems.py)
     s = parse_blk(blk)
     Mc = _check_matrix(M, s)
     if not (isinstance(restarts, int | np.integer) and restarts >= 0):
         raise ValueError(f"restarts = {restarts!r}; expected an integer >= 0")
     return _mussv(Mc, s, restarts=int(restarts), init=init, maxiter=maxiter, rtol=rtol, seed=seed)
+
+
+def _is_system(M: Any) -> bool:
+    """An LTI object (or an (A, B, C, D) tuple) rather than a matrix."""
+    import control
+
+    return isinstance(M, control.LTI) or (isinstance(M, tuple) and len(M) == 4)
+
+
+def _is_dynamic(M: Any) -> bool:
+    """A system with a frequency response that is not one constant matrix."""
+    import control
+
+    from . import systems as _systems
+
+    if isinstance(M, control.FrequencyResponseData):
+        return True
+    try:
+        return bool(_systems.as_system(M, "M", allow_frd=False).nstates)
+    except (TypeError, ValueError):
+        return True  # not a valid state-space model: as_system in the sweep path says why
 
 
 def _balanced_norm(Mc: np.ndarray, s: BlockStructure) -> float:
