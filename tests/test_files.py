@@ -17,7 +17,6 @@ import pytest
 import extender
 from extender import ControllerFileError
 
-
 GOOD = {
     "format": "extender.controller",
     "version": 1,

@@ -157,7 +157,7 @@ def _text(**change: Any) -> str:
         (_text(format="extender.controller"), "this is a controller file"),
         (
             _text(inputs=[{"name": "f", "unit": "N"}, {"name": "f", "unit": "m"}]),
-            "field `inputs[1].name` is \"f\", the name of inputs[0] too; expected unique",
+            'field `inputs[1].name` is "f", the name of inputs[0] too; expected unique',
         ),
         (
             _text(outputs=[{"name": "e", "unit": "m", "max": 1}]),
@@ -362,7 +362,9 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     with path.open() as fh:
         rows = list(csv.reader(fh))
     cols = list(zip(*rows[1:], strict=True))
-    return {name: np.array([float(v) for v in col]) for name, col in zip(rows[0], cols, strict=True)}
+    return {
+        name: np.array([float(v) for v in col]) for name, col in zip(rows[0], cols, strict=True)
+    }
 
 
 def test_extender_rt_lti_run_equals_simulate(

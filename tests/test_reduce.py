@@ -198,7 +198,9 @@ def test_discrete_balred_error_is_within_the_bound_on_the_unit_circle(order: int
     assert np.all(np.abs(np.linalg.eigvals(red.A)) < 1)
     theta = np.concatenate([np.linspace(0, np.pi, 4001), np.angle(np.linalg.eigvals(sys.A))])
     theta = np.abs(theta)
-    err = np.max(np.linalg.norm(_unit_circle(sys, theta) - _unit_circle(red, theta), 2, axis=(1, 2)))
+    err = np.max(
+        np.linalg.norm(_unit_circle(sys, theta) - _unit_circle(red, theta), 2, axis=(1, 2))
+    )
     bound = 2 * hsv[order:].sum()
     # Glover's bound from above, the Hankel norm of the error (>= σ_{r+1}) from below
     assert hsv[order] * (1 - 1e-6) <= err <= bound * (1 + 1e-9), (err, hsv[order], bound)

@@ -24,8 +24,6 @@ import pytest
 import extender
 from extender.simulate import FAULT_CODES
 
-
-
 #: The loop-behaviour trips switched off (to show what a case does without them).
 NO_LOOP_TRIPS = {"sat_fraction": 2.0, "osc_rms_fraction": math.inf, "growth_factor": math.inf}
 

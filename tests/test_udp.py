@@ -14,10 +14,7 @@ import subprocess
 import time
 from pathlib import Path
 
-import control
 import pytest
-
-import extender
 
 SIM = ["--env", "spring:4000", "--human", "sine:20:6", "--noise", "0.3", "--seed", "5"]
 

@@ -355,7 +355,7 @@ def simulate(
         A discrete controller (period 1 ms) from measurement y (N) to voltage u (V);
         1 input (``y = Fs f_h − α f̂_e``) or 2 (``[Fs f_h, f̂_e]``). With ``plant``: any
         controller file whose channels the plant has (below).
-    plant : LtiPlant, path-like, control.StateSpace, control.TransferFunction or (A, B, C, D), optional
+    plant : LtiPlant, path-like, StateSpace, TransferFunction or (A, B, C, D), optional
         Run against this discrete LTI plant instead of the extender: a plant file
         (:func:`extender.export_plant`), or a python-control system exported on the
         fly at the controller's dt (ZOH if continuous; a discrete one must have that

@@ -464,7 +464,11 @@ pub(crate) fn parse_json_bytes(bytes: &[u8], file: FileKind) -> Result<Value, Fo
 }
 
 /// Refuses a key not in `allowed`, naming it (the first in key order).
-pub(crate) fn known_keys(obj: &Map<String, Value>, prefix: &str, allowed: &[&str]) -> Result<(), FormatError> {
+pub(crate) fn known_keys(
+    obj: &Map<String, Value>,
+    prefix: &str,
+    allowed: &[&str],
+) -> Result<(), FormatError> {
     match obj.keys().find(|k| !allowed.contains(&k.as_str())) {
         None => Ok(()),
         Some(k) => Err(FormatError::invalid(
@@ -503,7 +507,10 @@ pub(crate) fn describe(v: &Value) -> String {
     }
 }
 
-pub(crate) fn state_space(obj: &Map<String, Value>, prefix: &str) -> Result<StateSpaceMatrices, FormatError> {
+pub(crate) fn state_space(
+    obj: &Map<String, Value>,
+    prefix: &str,
+) -> Result<StateSpaceMatrices, FormatError> {
     let a = matrix(obj, prefix, "A", None, None)?;
     let n = a.rows;
     if a.cols != n {

@@ -150,12 +150,10 @@ pub enum LtiLoopError {
         plant_dt: f64,
     },
     /// A controller channel has no plant channel of its name.
-    #[error("controller {side} `{channel}` [{unit}] has no plant {other_side} of that name; plant `{plant}` has {other_side}s {available}")]
+    #[error("controller {side} `{channel}` [{unit}] has no plant {} of that name; plant `{plant}` has {}s {available}", opposite(.side), opposite(.side))]
     Missing {
-        /// "input" or "output" (of the controller).
+        /// "input" or "output" (of the controller; the plant's side is the other).
         side: &'static str,
-        /// "output" or "input" (of the plant).
-        other_side: &'static str,
         /// The controller channel.
         channel: String,
         /// Its unit.
@@ -166,12 +164,10 @@ pub enum LtiLoopError {
         available: String,
     },
     /// A controller channel and its plant channel disagree on the unit.
-    #[error("controller {side} `{channel}` is in [{unit}] but plant {other_side} `{channel}` is in [{plant_unit}]; expected the same unit on both sides")]
+    #[error("controller {side} `{channel}` is in [{unit}] but plant {} `{channel}` is in [{plant_unit}]; expected the same unit on both sides", opposite(.side))]
     Unit {
-        /// "input" or "output" (of the controller).
+        /// "input" or "output" (of the controller; the plant's side is the other).
         side: &'static str,
-        /// "output" or "input" (of the plant).
-        other_side: &'static str,
         /// The channel name (the same on both sides).
         channel: String,
         /// The controller's unit.
@@ -241,6 +237,15 @@ pub enum LtiLoopError {
     },
 }
 
+/// The plant's side of a controller's side: a controller input reads a plant output.
+fn opposite(side: &str) -> &'static str {
+    if side == "input" {
+        "output"
+    } else {
+        "input"
+    }
+}
+
 /// Settings of an LTI run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LtiOptions {
@@ -298,7 +303,6 @@ fn find(
     c: &Channel,
     plant_side: &[Channel],
     side: &'static str,
-    other_side: &'static str,
     plant: &str,
 ) -> Result<usize, LtiLoopError> {
     let i = plant_side
@@ -306,7 +310,6 @@ fn find(
         .position(|p| p.name == c.name)
         .ok_or_else(|| LtiLoopError::Missing {
             side,
-            other_side,
             channel: c.name.clone(),
             unit: c.unit.clone(),
             plant: plant.to_owned(),
@@ -315,7 +318,6 @@ fn find(
     if plant_side[i].unit != c.unit {
         return Err(LtiLoopError::Unit {
             side,
-            other_side,
             channel: c.name.clone(),
             unit: c.unit.clone(),
             plant_unit: plant_side[i].unit.clone(),
@@ -373,12 +375,12 @@ impl LtiLoop {
         let feed = controller
             .inputs
             .iter()
-            .map(|c| find(c, &plant.outputs, "input", "output", &plant.name))
+            .map(|c| find(c, &plant.outputs, "input", &plant.name))
             .collect::<Result<Vec<_>, _>>()?;
         let drive = controller
             .outputs
             .iter()
-            .map(|c| find(c, &plant.inputs, "output", "input", &plant.name))
+            .map(|c| find(c, &plant.inputs, "output", &plant.name))
             .collect::<Result<Vec<_>, _>>()?;
         let lti = LtiPlant::from_file(plant);
         for &o in &feed {
@@ -582,10 +584,7 @@ impl LtiLoop {
                 let (cmd, raw) = if faulted {
                     (f64::NAN, f64::NAN)
                 } else {
-                    (
-                        self.controller.output()[j],
-                        self.controller.raw_output()[j],
-                    )
+                    (self.controller.output()[j], self.controller.raw_output()[j])
                 };
                 self.u_cmd[j] = cmd;
                 self.u_app[j] = self.safety[j].output_raw(cmd, raw, k);

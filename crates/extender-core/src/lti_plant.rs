@@ -433,7 +433,10 @@ mod tests {
     #[test]
     fn good_file_loads_and_steps_by_hand() {
         let f = PlantFile::from_str(GOOD).unwrap();
-        assert_eq!((f.discrete.order(), f.inputs.len(), f.outputs.len()), (2, 2, 1));
+        assert_eq!(
+            (f.discrete.order(), f.inputs.len(), f.outputs.len()),
+            (2, 2, 1)
+        );
         assert_eq!(f.inputs[1].name, "r");
         assert!(f.warnings.is_empty());
         let mut g = LtiPlant::from_file(&f);
@@ -463,8 +466,14 @@ mod tests {
             (GOOD.replace("[[0.0,1.0],[1.0,0.0]]", "[[0.0,1.0]]"), "B"),
             (GOOD.replace("\"D\":[[0.0,0.5]]", "\"D\":[[0.0]]"), "D"),
             (GOOD.replace("0.9,0.1", "NaN,0.1"), " (in field `A`)"),
-            (GOOD.replace("\"name\":\"r\"", "\"name\":\"force\""), "inputs[1].name"),
-            (GOOD.replace("\"name\":\"position\"", "\"name\":\"\""), "outputs[0].name"),
+            (
+                GOOD.replace("\"name\":\"r\"", "\"name\":\"force\""),
+                "inputs[1].name",
+            ),
+            (
+                GOOD.replace("\"name\":\"position\"", "\"name\":\"\""),
+                "outputs[0].name",
+            ),
             (GOOD.replace("\"dt\"", "\"x0\":[1.0],\"dt\""), "x0"),
             (GOOD.replace("\"dt\"", "\"x0\":[1.0,true],\"dt\""), "x0[1]"),
             (

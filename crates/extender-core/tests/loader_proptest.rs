@@ -8,6 +8,7 @@
 //! what was wrong. Case counts keep the whole file to a few seconds.
 
 use extender_core::format::{ControllerFile, FormatError};
+use extender_core::lti_plant::{LtiPlant, PlantFile};
 use extender_core::Controller;
 use proptest::prelude::*;
 use serde_json::{json, Value};
@@ -191,5 +192,62 @@ proptest! {
     fn truncations_of_a_good_file_do_not_panic(cut in 0usize..200) {
         let text = good().to_string();
         let _ = ControllerFile::from_str(&text[..cut.min(text.len())]);
+    }
+}
+
+/// The plant file shares the loader: a good plant file, byte-flipped or with a key
+/// replaced by random JSON, loads into a plant that steps to finite outputs (for
+/// three steps) or is refused with an error that says what was expected.
+fn good_plant() -> Value {
+    json!({"format": "extender.plant", "version": 1, "dt": 0.001, "name": "p",
+           "A": [[0.9, 0.1], [0.0, 0.5]], "B": [[0.1, 0.0], [0.0, 1.0]], "C": [[1.0, 0.0]],
+           "D": [[0.0, 1.0]], "x0": [0.0, 0.1],
+           "inputs": [{"name": "f", "unit": "N"}, {"name": "r", "unit": "m"}],
+           "outputs": [{"name": "e", "unit": "m"}]})
+}
+
+fn check_plant(res: Result<PlantFile, FormatError>) -> Result<(), TestCaseError> {
+    match res {
+        Ok(file) => {
+            let mut g = LtiPlant::from_file(&file);
+            let u = vec![1.0; g.inputs()];
+            for _ in 0..3 {
+                let y = g.step(&u).map(<[f64]>::to_vec);
+                prop_assert!(y.is_ok_and(|y| y.iter().all(|v| v.is_finite())));
+            }
+        }
+        Err(e) => {
+            let msg = e.to_string();
+            prop_assert!(
+                msg.contains("expected") || matches!(e, FormatError::Json { .. }),
+                "{}",
+                msg
+            );
+        }
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(1000))]
+
+    #[test]
+    fn plant_file_byte_flips(flips in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..6)) {
+        let mut bytes = serde_json::to_string_pretty(&good_plant()).unwrap().into_bytes();
+        for (at, x) in flips {
+            let i = at.index(bytes.len());
+            bytes[i] ^= x.max(1);
+        }
+        check_plant(PlantFile::from_bytes(&bytes))?;
+    }
+
+    #[test]
+    fn plant_file_keys_replaced_by_random_json(
+        key in prop::sample::select(vec!["format", "version", "dt", "A", "B", "C", "D", "x0", "inputs", "outputs", "continuous"]),
+        v in arb_json(),
+    ) {
+        let mut doc = good_plant();
+        doc[key] = v;
+        check_plant(PlantFile::from_value(&doc))?;
     }
 }

@@ -14,7 +14,10 @@ pub struct Controller {
     pub(crate) file: ControllerFile,
 }
 
-pub(crate) fn matrix_to_py<'py>(py: Python<'py>, m: &Matrix) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub(crate) fn matrix_to_py<'py>(
+    py: Python<'py>,
+    m: &Matrix,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     PyArray1::from_slice(py, &m.data).reshape([m.rows, m.cols])
 }
 

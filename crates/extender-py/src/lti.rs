@@ -260,9 +260,8 @@ fn simulate_lti<'py>(
     let mut signals = Vec::new();
     for (name, arg) in inputs.unwrap_or_default() {
         let sig = match arg {
-            SignalArg::Spec(spec) => Signal::parse(&spec).map_err(|exp| {
-                bad_arg(&format!("inputs[{name:?}]"), format!("{spec:?}"), exp)
-            })?,
+            SignalArg::Spec(spec) => Signal::parse(&spec)
+                .map_err(|exp| bad_arg(&format!("inputs[{name:?}]"), format!("{spec:?}"), exp))?,
             SignalArg::Samples(v) => Signal::Samples(v),
         };
         signals.push((name, sig));

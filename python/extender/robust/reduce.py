@@ -233,7 +233,9 @@ def balred(
     order = int(order)
     nu = _n_unstable(sys.A, alpha, dico)
     if order < nu or order > n:
-        where = "on or outside the unit circle" if dico == "D" else "unstable or on the imaginary axis"
+        where = (
+            "on or outside the unit circle" if dico == "D" else "unstable or on the imaginary axis"
+        )
         raise ValueError(
             f"order = {order}: expected {nu} <= order <= {n} (the system has {n} states, "
             f"{nu} of them {where}, which balred keeps)"

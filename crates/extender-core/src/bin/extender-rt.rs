@@ -579,7 +579,14 @@ fn cmd_run(a: RunArgs) -> Result<(), String> {
         v["plant"] = serde_json::json!({"kind": if udp.is_some() { "udp" } else { "sim" }});
         println!("{v}");
     } else {
-        print_summary(&stats, baseline.as_ref(), &setup, a.realtime, udp.as_ref(), dt);
+        print_summary(
+            &stats,
+            baseline.as_ref(),
+            &setup,
+            a.realtime,
+            udp.as_ref(),
+            dt,
+        );
     }
     Ok(())
 }
@@ -589,9 +596,9 @@ fn parse_inputs(flags: &[String]) -> Result<Vec<(String, Signal)>, String> {
     flags
         .iter()
         .map(|f| {
-            let (name, spec) = f.split_once('=').ok_or_else(|| {
-                format!("--input is `{f}`; expected NAME=SPEC, e.g. r=step:0.01")
-            })?;
+            let (name, spec) = f
+                .split_once('=')
+                .ok_or_else(|| format!("--input is `{f}`; expected NAME=SPEC, e.g. r=step:0.01"))?;
             let sig = Signal::parse(spec)
                 .map_err(|exp| format!("--input {name} is `{spec}`; expected {exp}"))?;
             Ok((name.trim().to_string(), sig))
@@ -644,12 +651,18 @@ fn cmd_run_lti(a: &RunArgs, file: &ControllerFile, path: &Path) -> Result<(), St
         }
     }
     let mut log = LtiLog::with_capacity(&lp, if a.log.is_some() { samples as usize } else { 0 });
-    let logref = if a.log.is_some() { Some(&mut log) } else { None };
+    let logref = if a.log.is_some() {
+        Some(&mut log)
+    } else {
+        None
+    };
     let stats = run_lti_loop(&mut lp, &lcfg, logref, stop);
     let baseline = if a.baseline_sleep && !stop.load(Ordering::Relaxed) {
-        Some(timing::baseline_sleep_loop(lcfg.period_ns, samples, &|| {
-            stop.load(Ordering::Relaxed)
-        }))
+        Some(timing::baseline_sleep_loop(
+            lcfg.period_ns,
+            samples,
+            &|| stop.load(Ordering::Relaxed),
+        ))
     } else {
         None
     };
@@ -658,7 +671,10 @@ fn cmd_run_lti(a: &RunArgs, file: &ControllerFile, path: &Path) -> Result<(), St
         write_lti_csv(&mut w, &log, &plant, file)
             .map_err(|e| format!("--log `{}`: {e}", log_path.display()))?;
     }
-    let exo: Vec<String> = lp.exogenous().map(|i| plant.inputs[i].name.clone()).collect();
+    let exo: Vec<String> = lp
+        .exogenous()
+        .map(|i| plant.inputs[i].name.clone())
+        .collect();
     let outputs: serde_json::Map<String, serde_json::Value> = plant
         .outputs
         .iter()
@@ -691,7 +707,11 @@ fn cmd_run_lti(a: &RunArgs, file: &ControllerFile, path: &Path) -> Result<(), St
             path.display(),
             plant.discrete.order(),
             dt,
-            if exo.is_empty() { "none".into() } else { exo.join(", ") }
+            if exo.is_empty() {
+                "none".into()
+            } else {
+                exo.join(", ")
+            }
         );
         let _ = writeln!(o, "estimator      {LTI_ESTIMATOR_NOTE}");
         drop(o);
