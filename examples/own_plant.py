@@ -86,13 +86,13 @@ def rt_command() -> list[str]:
 
 
 def step_metrics(pos: np.ndarray) -> tuple[float, float, float]:
-    """Final position (mean of the last second, m), overshoot (%) and 2 % settling time (s)
-    of a 1 cm step response sampled at DT."""
+    """Final position (mean of the last second, m), peak position (m) and 2 % settling
+    time (s) of a 1 cm step response sampled at DT."""
     final = float(pos[-1000:].mean())
-    over = float((pos.max() - 0.01) / 0.01 * 100)
+    peak = float(pos.max())
     settle = np.flatnonzero(np.abs(pos - 0.01) > 0.02 * 0.01)
     t_s = float((settle[-1] + 1) * DT) if settle.size else 0.0
-    return final, over, t_s
+    return final, peak, t_s
 
 
 def main() -> None:
@@ -109,7 +109,8 @@ def main() -> None:
     )
 
     hsv = hsvd(res.K)
-    print(f"Hankel singular values of K: {np.array2string(hsv, precision=3)}")
+    # the tail (below 1e-9 of the largest) is rounding noise, different on every machine
+    print(f"Hankel singular values of K, largest 12: {np.array2string(hsv[:12], precision=3)}")
     tol = 1e-4 * float(hsv[0])
     K_red = balred(res.K, tol=tol)
     print(f"balred(tol={tol:.2g}): {res.K.nstates} → {K_red.nstates} states")
@@ -151,10 +152,10 @@ def main() -> None:
         )  # fmt: skip
         res = extender.simulate(ctrl, plant=g_path, inputs={"r": "step:0.01"}, duration=10.0)
         pos = res.output("position")
-        final, over, t_s = step_metrics(pos)
+        final, peak, t_s = step_metrics(pos)
         print(
-            f"run at 1 kHz, k = {k:.0f} N/m: final {final * 1000:.3f} mm of 10, overshoot "
-            f"{over:.1f} %, 2 % settling {t_s:.2f} s (safety: {res.latched or 'no trip'}, "
+            f"run at 1 kHz, k = {k:.0f} N/m: final {final * 1000:.3f} mm of 10, peak "
+            f"{peak * 1000:.3f} mm, 2 % settling {t_s:.2f} s (safety: {res.latched or 'no trip'}, "
             f"{res.events['saturated']} samples clamped)"
         )
         # the same loop through the real-time binary, from the files alone

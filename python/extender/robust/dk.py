@@ -272,6 +272,10 @@ class MusynResult:
     mu_kind : str
         ``"complex"`` (real blocks analysed as complex) or ``"mixed"`` (real blocks kept
         real, D-G upper bound): which μ every ``mu_*`` figure of the history is.
+    start : float
+        The initial scaling of the chain kept (see ``starts`` in :func:`musyn`).
+    starts : list of (float, float)
+        Per start tried: (initial scaling, best μ upper peak after the start phase).
     """
 
     K: control.StateSpace
@@ -284,6 +288,8 @@ class MusynResult:
     sweep: MuSweep | None = None
     stopped: str = ""
     mu_kind: str = "complex"
+    start: float = 1.0
+    starts: list[tuple[float, float]] = field(default_factory=list)
 
     @property
     def mu_upper_peak(self) -> float:
@@ -562,6 +568,8 @@ def musyn(
     accept: Callable[[control.StateSpace], bool] | None = None,
     gamma_relax: float = 0.01,
     gscales: bool = True,
+    starts: Sequence[float] = (1.0,),
+    start_iterations: int = 2,
 ) -> MusynResult:
     """μ-synthesis by D-K iteration.
 
@@ -625,6 +633,18 @@ def musyn(
         the band from forcing γ there) from the first iteration whose μ at min(omega) is
         within 1 % of its peak on. 0 < a <= 1; None or 1 disables it. The μ-step, the
         peaks and the controller kept are unweighted.
+    starts : sequence of float
+        Initial scalings: each start c runs its own D-K chain whose first K-step has every
+        uncertainty block scaled by the constant D = c (the performance block's D is 1;
+        c = 1 is the plain H∞ design). D-K is a local method and the first K-step picks
+        the basin (module docstring: on S&P's distillation column D = I stalls at 1.02
+        where c = 0.5 reaches 0.968). With several starts each chain runs
+        ``start_iterations`` D-K iterations, the chain with the lowest μ continues to
+        ``iterations`` and is returned; the others are discarded (their μ is in
+        ``MusynResult.starts``). With a checkpoint, start i > 0 writes
+        ``<stem>.start<i><suffix>`` next to it.
+    start_iterations : int
+        D-K iterations each start runs before the best is chosen (>= 0).
 
     Returns
     -------
@@ -676,6 +696,7 @@ def musyn(
         raise ValueError(f"gamma_relax is {gamma_relax!r}; expected a relative margin in (0, 0.1]")
     if accept is not None and not callable(accept):
         raise ValueError(f"accept is {accept!r}; expected a callable K -> bool or None")
+    starts_t = _check_starts(starts, start_iterations)
     a_w = 1.0 if band_weight is None else float(band_weight)
     nz = P.noutputs - nmeas
     # the K-step's plant before D scaling: weighted once the low edge binds (see below)
@@ -691,11 +712,7 @@ def musyn(
     use_g = bool(mixed and gscales and np.any(blk_arr[:, 0] < 0))
     # the option joins the fingerprint only when it acts, so D-K checkpoints stay valid
     gopt = {"gscales": True} if use_g else {}
-    fingerprint = _fingerprint(
-        P,
-        blk_arr,
-        nmeas,
-        ncon,
+    opts = dict(
         **gopt,
         dscale_order=dscale_order,
         omega=omega.tolist(),
@@ -708,226 +725,393 @@ def musyn(
         gamma_relax=gamma_relax,
         accept=accept is not None,
     )
-    state: dict[str, Any] = {
-        "format": CHECKPOINT_FORMAT,
-        "version": CHECKPOINT_VERSION,
-        "fingerprint": fingerprint,
-        "history": [],
-        "upper": [],
-        "lower": [],
-        "fits": [None] * nblocks,
-        "best": None,
-        "best_K": None,
-        "done": False,
-    }
+    pb = _Problem(
+        P=P, Pw=Pw, w_ss=w_ss, w_mag_on=w_mag_on, blk=blk_arr, blk_mu=blk_mu, nmeas=nmeas,
+        ncon=ncon, nz=nz, omega=omega, dscale_order=dscale_order, fit_tol=fit_tol,
+        gamma_tol=gamma_tol, stop_tol=stop_tol, patience=patience, accept=accept,
+        gamma_relax=gamma_relax, use_g=use_g, total=iterations + 1, nblocks=nblocks,
+    )  # fmt: skip
     ckpt = Path(checkpoint) if checkpoint is not None else None
-    total = iterations + 1
-    history: list[DKIteration] = []
-    fits: list[DScaleFit | None] = [None] * nblocks
-    best_K: control.StateSpace | None = None
-    if ckpt is not None and ckpt.exists():
-        # every field checked before use (dk_checkpoint): best_K's μ is re-measured here
-
-        def remeasure(K: control.StateSpace) -> float:
-            with threadpool_limits(limits=1, user_api="blas"):
-                return mu_sweep(lft(P, K, nmeas, ncon), blk_mu, omega).peak_upper
-
-        state, history, fits, best_K, _ = load_checkpoint(
-            ckpt,
-            fingerprint=fingerprint,
-            nblocks=nblocks,
-            total=total,
-            omega=omega,
-            dscale_order=dscale_order,
-            stop_tol=stop_tol,
-            patience=patience,
-            plant_shape=(P.noutputs, P.ninputs),
-            controller_shape=(ncon, nmeas),
-            gplant_allowed=use_g,
-            remeasure=remeasure,
-            history_type=DKIteration,
-        )
+    chains = []
+    for i, c in enumerate(starts_t):
+        # a start other than D = I joins the fingerprint (checkpoints of D = I stay valid)
+        fp = _fingerprint(P, blk_arr, nmeas, ncon, **opts, **({"start": c} if c != 1 else {}))
+        chains.append(_Chain(pb, fp, _start_path(ckpt, i), c))
+    probe = min(pb.total, start_iterations + 1) if len(chains) > 1 else pb.total
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=total, initial=len(history), desc="D-K", unit="iter", leave=True)
+        n_bar = len(chains) * probe + pb.total - probe
+        done_bar = sum(min(len(ch.history), probe) for ch in chains)
+        bar = tqdm(total=n_bar, initial=done_bar, desc="D-K", unit="iter", leave=True)
 
     # Single-threaded BLAS: every matrix here is small (<= ~100 states), and OpenBLAS's
     # threads on a loaded 2-core machine made one SB10AD call on a 3-state plant take
     # 130 ms instead of 5 ms (spin-waiting). threadpoolctl reaches slycot's own OpenBLAS.
     limiter = threadpool_limits(limits=1, user_api="blas")
     try:
-        while len(history) < total and not state["done"]:
-            index = len(history)
-            t0 = time.perf_counter()
-            Pk = Pw if state.get("weighted", False) else P
-            if state.get("gplant") is not None:
-                Pk = _ss_from_json(state["gplant"])  # D-G-K: the G-scaled plant
-            Ps = scale_plant(Pk, blk_arr, fits, nmeas, ncon)
-            try:
-                K, _, gamma = hinfsyn(Ps, nmeas, ncon, gamma_tol=gamma_tol)
-            except _hinf.HinfError as exc:
-                if best_K is None:
-                    raise  # the unscaled plant itself: the user's problem to fix
-                # A scaled plant (D or G fits absorbed) that violates an H∞ assumption
-                # ends the iteration; the best controller so far is kept, not lost.
-                state["done"] = True
-                state["stopped"] = f"K-step {index} failed on the scaled plant: {exc}"
-                if ckpt is not None:
-                    save_checkpoint(ckpt, state)
-                if bar is not None:
-                    bar.write(f"D-K stopped: {state['stopped']}")
-                break
-            bound = state.get("bound")
-            if bound is not None and gamma > bound * (1.0 + 10 * gamma_tol):
-                # The previous K certifies γ <= bound on this scaled plant, so hinfsyn's
-                # γ search missed (SB10AD refusing feasible γ, docs/interconnection.md):
-                # search again from just above the certified bound.
-                try:
-                    K2, _, g2 = hinfsyn(
-                        Ps,
-                        nmeas,
-                        ncon,
-                        gamma_tol=gamma_tol,
-                        gamma_max=bound * 1.02,
-                    )
-                    if g2 < gamma:
-                        K, gamma = K2, g2
-                except _hinf.HinfError:
-                    pass
-            ok = True
-            if accept is not None and not accept(K):
-                ok = False
-                for r in (gamma_relax, 3 * gamma_relax, 10 * gamma_relax):
-                    try:
-                        K2, _, g2 = hinfsyn(
-                            Ps, nmeas, ncon, gamma_tol=gamma_tol, gamma=gamma * (1 + r)
-                        )
-                    except _hinf.HinfError:
-                        continue
-                    if accept(K2):
-                        K, gamma, ok = K2, g2, True
-                        break
-            t1 = time.perf_counter()
-            CL = lft(P, K, nmeas, ncon)
-            sweep = mu_sweep(CL, blk_mu, omega)
-            t2 = time.perf_counter()
-            M = freqresp(CL, omega)
-            # The low-edge weight is switched on for the next K-steps once μ at the grid's
-            # lowest frequency comes within LOW_EDGE_BINDING of its peak (for good: the
-            # switch is one-way, so the iteration cannot oscillate). Where the peak is
-            # mid-band it only added a slow pole (ω_min/10) to SB10AD's problem: on the
-            # one-measurement extender, always weighting spread μ over 1.038-1.061 against
-            # 1.040-1.041 without it (3 grids each).
-            if w_mag_on is not None and sweep.upper[0] >= LOW_EDGE_BINDING * sweep.peak_upper:
-                state["weighted"] = True
-            Pk = Pw if state.get("weighted", False) else P
-            w_mag = w_mag_on if state.get("weighted", False) else None
-            sweep_fit, M_fit = sweep, M
-            make_g = use_g and (index < total - 1 or ckpt is not None)
-            if make_g:
-                Pk, sweep_fit, M_fit = _gscaled(P, blk_arr, nmeas, ncon, K, sweep, M, omega)
-                if state.get("weighted", False) and w_ss is not None and w_mag_on is not None:
-                    Pk = _weight_outputs(Pk, w_ss, nz)
-                    M_fit = w_mag_on[:, None, None] * M_fit
-                    sweep_fit = _scaled_sweep(sweep_fit, w_mag_on)
-                w_mag = None  # the weight is inside Pk and M_fit
-
-            def certify(
-                fs: list[DScaleFit | None],
-                K: control.StateSpace = K,
-                Pk: control.StateSpace = Pk,
-            ) -> float:
-                return hinfnorm(lft(scale_plant(Pk, blk_arr, fs, nmeas, ncon), K, nmeas, ncon))[0]
-
-            mu_fit_peak: float | None = None
-            fit_loss: float | None = None
-            if index < total - 1 or ckpt is not None:
-                new_fits, orders, errors, bound, grid_fit, grid_exact = _fit_block_scalings(
-                    sweep_fit, blk_arr, dscale_order, fit_tol, M_fit, certify, w_mag
-                )
-                if math.isfinite(grid_fit) and grid_exact > 0:
-                    mu_fit_peak = grid_fit
-                    fit_loss = grid_fit / grid_exact - 1.0
-            else:
-                # last iteration and nothing to resume later: no K-step will use the fits
-                new_fits, orders, errors, bound = fits, [], [], math.inf
-            t3 = time.perf_counter()
-            rec = DKIteration(
-                index=index,
-                gamma=float(gamma),
-                mu_upper_peak=sweep.peak_upper,
-                mu_lower_peak=sweep.peak_lower,
-                omega_peak=sweep.omega_peak,
-                controller_order=int(K.nstates),
-                fit_orders=orders,
-                fit_errors=errors,
-                time_k=t1 - t0,
-                time_mu=t2 - t1,
-                time_fit=t3 - t2,
-                accepted=ok,
-                mu_fit_peak=mu_fit_peak,
-                fit_bound=float(bound) if math.isfinite(bound) else None,
-                fit_loss=fit_loss,
-            )
-            prev_best = min((h.mu_upper_peak for h in history), default=math.inf)
-            # the best is the lowest μ among accepted controllers; a rejected one only
-            # while nothing was accepted yet
-            accepted_mu = [h.mu_upper_peak for h in history if h.accepted]
-            if ok:
-                is_best = rec.mu_upper_peak < min(accepted_mu, default=math.inf)
-            else:
-                is_best = not accepted_mu and rec.mu_upper_peak < prev_best
-            history.append(rec)
-            state["upper"].append(np.asarray(sweep.upper, float).tolist())
-            state["lower"].append(np.asarray(sweep.lower, float).tolist())
-            if is_best:
-                state["best"] = index
-                best_K = K
-                state["best_K"] = _ss_json(K)
-            improved = (
-                (prev_best - rec.mu_upper_peak) / prev_best if math.isfinite(prev_best) else 1
-            )
-            stale = 0 if improved >= stop_tol else int(state.get("stale", 0)) + 1
-            state["stale"] = stale
-            if index > 0 and stale >= patience:
-                state["done"] = True  # μ stopped improving
-                state["stopped"] = f"μ improved by < {stop_tol:g} for {patience} iterations"
-            fits = new_fits
-            state["fits"] = [_fit_json(f) for f in fits]
-            if make_g:
-                state["gplant"] = _ss_json(Pk)
-            state["bound"] = bound if math.isfinite(bound) else None
-            state["history"] = [asdict(h) for h in history]
-            if ckpt is not None:
-                save_checkpoint(ckpt, state)
-            if bar is not None:
-                # MATLAB musyn's columns: K-step γ, peak μ (exact D), μ with the fitted D
-                post = {"gamma": f"{rec.gamma:.4f}", "mu": f"{rec.mu_upper_peak:.4f}"}
-                if rec.mu_fit_peak is not None and rec.fit_loss is not None:
-                    post["mu_fit"] = f"{rec.mu_fit_peak:.4f}"
-                    post["loss"] = f"{100 * rec.fit_loss:+.2f}%"
-                post["order"] = str(rec.controller_order)
-                bar.set_postfix(post)
-                bar.update(1)
+        # start phase: every start's chain to `probe` iterations, then the best goes on
+        for ch in chains:
+            _advance(ch, probe, bar, len(chains) > 1)
+        chosen = min(chains, key=_Chain.rank)  # the first of equals: the starts' order
+        summary = [(ch.start, ch.best_mu) for ch in chains]
+        _advance(chosen, pb.total, bar, len(chains) > 1)
     finally:
         limiter.restore_original_limits()
         if bar is not None:
             bar.close()
 
-    if best_K is None:
+    if chosen.best_K is None:
         raise RuntimeError("musyn finished without a controller")  # unreachable: total >= 1
-    best = int(state["best"])
-    CL = lft(P, best_K, nmeas, ncon)
+    best = int(chosen.state["best"])
+    CL = lft(P, chosen.best_K, nmeas, ncon)
     return MusynResult(
-        K=best_K,
+        K=chosen.best_K,
         CL=CL,
-        history=history,
+        history=chosen.history,
         best=best,
         omega=omega,
-        upper=[np.asarray(u, float) for u in state["upper"]],
-        lower=[np.asarray(v, float) for v in state["lower"]],
-        stopped=str(state.get("stopped", "")),
+        upper=[np.asarray(u, float) for u in chosen.state["upper"]],
+        lower=[np.asarray(v, float) for v in chosen.state["lower"]],
+        stopped=str(chosen.state.get("stopped", "")),
         mu_kind="mixed" if mixed else "complex",
+        start=chosen.start,
+        starts=summary,
     )
+
+
+def _check_starts(starts: Any, start_iterations: Any) -> tuple[float, ...]:
+    """The initial scalings, each finite and > 0, distinct; ``start_iterations`` >= 0."""
+    if isinstance(start_iterations, bool) or not isinstance(start_iterations, int):
+        raise ValueError(f"start_iterations is {start_iterations!r}; expected an integer >= 0")
+    if start_iterations < 0:
+        raise ValueError(f"start_iterations is {start_iterations!r}; expected an integer >= 0")
+    try:
+        vals = tuple(float(c) for c in starts)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"starts is {starts!r}; expected a sequence of positive numbers (initial D scalings)"
+        ) from None
+    if not vals or any(not math.isfinite(c) or c <= 0 for c in vals):
+        raise ValueError(
+            f"starts is {starts!r}; expected a non-empty sequence of finite numbers > 0 "
+            "(initial D scalings of the uncertainty blocks; 1 is D = I)"
+        )
+    if len(set(vals)) != len(vals):
+        raise ValueError(f"starts is {starts!r}; expected distinct values")
+    return vals
+
+
+def _start_path(ckpt: Path | None, i: int) -> Path | None:
+    """Checkpoint of start i: the given path for the first, ``stem.start<i>.suffix`` next to
+    it for the others (each start's chain is a complete, resumable D-K run)."""
+    if ckpt is None or i == 0:
+        return ckpt
+    return ckpt.with_name(f"{ckpt.stem}.start{i}{ckpt.suffix}")
+
+
+def _advance(ch: _Chain, upto: int, bar: Any, label: bool) -> None:
+    """Step ``ch`` until it has ``upto`` iterations or is done; one bar tick per step."""
+    while len(ch.history) < upto and not ch.finished:
+        rec = ch.step()
+        if bar is None:
+            continue
+        if rec is None:
+            bar.write(f"D-K stopped: {ch.state['stopped']}")
+            continue
+        # MATLAB musyn's columns: K-step γ, peak μ (exact D), μ with the fitted D
+        post = {"gamma": f"{rec.gamma:.4f}", "mu": f"{rec.mu_upper_peak:.4f}"}
+        if rec.mu_fit_peak is not None and rec.fit_loss is not None:
+            post["mu_fit"] = f"{rec.mu_fit_peak:.4f}"
+            post["loss"] = f"{100 * rec.fit_loss:+.2f}%"
+        post["order"] = str(rec.controller_order)
+        if label:
+            post["start"] = f"{ch.start:g}"
+        bar.set_postfix(post)
+        bar.update(1)
+
+
+@dataclass
+class _Problem:
+    """What every D-K chain of one :func:`musyn` call shares (its arguments, checked)."""
+
+    P: control.StateSpace
+    Pw: control.StateSpace  # P with the low-edge band weight on z (P if none)
+    w_ss: control.StateSpace | None
+    w_mag_on: np.ndarray | None
+    blk: np.ndarray
+    blk_mu: np.ndarray  # the μ-step's structure (real blocks complex unless mixed)
+    nmeas: int
+    ncon: int
+    nz: int
+    omega: np.ndarray
+    dscale_order: int
+    fit_tol: float
+    gamma_tol: float
+    stop_tol: float
+    patience: int
+    accept: Callable[[control.StateSpace], bool] | None
+    gamma_relax: float
+    use_g: bool
+    total: int  # iterations + 1
+    nblocks: int
+
+
+def _constant_fit(c: float) -> DScaleFit:
+    """D = c (order 0): a start's scaling of every uncertainty block for the first K-step."""
+    return DScaleFit(
+        D=control.ss([], [], [], [[c]]),
+        Dinv=control.ss([], [], [], [[1.0 / c]]),
+        tf=control.tf([c], [1.0]),
+        order=0,
+        zeros=np.zeros(0),
+        poles=np.zeros(0),
+        gain=c,
+        max_error=0.0,
+        converged=True,
+    )
+
+
+class _Chain:
+    """One D-K run from one initial scaling: K-step, μ-step, D-step, bookkeeping.
+
+    ``start`` scales every uncertainty block by the constant D = start in the first
+    K-step (1: the plain H∞ design); later K-steps use the fitted D's. The state is the
+    checkpoint's JSON, written after every iteration to ``ckpt`` and resumed from it.
+    """
+
+    def __init__(self, pb: _Problem, fingerprint: str, ckpt: Path | None, start: float) -> None:
+        self.pb, self.ckpt, self.start = pb, ckpt, start
+        nb = pb.nblocks
+        self.state: dict[str, Any] = {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
+            "fingerprint": fingerprint,
+            "history": [],
+            "upper": [],
+            "lower": [],
+            "fits": [None] * nb,
+            "best": None,
+            "best_K": None,
+            "done": False,
+        }
+        self.history: list[DKIteration] = []
+        self.fits: list[DScaleFit | None] = (
+            [None] * nb if start == 1 else [_constant_fit(start)] * (nb - 1) + [None]
+        )
+        self.best_K: control.StateSpace | None = None
+        if ckpt is not None and ckpt.exists():
+            # every field checked before use (dk_checkpoint): best_K's μ is re-measured here
+            def remeasure(K: control.StateSpace) -> float:
+                with threadpool_limits(limits=1, user_api="blas"):
+                    CL = lft(pb.P, K, pb.nmeas, pb.ncon)
+                    return mu_sweep(CL, pb.blk_mu, pb.omega).peak_upper
+
+            self.state, self.history, self.fits, self.best_K, _ = load_checkpoint(
+                ckpt,
+                fingerprint=fingerprint,
+                nblocks=nb,
+                total=pb.total,
+                omega=pb.omega,
+                dscale_order=pb.dscale_order,
+                stop_tol=pb.stop_tol,
+                patience=pb.patience,
+                plant_shape=(pb.P.noutputs, pb.P.ninputs),
+                controller_shape=(pb.ncon, pb.nmeas),
+                gplant_allowed=pb.use_g,
+                remeasure=remeasure,
+                history_type=DKIteration,
+            )
+
+    @property
+    def finished(self) -> bool:
+        """All iterations ran, or the run stopped (no improvement, K-step failure)."""
+        return len(self.history) >= self.pb.total or bool(self.state["done"])
+
+    @property
+    def best_mu(self) -> float:
+        """μ upper peak of the best controller so far (inf before the first)."""
+        b = self.state["best"]
+        return math.inf if b is None else self.history[int(b)].mu_upper_peak
+
+    def rank(self) -> tuple[bool, float]:
+        """Sort key of the start phase: accepted controllers first, then lower μ."""
+        return (not any(h.accepted for h in self.history), self.best_mu)
+
+    # --- the steps ---------------------------------------------------------------------
+    def _k_plant(self) -> control.StateSpace:
+        """The plant the next K-step scales: band-weighted once the low edge binds, the
+        G-scaled plant in D-G-K."""
+        st, pb = self.state, self.pb
+        if st.get("gplant") is not None:
+            return _ss_from_json(st["gplant"])
+        return pb.Pw if st.get("weighted", False) else pb.P
+
+    def _k_step(self, index: int) -> tuple[control.StateSpace, float, bool] | None:
+        """H∞ synthesis on the D-scaled plant: (K, γ, accepted), or None when a scaled
+        plant breaks an H∞ assumption (the run ends; the best K so far is kept)."""
+        pb, st = self.pb, self.state
+        Ps = scale_plant(self._k_plant(), pb.blk, self.fits, pb.nmeas, pb.ncon)
+        try:
+            K, _, gamma = hinfsyn(Ps, pb.nmeas, pb.ncon, gamma_tol=pb.gamma_tol)
+        except _hinf.HinfError as exc:
+            if self.best_K is None:
+                raise  # the unscaled plant itself: the user's problem to fix
+            st["done"] = True
+            st["stopped"] = f"K-step {index} failed on the scaled plant: {exc}"
+            self._save()
+            return None
+        bound = st.get("bound")
+        if bound is not None and gamma > bound * (1.0 + 10 * pb.gamma_tol):
+            # The previous K certifies γ <= bound on this scaled plant, so hinfsyn's
+            # γ search missed (SB10AD refusing feasible γ, docs/interconnection.md):
+            # search again from just above the certified bound.
+            try:
+                K2, _, g2 = hinfsyn(
+                    Ps, pb.nmeas, pb.ncon, gamma_tol=pb.gamma_tol, gamma_max=bound * 1.02
+                )
+                if g2 < gamma:
+                    K, gamma = K2, g2
+            except _hinf.HinfError:
+                pass
+        ok = True
+        if pb.accept is not None and not pb.accept(K):
+            ok = False
+            for r in (pb.gamma_relax, 3 * pb.gamma_relax, 10 * pb.gamma_relax):
+                try:
+                    K2, _, g2 = hinfsyn(
+                        Ps, pb.nmeas, pb.ncon, gamma_tol=pb.gamma_tol, gamma=gamma * (1 + r)
+                    )
+                except _hinf.HinfError:
+                    continue
+                if pb.accept(K2):
+                    K, gamma, ok = K2, g2, True
+                    break
+        return K, float(gamma), ok
+
+    def _d_step(
+        self, index: int, K: control.StateSpace, sweep: MuSweep, M: np.ndarray
+    ) -> tuple[
+        list[DScaleFit | None], list[int], list[float], float, float | None, float | None,
+        control.StateSpace | None,
+    ]:  # fmt: skip
+        """The next K-step's scalings: G-step (D-G-K), then the D fits. Returns the fits,
+        orders, errors, certified bound, μ with the fitted D, the fit's loss and the
+        G-scaled plant (None unless D-G-K)."""
+        pb, st = self.pb, self.state
+        weighted = bool(st.get("weighted", False))
+        Pk = pb.Pw if weighted else pb.P
+        w_mag = pb.w_mag_on if weighted else None
+        sweep_fit, M_fit = sweep, M
+        needed = index < pb.total - 1 or self.ckpt is not None
+        Pg = None
+        if pb.use_g and needed:
+            Pk, sweep_fit, M_fit = _gscaled(
+                pb.P, pb.blk, pb.nmeas, pb.ncon, K, sweep, M, pb.omega
+            )
+            if weighted and pb.w_ss is not None and pb.w_mag_on is not None:
+                Pk = _weight_outputs(Pk, pb.w_ss, pb.nz)
+                M_fit = pb.w_mag_on[:, None, None] * M_fit
+                sweep_fit = _scaled_sweep(sweep_fit, pb.w_mag_on)
+            w_mag = None  # the weight is inside Pk and M_fit
+            Pg = Pk
+        if not needed:
+            # last iteration and nothing to resume later: no K-step will use the fits
+            return self.fits, [], [], math.inf, None, None, None
+
+        def certify(fs: list[DScaleFit | None]) -> float:
+            return hinfnorm(lft(scale_plant(Pk, pb.blk, fs, pb.nmeas, pb.ncon), K, pb.nmeas,
+                                pb.ncon))[0]  # fmt: skip
+
+        fits, orders, errors, bound, grid_fit, grid_exact = _fit_block_scalings(
+            sweep_fit, pb.blk, pb.dscale_order, pb.fit_tol, M_fit, certify, w_mag
+        )
+        mu_fit = loss = None
+        if math.isfinite(grid_fit) and grid_exact > 0:
+            mu_fit, loss = grid_fit, grid_fit / grid_exact - 1.0
+        return fits, orders, errors, bound, mu_fit, loss, Pg
+
+    def step(self) -> DKIteration | None:
+        """One iteration; None when the K-step could not be solved (the run ends)."""
+        pb, st = self.pb, self.state
+        index = len(self.history)
+        t0 = time.perf_counter()
+        got = self._k_step(index)
+        if got is None:
+            return None
+        K, gamma, ok = got
+        t1 = time.perf_counter()
+        # μ-step: the unscaled closed loop
+        CL = lft(pb.P, K, pb.nmeas, pb.ncon)
+        sweep = mu_sweep(CL, pb.blk_mu, pb.omega)
+        t2 = time.perf_counter()
+        M = freqresp(CL, pb.omega)
+        # The low-edge weight is switched on for the next K-steps once μ at the grid's
+        # lowest frequency comes within LOW_EDGE_BINDING of its peak (for good: the
+        # switch is one-way, so the iteration cannot oscillate). Where the peak is
+        # mid-band it only added a slow pole (ω_min/10) to SB10AD's problem: on the
+        # one-measurement extender, always weighting spread μ over 1.038-1.061 against
+        # 1.040-1.041 without it (3 grids each).
+        if pb.w_mag_on is not None and sweep.upper[0] >= LOW_EDGE_BINDING * sweep.peak_upper:
+            st["weighted"] = True
+        fits, orders, errors, bound, mu_fit, loss, Pg = self._d_step(index, K, sweep, M)
+        t3 = time.perf_counter()
+        rec = DKIteration(
+            index=index,
+            gamma=gamma,
+            mu_upper_peak=sweep.peak_upper,
+            mu_lower_peak=sweep.peak_lower,
+            omega_peak=sweep.omega_peak,
+            controller_order=int(K.nstates),
+            fit_orders=orders,
+            fit_errors=errors,
+            time_k=t1 - t0,
+            time_mu=t2 - t1,
+            time_fit=t3 - t2,
+            accepted=ok,
+            mu_fit_peak=mu_fit,
+            fit_bound=float(bound) if math.isfinite(bound) else None,
+            fit_loss=loss,
+        )
+        self._bookkeeping(rec, K, sweep, fits, bound, Pg)
+        return rec
+
+    def _bookkeeping(
+        self, rec: DKIteration, K: control.StateSpace, sweep: MuSweep,
+        fits: list[DScaleFit | None], bound: float, Pg: control.StateSpace | None,
+    ) -> None:  # fmt: skip
+        """Best controller, early stop, the next K-step's scalings, the checkpoint."""
+        pb, st, history = self.pb, self.state, self.history
+        prev_best = min((h.mu_upper_peak for h in history), default=math.inf)
+        # the best is the lowest μ among accepted controllers; a rejected one only
+        # while nothing was accepted yet
+        accepted_mu = [h.mu_upper_peak for h in history if h.accepted]
+        if rec.accepted:
+            is_best = rec.mu_upper_peak < min(accepted_mu, default=math.inf)
+        else:
+            is_best = not accepted_mu and rec.mu_upper_peak < prev_best
+        history.append(rec)
+        st["upper"].append(np.asarray(sweep.upper, float).tolist())
+        st["lower"].append(np.asarray(sweep.lower, float).tolist())
+        if is_best:
+            st["best"] = rec.index
+            self.best_K = K
+            st["best_K"] = _ss_json(K)
+        improved = (prev_best - rec.mu_upper_peak) / prev_best if math.isfinite(prev_best) else 1
+        stale = 0 if improved >= pb.stop_tol else int(st.get("stale", 0)) + 1
+        st["stale"] = stale
+        if rec.index > 0 and stale >= pb.patience:
+            st["done"] = True  # μ stopped improving
+            st["stopped"] = f"μ improved by < {pb.stop_tol:g} for {pb.patience} iterations"
+        self.fits = fits
+        st["fits"] = [_fit_json(f) for f in fits]
+        if Pg is not None:
+            st["gplant"] = _ss_json(Pg)
+        st["bound"] = bound if math.isfinite(bound) else None
+        st["history"] = [asdict(h) for h in history]
+        self._save()
+
+    def _save(self) -> None:
+        if self.ckpt is not None:
+            save_checkpoint(self.ckpt, self.state)
