@@ -18,7 +18,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 _NUM = re.compile(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
-_VARYING = (re.compile(r"\S+(?=/K\.json)"), re.compile(r"compute p99 \S+ µs"), re.compile(r"^total .*"))
+_VARYING = (
+    re.compile(r"\S+(?=/K\.json)"),
+    re.compile(r"compute p99 \S+ µs"),
+    re.compile(r"^total .*"),
+)
 
 
 def _readme_block() -> list[str]:

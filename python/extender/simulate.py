@@ -227,7 +227,7 @@ def _simulate_lti(
             f"safety has keys {sorted(set(extra) - known)}; expected some of {sorted(known)}"
         )
     samples = max(1, int(round(duration / ctrl.dt)))
-    t = np.arange(samples) * ctrl.dt
+    t = np.arange(samples, dtype=np.float64) * ctrl.dt
     with tempfile.TemporaryDirectory() as tmp:
         g = _plant(plant, ctrl, tmp)
     sig = [(str(k), _signal(str(k), v, t)) for k, v in (inputs or {}).items()]

@@ -1007,9 +1007,7 @@ class _Chain:
         needed = index < pb.total - 1 or self.ckpt is not None
         Pg = None
         if pb.use_g and needed:
-            Pk, sweep_fit, M_fit = _gscaled(
-                pb.P, pb.blk, pb.nmeas, pb.ncon, K, sweep, M, pb.omega
-            )
+            Pk, sweep_fit, M_fit = _gscaled(pb.P, pb.blk, pb.nmeas, pb.ncon, K, sweep, M, pb.omega)
             if weighted and pb.w_ss is not None and pb.w_mag_on is not None:
                 Pk = _weight_outputs(Pk, pb.w_ss, pb.nz)
                 M_fit = pb.w_mag_on[:, None, None] * M_fit
