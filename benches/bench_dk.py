@@ -4,15 +4,15 @@ Part 1, the paper's problem (one measurement, complex μ, 200 frequencies in [0.
 rad/s, ``--iterations`` D-K steps, default 4): wall time of every K-step (H∞ synthesis
 on the D-scaled plant), μ-step (μ sweep) and D-fit, μ upper/lower peaks per iteration,
 the whole ``design()`` (D-K + balanced truncation to 12 states + μ re-verification of both
-loops) against the targets ≤ 60 s (goal 20 s), μ ≤ 1.05, lower within 3 % of upper,
-reduced μ ≤ 1.06 and stable.
+loops) against the targets ≤ 15 s with the D fits ≤ 30 % of it, μ ≤ 1.05, lower within
+3 % of upper, reduced μ ≤ 1.06 and stable.
 
 Part 2, Skogestad & Postlethwaite (2nd ed., p. 325; the distillation column with input
 uncertainty, plant shipped by ``dkpy``): 3 iterations, order-4 fits, 61 frequencies in
 [1e-3, 1e3] rad/s, with ``extender.robust.musyn`` and with ``dkpy`` (SLICOT H∞, LMI μ
 bisection, SLICOT D fits: its ``DkIterFixedOrder`` example) in the same run, printing μ,
 controller order, closed-loop stability, time and the time ratio (target ≥ 10× faster
-at no worse μ). μ of both controllers is recomputed with ``mu_sweep`` on the same grid,
+at no worse μ), for musyn's default starts (1, 0.6, 1.7) and for D = I alone. μ of both controllers is recomputed with ``mu_sweep`` on the same grid,
 so the comparison does not depend on either tool's own μ report.
 
 Part 0, the field's standard D-K benchmark (Skogestad & Postlethwaite 1st ed. §8.12.4,
@@ -84,6 +84,8 @@ def part0(iterations: int) -> None:
             f"{str(x.fit_orders[:-1]):>8} {ref(_SP_SCRIPT, x.index):>6} "
             f"{ref(_SP_BOOK, x.index):>6} {x.time_k:>5.2f} {x.time_mu:>5.2f} {x.time_fit:>5.2f}"
         )
+    starts = ", ".join(f"c={c:g}: {m:.4f}" for c, m in r.starts)
+    print(f"starts (mu after the start phase): {starts}; chosen c={r.start:g}")
     mu = [x.mu_upper_peak for x in r.history]
     after2 = mu[2] if len(mu) > 2 else float("nan")
     print(
@@ -115,9 +117,10 @@ def part1(iterations: int) -> None:
     tm = sum(x.time_mu for x in h)
     tf = sum(x.time_fit for x in h)
     print(
-        f"steps: K {tk:.1f} s, mu {tm:.1f} s, D-fit {tf:.1f} s; whole design() {total:.1f} s "
-        f"(target <= 60 s: {'met' if total <= 60 else 'NOT met'}; goal 20 s: "
-        f"{'met' if total <= 20 else 'not met'})"
+        f"steps: K {tk:.1f} s, mu {tm:.1f} s, D-fit {tf:.1f} s ({100 * tf / total:.0f} % of "
+        f"the whole); whole design() {total:.1f} s (issue 13's target <= 15 s: "
+        f"{'met' if total <= 15 else 'NOT met'}, D fits <= 30 %: "
+        f"{'met' if tf <= 0.3 * total else 'NOT met'})"
     )
     mf, mr = res.mu_full, res.mu_reduced
     gap = 1 - mf.peak_lower / mf.peak_upper
@@ -150,26 +153,22 @@ def part2(skip_dkpy: bool) -> None:
     omega = np.logspace(-3, 3, 61)
     blk = np.array([[1, 1], [1, 1], [2, 2]])
     print("== Skogestad & Postlethwaite p. 325: 3 iterations, order-4 fits, 61 w ==")
-    t0 = time.perf_counter()
-    r = musyn(
-        P,
-        blk,
-        ny,
-        nu,
-        iterations=3,
-        dscale_order=4,
-        omega=omega,
-        progress=False,
-        stop_tol=0.0,
-        patience=3,
-    )
-    t_ext = time.perf_counter() - t0
-    mu_ext = mu_sweep(_lft(P, r.K, ny, nu), blk, omega).peak_upper
-    print(
-        f"extender musyn: mu {mu_ext:.4f} (history "
-        f"{[round(x.mu_upper_peak, 4) for x in r.history]}), order {r.K.nstates}, "
-        f"stable {_stable(P, r.K, ny, nu)}, {t_ext:.2f} s"
-    )
+    runs = {}
+    for label, starts in (("default starts", (1.0, 0.6, 1.7)), ("D = I only", (1.0,))):
+        t0 = time.perf_counter()
+        r = musyn(
+            P, blk, ny, nu, iterations=3, dscale_order=4, omega=omega, progress=False,
+            stop_tol=0.0, patience=3, starts=starts,
+        )  # fmt: skip
+        t_run = time.perf_counter() - t0
+        mu_run = mu_sweep(_lft(P, r.K, ny, nu), blk, omega).peak_upper
+        runs[label] = (mu_run, t_run)
+        print(
+            f"extender musyn, {label} {starts}: mu {mu_run:.4f} (history "
+            f"{[round(x.mu_upper_peak, 4) for x in r.history]}, chosen c={r.start:g}), "
+            f"order {r.K.nstates}, stable {_stable(P, r.K, ny, nu)}, {t_run:.2f} s"
+        )
+    mu_ext, t_ext = runs["default starts"]
     if skip_dkpy:
         return
     dk_iter = dkpy.DkIterFixedOrder(
@@ -189,12 +188,14 @@ def part2(skip_dkpy: bool) -> None:
         f"dkpy:           mu {mu_dk:.4f} (its own report {float(mu_dk_own):.4f}), order "
         f"{K.nstates}, stable {_stable(P, K, ny, nu)}, {t_dk:.2f} s"
     )
-    ok = "met" if t_dk / t_ext >= 10 else "NOT met"
-    print(
-        f"speed-up {t_dk / t_ext:.1f}x (target >= 10x: {ok}); "
-        f"mu ratio extender/dkpy {mu_ext / mu_dk:.4f} (target <= 1: "
-        f"{'met' if mu_ext <= mu_dk * (1 + 1e-3) else 'NOT met'})"
-    )
+    for label, (mu_run, t_run) in runs.items():
+        ok = "met" if t_dk / t_run >= 10 else "NOT met"
+        print(
+            f"{label}: speed-up {t_dk / t_run:.1f}x (target >= 10x: {ok}); "
+            f"mu ratio extender/dkpy {mu_run / mu_dk:.4f} (target <= 1: "
+            f"{'met' if mu_run <= mu_dk * (1 + 1e-3) else 'NOT met'}); mu <= 1.02: "
+            f"{'met' if mu_run <= 1.02 else 'NOT met'}"
+        )
 
 
 def part3(iterations: int, lo: float) -> None:

@@ -133,6 +133,92 @@ def test_checkpoint_of_other_problem_is_refused(small, tmp_path):
         musyn(small, BLK, 1, 1, iterations=0, omega=OMEGA[:-1], progress=False, checkpoint=ck)
 
 
+def test_multistart_checkpoints_resume(small, tmp_path):
+    """Three starts with a checkpoint: start i > 0 writes ``ck.start<i>.json`` beside
+    ``ck.json``; a second call loads all three and returns the same result without a
+    K-step (hinfsyn is made to fail), and equals a run without checkpoints."""
+    ck = tmp_path / "ck.json"
+    kw = {"dscale_order": 3, "omega": OMEGA, "progress": False, "stop_tol": 0.0}
+    kw |= {"starts": (1.0, 0.5, 2.0), "start_iterations": 1}
+    first = musyn(small, BLK, 1, 1, iterations=2, checkpoint=ck, **kw)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "ck.json",
+        "ck.start1.json",
+        "ck.start2.json",
+    ]
+    assert [c for c, _ in first.starts] == [1.0, 0.5, 2.0]
+
+    def no_k_step(*a, **k):
+        raise AssertionError("a resumed, finished run must not synthesise")
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(dk, "hinfsyn", no_k_step)
+    try:
+        again = musyn(small, BLK, 1, 1, iterations=2, checkpoint=ck, **kw)
+    finally:
+        mp.undo()
+    _same(again, first)
+    assert again.starts == first.starts and again.start == first.start
+    _same(first, musyn(small, BLK, 1, 1, iterations=2, **kw))
+
+
+def test_multistart_interrupted_in_the_start_phase_resumes(small, tmp_path, monkeypatch):
+    """A KeyboardInterrupt in the second start's first μ-step: the first start's
+    checkpoint is complete, the second's is absent or partial; resuming equals the
+    uninterrupted run."""
+    ck = tmp_path / "ck.json"
+    kw = {"dscale_order": 3, "omega": OMEGA, "progress": False, "stop_tol": 0.0}
+    kw |= {"starts": (1.0, 0.5), "start_iterations": 1}
+    real = dk.mu_sweep
+    calls = {"n": 0}
+
+    def flaky(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 3:  # start 0 runs two μ-steps (start_iterations + 1)
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(dk, "mu_sweep", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        musyn(small, BLK, 1, 1, iterations=2, checkpoint=ck, **kw)
+    assert len(json.loads(ck.read_text())["history"]) == 2
+    monkeypatch.setattr(dk, "mu_sweep", real)
+    resumed = musyn(small, BLK, 1, 1, iterations=2, checkpoint=ck, **kw)
+    _same(resumed, musyn(small, BLK, 1, 1, iterations=2, **kw))
+
+
+def test_a_single_start_and_iterations_zero_run_one_chain(small):
+    """``starts=(1.0,)`` is plain D-K from D = I; ``iterations=0`` (the H∞ design alone)
+    runs only the first start whatever ``starts`` holds, and its controller is the
+    single-start one."""
+    kw = {"omega": OMEGA, "progress": False}
+    h0 = musyn(small, BLK, 1, 1, iterations=0, **kw)
+    h1 = musyn(small, BLK, 1, 1, iterations=0, starts=(1.0,), **kw)
+    assert len(h0.starts) == 1 and h0.start == 1.0
+    _same(h0, h1)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"starts": ()}, "starts"),
+        ({"starts": (1.0, 0.0)}, "starts"),
+        ({"starts": (1.0, -2.0)}, "starts"),
+        ({"starts": (1.0, np.nan)}, "starts"),
+        ({"starts": (1.0, np.inf)}, "starts"),
+        ({"starts": (1.0, 1.0)}, "distinct"),
+        ({"starts": "abc"}, "starts"),
+        ({"starts": 2.0}, "starts"),
+        ({"start_iterations": -1}, "start_iterations"),
+        ({"start_iterations": 1.5}, "start_iterations"),
+        ({"start_iterations": True}, "start_iterations"),
+    ],
+)
+def test_bad_starts_raise(small, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        musyn(small, BLK, 1, 1, iterations=1, omega=OMEGA, progress=False, **kwargs)
+
+
 def test_scale_plant_against_frequency_response(small):
     """scale_plant = diag(D_z, I) P diag(D_w⁻¹, I) evaluated from the fits' transfer
     functions and P's own frequency response at several ω (tolerance 1e-9 relative: two
@@ -387,6 +473,7 @@ def test_failed_k_step_keeps_the_best_controller(small, monkeypatch):
     """A K-step whose scaled plant violates an H∞ assumption ends the iteration with the
     best controller so far and says why; on the unscaled plant the error propagates."""
     kw = {"dscale_order": 3, "omega": OMEGA, "progress": False, "stop_tol": 0.0}
+    kw |= {"starts": (1.0,)}  # one chain: the second hinfsyn call is its iteration 1
     ref = musyn(small, BLK, 1, 1, iterations=1, **kw)
     real = dk.hinfsyn
     calls = {"n": 0}
@@ -469,7 +556,7 @@ def test_breakdown_per_iteration(small, tmp_path):
     ck = tmp_path / "ck.json"
     r = musyn(
         small, BLK, 1, 1, iterations=1, dscale_order=3, omega=OMEGA, progress=False,
-        band_weight=None, checkpoint=ck, stop_tol=0.0,
+        band_weight=None, checkpoint=ck, stop_tol=0.0, starts=(1.0,),
     )  # fmt: skip
     assert r.mu_kind == "complex"
     state = json.loads(ck.read_text())
@@ -495,36 +582,36 @@ def test_breakdown_per_iteration(small, tmp_path):
 
 
 def test_distillation_first_d_fits():
-    """S&P's distillation DK benchmark (Multivariable Feedback Control §8.12.4), two
-    iterations (a few seconds). Independent references: the H∞ design's μ is 1.1798 in
-    S&P's own script and 1.1818 in the book (1e-3 relative: γ tolerance and grid). After
-    the first D-fit the references reach 1.0275 (script) and 1.0238 (book); this
-    implementation reaches 1.0352 (issue 13's table), so the bound here, 1.037, guards the
-    measured level rather than the target (see the slow test below for the targets)."""
+    """S&P's distillation DK benchmark (Multivariable Feedback Control §8.12.4) from D = I
+    alone (``starts=(1.0,)``), two iterations (a few seconds). Independent references: the
+    H∞ design's μ is 1.1798 in S&P's own script and 1.1818 in the book (1e-3 relative: γ
+    tolerance and grid). After the first D-fit the references reach 1.0275 (script) and
+    1.0238 (book); a single chain from D = I reaches 1.0352 / 1.0312 with trust-region
+    fits and 1.0466 / 1.0419 with the Levenberg-Marquardt fits used now (it depends on the
+    fits' last digits, see robust.dk "Where D-K loses"), so these bounds guard the measured
+    level of the single chain; the targets are met by the default starts (next test)."""
     from extender.robust.textbook import distillation_dk
 
     P, blk, ny, nu, w = distillation_dk()
     r = musyn(
         P, blk, ny, nu, iterations=2, dscale_order=4, omega=w, progress=False,
-        stop_tol=0.0, patience=2,
+        stop_tol=0.0, patience=2, starts=(1.0,),
     )  # fmt: skip
     mu = [h.mu_upper_peak for h in r.history]
     assert mu[0] == pytest.approx(1.1798, rel=1e-3)
-    assert mu[1] <= 1.037
-    assert mu[2] <= 1.032
+    assert mu[1] <= 1.050
+    assert mu[2] <= 1.045
+    assert r.starts == [(1.0, pytest.approx(min(mu)))]
     for h in r.history:
         assert h.mu_lower_peak >= 0.99 * h.mu_upper_peak  # exact μ on this problem
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 13 targets not reached yet: 1.0312 after 2 D-fits, 1.0190 after 6",
-)
 def test_distillation_targets():
-    """Issue 13's targets on S&P's distillation benchmark: μ <= 1.021 after 2 D-fits and
-    <= 1.000 within 6 iterations (S&P's own script: 1.0207 and 0.9998). Strict xfail: it
-    reports when a change reaches them."""
+    """Issue 13's targets on S&P's distillation benchmark with musyn's default starts
+    (D = c·I for c in 1, 0.6, 1.7; one iteration each, the best chain goes on): μ <= 1.021
+    after 2 D-fits and <= 1.000 within 6 iterations (S&P's own script: 1.0207 and 0.9998;
+    the book's optimum with fixed 3rd-order D is 0.974). Measured: the c = 0.6 chain,
+    1.3073, 1.0162, 0.9673, then 0.97-0.975 (~6 s)."""
     from extender.robust.textbook import distillation_dk
 
     P, blk, ny, nu, w = distillation_dk()
@@ -535,6 +622,12 @@ def test_distillation_targets():
     mu = [h.mu_upper_peak for h in r.history]
     assert mu[2] <= 1.021
     assert min(mu) <= 1.000
+    assert [c for c, _ in r.starts] == [1.0, 0.6, 1.7]
+    # the chosen chain is the start whose μ after the start phase was lowest
+    assert r.start == min(r.starts, key=lambda cm: cm[1])[0]
+    assert r.mu_upper_peak == pytest.approx(min(mu))
+    for h in r.history:
+        assert h.mu_lower_peak >= 0.99 * h.mu_upper_peak
 
 
 def test_distillation_plant_against_its_transfer_functions():

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -231,6 +232,7 @@ def design(
     progress: bool = True,
     checkpoint: str | os.PathLike[str] | None = None,
     disturbance: str = "actuator",
+    starts: Sequence[float] = (1.0,),
 ) -> DesignResult:
     """Design the paper's controller: D-K iteration, reduction to ``order``, re-verification.
 
@@ -256,6 +258,8 @@ def design(
         D-K checkpoint file (resumable).
     disturbance : {"actuator", "human"}
         Where the performance input enters (see ``ExtenderProblem.generalized_plant``).
+    starts : sequence of float
+        Initial D scalings of the D-K chains (``musyn``'s ``starts``).
 
     Returns
     -------
@@ -301,6 +305,7 @@ def design(
         progress=progress,
         checkpoint=checkpoint,
         accept=implementable,
+        starts=starts,
     )
     K_full = syn.K
     hsv = hsvd(K_full)

@@ -104,8 +104,26 @@ the benchmark, μ after 1 / 2 / 6 D-fits (this code 1.0352 / 1.0312 / 1.0190):
   grid's low edge, so the switch does not act).
 - *Best iterate*: μ decreases monotonically here, so the choice does not matter.
 
-The targets (<= 1.021 after 2 D-fits, <= 1.000 within 6) are not reached; what separates
-this from S&P's script is not in any single step measured above.
+What separates a chain from S&P's script is not in any single step measured above but
+in *where the chain starts*: D-K converges to a D-K fixed point near its start, and the
+benchmark has several. From D = c·I in the first K-step (the starting scaling of the
+uncertainty block against the performance block), μ after 6 D-fits (least-squares fits)
+lands below 1 for c in [0.3, 0.8] (c = 0.6: 1.3073, 1.0162, 0.9673, 0.9716, ...; S&P's
+fixed-D optimum is 0.974), at 1.019-1.04 for c = 1 (the list above, with trust-region
+fits; with the Levenberg-Marquardt fits of :mod:`.dfit` now, 1.0466, 1.0419, ...,
+1.0361), and higher for c >= 1.5. Which c is
+best is problem-dependent and sensitive to the fits' last digits (c = 0.5 reached 0.977
+with one fit refinement and 1.032 with another; c = 0.6 reached 0.967-0.968 with both).
+So ``musyn`` runs several chains (``starts``, default 1, 0.6, 1.7), each for
+``start_iterations`` (default 1) D-K steps, and continues the one with the lowest μ:
+on the benchmark 1.0162 after 1 D-fit, 0.9673 after 2 (targets <= 1.021 and <= 1.000
+met), ~6 s on this 2-core machine; on dkpy's S&P p. 325 example 0.968 in 3 iterations
+(dkpy: 1.036). On the paper's extender problem the starts change nothing (1, 0.5, 2:
+1.0433 / 1.0434 / 1.0665 with d on the actuator, 1.5421 / 1.5427 / 1.5426 with d =
+human), so :func:`extender.design.design` keeps ``starts=(1.0,)`` and its 4-iteration
+runtime. Other things tried without gain: a log-D line search between successive D's
+(stalls at 1.0165), a tie-break on the fit error among equal-γ candidates, fit order 5
+or 6.
 """
 
 from __future__ import annotations
@@ -568,8 +586,8 @@ def musyn(
     accept: Callable[[control.StateSpace], bool] | None = None,
     gamma_relax: float = 0.01,
     gscales: bool = True,
-    starts: Sequence[float] = (1.0,),
-    start_iterations: int = 2,
+    starts: Sequence[float] = (1.0, 0.6, 1.7),
+    start_iterations: int = 1,
 ) -> MusynResult:
     """μ-synthesis by D-K iteration.
 
@@ -638,11 +656,12 @@ def musyn(
         uncertainty block scaled by the constant D = c (the performance block's D is 1;
         c = 1 is the plain H∞ design). D-K is a local method and the first K-step picks
         the basin (module docstring: on S&P's distillation column D = I stalls at 1.02
-        where c = 0.5 reaches 0.968). With several starts each chain runs
+        where c = 0.6 reaches 0.967). With several starts each chain runs
         ``start_iterations`` D-K iterations, the chain with the lowest μ continues to
         ``iterations`` and is returned; the others are discarded (their μ is in
-        ``MusynResult.starts``). With a checkpoint, start i > 0 writes
-        ``<stem>.start<i><suffix>`` next to it.
+        ``MusynResult.starts``). ``iterations=0`` uses the first start only. With a
+        checkpoint, start i > 0 writes ``<stem>.start<i><suffix>`` next to it.
+        ``starts=(1.0,)`` is classic D-K from D = I (one chain, 3× cheaper).
     start_iterations : int
         D-K iterations each start runs before the best is chosen (>= 0).
 
@@ -697,6 +716,8 @@ def musyn(
     if accept is not None and not callable(accept):
         raise ValueError(f"accept is {accept!r}; expected a callable K -> bool or None")
     starts_t = _check_starts(starts, start_iterations)
+    if iterations == 0:
+        starts_t = starts_t[:1]  # the H∞ design alone: nothing for the starts to decide
     a_w = 1.0 if band_weight is None else float(band_weight)
     nz = P.noutputs - nmeas
     # the K-step's plant before D scaling: weighted once the low edge binds (see below)
@@ -754,8 +775,9 @@ def musyn(
         # start phase: every start's chain to `probe` iterations, then the best goes on
         for ch in chains:
             _advance(ch, probe, bar, len(chains) > 1)
-        chosen = min(chains, key=_Chain.rank)  # the first of equals: the starts' order
-        summary = [(ch.start, ch.best_mu) for ch in chains]
+        # the first of equals: the starts' order
+        chosen = min(chains, key=lambda ch: ch.rank(probe))
+        summary = [(ch.start, ch.rank(probe)[1]) for ch in chains]
         _advance(chosen, pb.total, bar, len(chains) > 1)
     finally:
         limiter.restore_original_limits()
@@ -929,15 +951,13 @@ class _Chain:
         """All iterations ran, or the run stopped (no improvement, K-step failure)."""
         return len(self.history) >= self.pb.total or bool(self.state["done"])
 
-    @property
-    def best_mu(self) -> float:
-        """μ upper peak of the best controller so far (inf before the first)."""
-        b = self.state["best"]
-        return math.inf if b is None else self.history[int(b)].mu_upper_peak
-
-    def rank(self) -> tuple[bool, float]:
-        """Sort key of the start phase: accepted controllers first, then lower μ."""
-        return (not any(h.accepted for h in self.history), self.best_mu)
+    def rank(self, upto: int) -> tuple[bool, float]:
+        """Sort key of the start phase, on its first ``upto`` iterations only (so a resumed
+        run, whose chosen chain has gone on, chooses and reports the same): chains with an
+        accepted controller first, then the lowest μ (of accepted ones where any)."""
+        head = self.history[:upto]
+        ok = [h.mu_upper_peak for h in head if h.accepted]
+        return (not ok, min(ok or [h.mu_upper_peak for h in head], default=math.inf))
 
     # --- the steps ---------------------------------------------------------------------
     def _k_plant(self) -> control.StateSpace:
