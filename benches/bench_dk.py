@@ -12,8 +12,9 @@ uncertainty, plant shipped by ``dkpy``): 3 iterations, order-4 fits, 61 frequenc
 [1e-3, 1e3] rad/s, with ``extender.robust.musyn`` and with ``dkpy`` (SLICOT H∞, LMI μ
 bisection, SLICOT D fits: its ``DkIterFixedOrder`` example) in the same run, printing μ,
 controller order, closed-loop stability, time and the time ratio (target ≥ 10× faster
-at no worse μ), for musyn's default starts (1, 0.6, 1.7) and for D = I alone. μ of both controllers is recomputed with ``mu_sweep`` on the same grid,
-so the comparison does not depend on either tool's own μ report.
+at no worse μ), for musyn's default starts (1, 0.6, 1.7) and for D = I alone. μ of both
+controllers is recomputed with ``mu_sweep`` on the same grid, so the comparison does not
+depend on either tool's own μ report.
 
 Part 0, the field's standard D-K benchmark (Skogestad & Postlethwaite 1st ed. §8.12.4,
 ``extender.robust.textbook.distillation_dk``: 61 frequencies, 4th-order fits,

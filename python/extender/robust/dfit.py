@@ -23,7 +23,8 @@ zero/pole pair at a time: the new pair is placed by an exhaustive search over co
 positions on a log grid (with c re-optimised in closed form), then all parameters are
 refined by least squares (``scipy.optimize.least_squares``, MINPACK's Levenberg-Marquardt,
 analytic Jacobian; corners are kept within ``margin_decades`` of the data range by a
-sigmoid reparametrisation, which regularises pairs the data cannot see). The lowest order whose weighted relative error is within ``tol`` wins.
+sigmoid reparametrisation, which regularises pairs the data cannot see). The lowest
+order whose weighted relative error is within ``tol`` wins.
 Zero/pole pairs closer than ``merge_tol`` cancel and are removed, and the realisation is
 balanced and minimal.
 
