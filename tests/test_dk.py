@@ -460,13 +460,15 @@ def test_dgk_with_a_real_block_reaches_complex_dk(dgk2, small):
 
 def test_dgk_checkpoint_resume_matches_uninterrupted(dgk2, small, tmp_path):
     """D-G-K stores its G-scaled plant in the checkpoint: the initial design alone, then
-    resuming to 1 iteration, must reproduce the uninterrupted run's μ peaks exactly."""
+    resuming to the fixture's 2 iterations (the other starts run fresh), must reproduce the
+    uninterrupted run: the same chain chosen, the same μ peaks exactly."""
     ck = tmp_path / "dgk.json"
     kw = dict(dscale_order=3, omega=OMEGA, mixed=True, progress=False, checkpoint=ck)
     musyn(small, REAL_BLK, 1, 1, iterations=0, **kw)
     assert "gplant" in json.loads(ck.read_text())
-    r = musyn(small, REAL_BLK, 1, 1, iterations=1, **kw)
-    assert [h.mu_upper_peak for h in r.history] == [h.mu_upper_peak for h in dgk2.history[:2]]
+    r = musyn(small, REAL_BLK, 1, 1, iterations=2, **kw)
+    assert r.start == dgk2.start
+    assert [h.mu_upper_peak for h in r.history] == [h.mu_upper_peak for h in dgk2.history]
 
 
 def test_failed_k_step_keeps_the_best_controller(small, monkeypatch):
@@ -586,10 +588,10 @@ def test_distillation_first_d_fits():
     alone (``starts=(1.0,)``), two iterations (a few seconds). Independent references: the
     H∞ design's μ is 1.1798 in S&P's own script and 1.1818 in the book (1e-3 relative: γ
     tolerance and grid). After the first D-fit the references reach 1.0275 (script) and
-    1.0238 (book); a single chain from D = I reaches 1.0352 / 1.0312 with trust-region
-    fits and 1.0466 / 1.0419 with the Levenberg-Marquardt fits used now (it depends on the
-    fits' last digits, see robust.dk "Where D-K loses"), so these bounds guard the measured
-    level of the single chain; the targets are met by the default starts (next test)."""
+    1.0238 (book); a single chain from D = I reaches 1.0352 / 1.0312 here and 1.0466 /
+    1.0419 with Levenberg-Marquardt fits (it depends on the fits' last digits, see
+    robust.dk "Where D-K loses"), so these bounds guard the level of a single chain; the
+    targets are met by the default starts (next test)."""
     from extender.robust.textbook import distillation_dk
 
     P, blk, ny, nu, w = distillation_dk()
@@ -608,10 +610,10 @@ def test_distillation_first_d_fits():
 
 def test_distillation_targets():
     """Issue 13's targets on S&P's distillation benchmark with musyn's default starts
-    (D = c·I for c in 1, 0.6, 1.7; one iteration each, the best chain goes on): μ <= 1.021
+    (D = c·I for c in 1, 0.6, 1.7; two iterations each, the best chain goes on): μ <= 1.021
     after 2 D-fits and <= 1.000 within 6 iterations (S&P's own script: 1.0207 and 0.9998;
     the book's optimum with fixed 3rd-order D is 0.974). Measured: the c = 0.6 chain,
-    1.3073, 1.0162, 0.9673, then 0.97-0.975 (~6 s)."""
+    1.3073, 1.0162, 0.9680, then 0.9682 (~11-20 s on 2 cores)."""
     from extender.robust.textbook import distillation_dk
 
     P, blk, ny, nu, w = distillation_dk()

@@ -453,12 +453,12 @@ def simulate(
     >>> (r.t.shape, r.latched)
     ((1000,), None)
 
-    Your own plant: x'' = f − 2 x' − 40 x at 1 kHz, its tracking error e = r − x fed
-    to a PI controller, r a 1 cm step:
+    Your own plant: x'' = f − 10 x' − 40 x at 1 kHz, its tracking error e = r − x fed
+    to a PI controller (closed-loop poles −3.3 ± 10.3j, −3.4), r a 1 cm step:
 
-    >>> G = control.ss([[0, 1], [-40, -2]], [[0, 0], [1, 0]], [[-1, 0], [1, 0]],
+    >>> G = control.ss([[0, 1], [-40, -10]], [[0, 0], [1, 0]], [[-1, 0], [1, 0]],
     ...                [[0, 1], [0, 0]], inputs=["f", "r"], outputs=["e", "x"])
-    >>> pi = export_controller(200 * (s + 5) / s, os.path.join(tempfile.mkdtemp(), "pi.json"),
+    >>> pi = export_controller(100 * (s + 4) / s, os.path.join(tempfile.mkdtemp(), "pi.json"),
     ...                        inputs=[("e", "m")], outputs=[("f", "N")], limits=(-20, 20))
     >>> r = simulate(pi, plant=G, inputs={"r": "step:0.01"}, duration=3.0)
     >>> (r.output_names, r.latched, round(float(r.output("x")[-1]), 4))

@@ -21,10 +21,9 @@ is equally conditioned over any number of decades, stability and minimum phase h
 construction, and the residual ln|D| − ln d is the relative error. The order is grown one
 zero/pole pair at a time: the new pair is placed by an exhaustive search over corner
 positions on a log grid (with c re-optimised in closed form), then all parameters are
-refined by least squares (``scipy.optimize.least_squares``, MINPACK's Levenberg-Marquardt,
-analytic Jacobian; corners are kept within ``margin_decades`` of the data range by a
-sigmoid reparametrisation, which regularises pairs the data cannot see). The lowest
-order whose weighted relative error is within ``tol`` wins.
+refined by bounded least squares (``scipy.optimize.least_squares``, analytic Jacobian;
+corners are kept within ``margin_decades`` of the data range, which regularises pairs the
+data cannot see). The lowest order whose weighted relative error is within ``tol`` wins.
 Zero/pole pairs closer than ``merge_tol`` cancel and are removed, and the realisation is
 balanced and minimal.
 
@@ -228,33 +227,15 @@ def fit_dscale(
         return float(np.max(wt * np.abs(_model(theta, u, n) - y)))
 
     def refine(theta: np.ndarray, n: int) -> np.ndarray:
-        # Corners kept inside (lo, hi) by the reparametrisation t = lo + (hi − lo) σ(φ),
-        # so MINPACK's unbounded Levenberg-Marquardt applies: 2.5x faster than the
-        # bounded trust-region solver ("trf") on 112 fits of the paper's design; errors no
-        # more than 5 % (relative) worse on 89 of them, the same 10 within tolerance, and
-        # the design's μ within its run-to-run spread (1.040-1.043 either way).
-        span = hi - lo
-        f0 = np.clip((theta[1:] - lo) / span, 1e-9, 1 - 1e-9)
-        x0 = np.r_[theta[0], np.log(f0) - np.log1p(-f0)]
-
-        def th_of(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            sg = 0.5 * (1.0 + np.tanh(0.5 * x[1:]))  # σ(φ) without overflow
-            return np.r_[x[0], lo + span * sg], span * sg * (1.0 - sg)
-
-        def fun(x: np.ndarray) -> np.ndarray:
-            return sw * (_model(th_of(x)[0], u, n) - y)
-
-        def jac(x: np.ndarray) -> np.ndarray:
-            th, dth = th_of(x)
-            J = sw[:, None] * _jac(th, u, n)
-            J[:, 1:] *= dth[None, :]
-            return J
-
+        lb = np.r_[-np.inf, np.full(2 * n, lo)]
+        ub = np.r_[np.inf, np.full(2 * n, hi)]
+        th = np.clip(theta, lb + 1e-9, ub - 1e-9)
         res = least_squares(
-            fun,
-            x0,
-            jac=jac,
-            method="lm",
+            lambda t: sw * (_model(t, u, n) - y),
+            th,
+            jac=lambda t: sw[:, None] * _jac(t, u, n),
+            bounds=(lb, ub),
+            method="trf",
             x_scale="jac",
             # 1e-6 (not 1e-8): the accepted error is tol (~5 %); on D-K's data the looser
             # stop changed fit errors in the 4th digit and halved the fit time
@@ -263,7 +244,7 @@ def fit_dscale(
             gtol=1e-8,
             max_nfev=40 * (1 + 2 * n),
         )
-        return th_of(res.x)[0]
+        return res.x
 
     if init is not None:
         n0 = int(init.order)

@@ -108,17 +108,24 @@ What separates a chain from S&P's script is not in any single step measured abov
 in *where the chain starts*: D-K converges to a D-K fixed point near its start, and the
 benchmark has several. From D = c·I in the first K-step (the starting scaling of the
 uncertainty block against the performance block), μ after 6 D-fits (least-squares fits)
-lands below 1 for c in [0.3, 0.8] (c = 0.6: 1.3073, 1.0162, 0.9673, 0.9716, ...; S&P's
-fixed-D optimum is 0.974), at 1.019-1.04 for c = 1 (the list above, with trust-region
-fits; with the Levenberg-Marquardt fits of :mod:`.dfit` now, 1.0466, 1.0419, ...,
-1.0361), and higher for c >= 1.5. Which c is
-best is problem-dependent and sensitive to the fits' last digits (c = 0.5 reached 0.977
-with one fit refinement and 1.032 with another; c = 0.6 reached 0.967-0.968 with both).
+lands below 1 for c in [0.3, 0.8] (c = 0.6: 1.3073, 1.0162, 0.9680, 0.9682, ...; S&P's
+fixed-D optimum is 0.974), at 1.019 for c = 1 (the list above; 1.036 with
+Levenberg-Marquardt fit refinement instead of :mod:`.dfit`'s trust-region one), and
+higher for c >= 1.5. Which c is best is problem-dependent and sensitive to the fits'
+last digits (c = 0.5 reached 0.977 with one fit refinement and 1.032 with the other;
+c = 0.6 reached 0.967-0.968 with both). Levenberg-Marquardt (``least_squares(method=
+"lm")``, 2.5× faster fits) was tried and not kept: on this machine its result for the
+same data varied between processes (heap-layout dependent, scipy 1.17), and D-K
+amplifies such last-digit differences into a different μ (the paper's design: 1.040 vs
+1.043 from two runs of the same call).
 So ``musyn`` runs several chains (``starts``, default 1, 0.6, 1.7), each for
-``start_iterations`` (default 1) D-K steps, and continues the one with the lowest μ:
-on the benchmark 1.0162 after 1 D-fit, 0.9673 after 2 (targets <= 1.021 and <= 1.000
-met), ~6 s on this 2-core machine; on dkpy's S&P p. 325 example 0.968 in 3 iterations
-(dkpy: 1.036). On the paper's extender problem the starts change nothing (1, 0.5, 2:
+``start_iterations`` (default 2) D-K steps, and continues the one with the lowest μ:
+on the benchmark 1.0162 after 1 D-fit, 0.9680 after 2 (targets <= 1.021 and <= 1.000
+met), ~15-20 s on this 2-core machine. Two iterations, not one: ranked after one D-fit,
+the mass-spring-damper of examples/own_plant.py continued its c = 0.6 chain (0.817 then,
+0.778 at the end) where c = 1.7 (1.050 then) ends at 0.740; after two both problems
+continue their best chain. On the paper's extender problem the starts change
+nothing (1, 0.5, 2:
 1.0433 / 1.0434 / 1.0665 with d on the actuator, 1.5421 / 1.5427 / 1.5426 with d =
 human), so :func:`extender.design.design` keeps ``starts=(1.0,)`` and its 4-iteration
 runtime. Other things tried without gain: a log-D line search between successive D's
@@ -587,7 +594,7 @@ def musyn(
     gamma_relax: float = 0.01,
     gscales: bool = True,
     starts: Sequence[float] = (1.0, 0.6, 1.7),
-    start_iterations: int = 1,
+    start_iterations: int = 2,
 ) -> MusynResult:
     """μ-synthesis by D-K iteration.
 
@@ -663,7 +670,10 @@ def musyn(
         checkpoint, start i > 0 writes ``<stem>.start<i><suffix>`` next to it.
         ``starts=(1.0,)`` is classic D-K from D = I (one chain, 3× cheaper).
     start_iterations : int
-        D-K iterations each start runs before the best is chosen (>= 0).
+        D-K iterations each start runs before the best is chosen (>= 0). Default 2:
+        after one D-fit the ranking is a weak predictor (on examples/own_plant.py the
+        chain that led after one fit, 0.817, ended worst, 0.778, against 0.740).
+        ``3 × (start_iterations + 1)`` K-steps go to the start phase.
 
     Returns
     -------
