@@ -204,6 +204,26 @@ def _signal(name: str, value: Any, t: Array) -> str | list[float]:
     return [float(v) for v in arr]
 
 
+#: Tunables of the runtime's safety layer that ``simulate(safety=...)`` accepts.
+_SAFETY_KEYS = frozenset(
+    {
+        "sat_window_s", "sat_fraction", "osc_cutoff_hz", "osc_window_s",
+        "osc_rms_fraction", "growth_factor", "growth_samples", "anti_windup",
+    }
+)  # fmt: skip
+
+
+def _safety_options(safety: Mapping[str, float | bool] | None) -> dict[str, float | bool]:
+    """``safety`` as a dict, refused if it names a key the safety layer does not have."""
+    extra = dict(safety or {})
+    if set(extra) - _SAFETY_KEYS:
+        raise ValueError(
+            f"safety has keys {sorted(set(extra) - _SAFETY_KEYS)}; expected some of "
+            f"{sorted(_SAFETY_KEYS)}"
+        )
+    return extra
+
+
 def _simulate_lti(
     ctrl: _core.Controller,
     plant: Any,
@@ -217,15 +237,7 @@ def _simulate_lti(
 
     if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration is {duration!r}; expected a finite time > 0 s")
-    extra = dict(safety or {})
-    known = {
-        "sat_window_s", "sat_fraction", "osc_cutoff_hz", "osc_window_s",
-        "osc_rms_fraction", "growth_factor", "growth_samples", "anti_windup",
-    }  # fmt: skip
-    if set(extra) - known:
-        raise ValueError(
-            f"safety has keys {sorted(set(extra) - known)}; expected some of {sorted(known)}"
-        )
+    extra = _safety_options(safety)
     samples = max(1, int(round(duration / ctrl.dt)))
     t = np.arange(samples, dtype=np.float64) * ctrl.dt
     with tempfile.TemporaryDirectory() as tmp:
@@ -500,15 +512,7 @@ def simulate(
     unknown = set(inj) - allowed
     if unknown:
         raise ValueError(f"inject has keys {sorted(unknown)}; expected some of {sorted(allowed)}")
-    extra = dict(safety or {})
-    known = {
-        "sat_window_s", "sat_fraction", "osc_cutoff_hz", "osc_window_s",
-        "osc_rms_fraction", "growth_factor", "growth_samples", "anti_windup",
-    }  # fmt: skip
-    if set(extra) - known:
-        raise ValueError(
-            f"safety has keys {sorted(set(extra) - known)}; expected some of {sorted(known)}"
-        )
+    extra = _safety_options(safety)
     A, B, C, D = ctrl.discrete
     limits = [(lo, hi) for _, _, lo, hi in ctrl.output_channels]
     out = _core.simulate_closed_loop(
