@@ -23,6 +23,10 @@ breakdown (γ of the K-step, μ with the exact per-frequency D, μ with the fitt
 grid and its continuous-frequency bound, the fit's loss), against S&P's own script and
 the book, and issue 13's targets (≤ 1.021 after 2 D-fits, ≤ 1.000 within 6).
 
+Parts 0-2 run with both D-fit refinements, ``dfit_method="trf"`` (the default, the
+published designs) and ``"batch"`` (~5x faster fits, another D-K path: ``robust.dk``'s
+docstring, "Where the time goes"), and print the ratios of the two in the same run.
+
 Part 3 (``--mixed-band LO``): D-G-K against D-K with the mixed bound's D only, one
 measurement, on [LO, 1e5] rad/s, both re-measured as mixed μ of the analysis loop.
 
@@ -48,12 +52,15 @@ _SP_SCRIPT = (1.1798, 1.0275, 1.0207, 1.0130, 0.9998)
 _SP_BOOK = (1.1818, 1.0238, 1.019)
 
 
-def part0(iterations: int) -> None:
-    """S&P's distillation DK benchmark with the per-iteration breakdown."""
+def part0(iterations: int, method: str = "trf") -> float:
+    """S&P's distillation DK benchmark with the per-iteration breakdown; returns its time."""
     from extender.robust.textbook import distillation_dk
 
     P, blk, ny, nu, w = distillation_dk()
-    print(f"== S&P distillation (§8.12.4): {iterations} iterations, order-4 fits, 61 w ==")
+    print(
+        f"== S&P distillation (§8.12.4): {iterations} iterations, order-4 fits, 61 w, "
+        f"dfit_method={method!r} =="
+    )
     t0 = time.perf_counter()
     r = musyn(
         P,
@@ -66,6 +73,7 @@ def part0(iterations: int) -> None:
         progress=False,
         stop_tol=0.0,
         patience=max(iterations, 1),
+        dfit_method=method,
     )
     dt = time.perf_counter() - t0
 
@@ -95,13 +103,17 @@ def part0(iterations: int) -> None:
         f"{min(mu):.4f} (target <= 1.000: {'met' if min(mu) <= 1.0 else 'NOT met'}; "
         f"goal 0.985)"
     )
+    return dt
 
 
-def part1(iterations: int) -> None:
-    """The paper's design, timed per step."""
-    print(f"== extender, one measurement, complex mu, {iterations} D-K iterations, 200 w ==")
+def part1(iterations: int, method: str = "trf") -> tuple[float, float]:
+    """The paper's design, timed per step; returns the whole time and the D fits' (s)."""
+    print(
+        f"== extender, one measurement, complex mu, {iterations} D-K iterations, 200 w, "
+        f"dfit_method={method!r} =="
+    )
     t0 = time.perf_counter()
-    res = design(iterations=iterations, progress=False)
+    res = design(iterations=iterations, progress=False, dfit_method=method)
     total = time.perf_counter() - t0
     h = res.synthesis.history
     print(
@@ -137,6 +149,7 @@ def part1(iterations: int) -> None:
         f"{mr.peak_lower:.4f}), stable {res.stable_reduced}; target mu <= 1.06 and stable: "
         f"{'met' if mr.peak_upper <= 1.06 and res.stable_reduced else 'NOT met'}"
     )
+    return total, tf
 
 
 def _stable(P: control.StateSpace, K: control.StateSpace, ny: int, nu: int) -> bool:
@@ -155,11 +168,16 @@ def part2(skip_dkpy: bool) -> None:
     blk = np.array([[1, 1], [1, 1], [2, 2]])
     print("== Skogestad & Postlethwaite p. 325: 3 iterations, order-4 fits, 61 w ==")
     runs = {}
-    for label, starts in (("default starts", (1.0, 0.6, 1.7)), ("D = I only", (1.0,))):
+    for label, starts, method in (
+        ("default starts", (1.0, 0.6, 1.7), "trf"),
+        ("D = I only", (1.0,), "trf"),
+        ("default starts, batch fits", (1.0, 0.6, 1.7), "batch"),
+        ("D = I only, batch fits", (1.0,), "batch"),
+    ):
         t0 = time.perf_counter()
         r = musyn(
             P, blk, ny, nu, iterations=3, dscale_order=4, omega=omega, progress=False,
-            stop_tol=0.0, patience=3, starts=starts,
+            stop_tol=0.0, patience=3, starts=starts, dfit_method=method,
         )  # fmt: skip
         t_run = time.perf_counter() - t0
         mu_run = mu_sweep(_lft(P, r.K, ny, nu), blk, omega).peak_upper
@@ -242,9 +260,17 @@ def main() -> None:
     )
     a = ap.parse_args()
     if not a.skip_distillation:
-        part0(a.distillation_iterations)
+        t_trf = part0(a.distillation_iterations)
+        t_batch = part0(a.distillation_iterations, "batch")
+        print(f"distillation, batch fits against trust-region: {t_trf / t_batch:.1f}x faster")
     if not a.skip_extender:
-        part1(a.iterations)
+        total, fits = part1(a.iterations)
+        total_b, fits_b = part1(a.iterations, "batch")
+        print(
+            f"design(), batch fits against trust-region: whole {total / total_b:.1f}x, "
+            f"D fits {fits / fits_b:.1f}x faster ({fits:.1f} s -> {fits_b:.1f} s); the "
+            "published results use trust-region (docs: the batch path's designs are worse)"
+        )
     part2(a.skip_dkpy)
     if a.mixed_band is not None:
         part3(max(a.iterations, 6), a.mixed_band)

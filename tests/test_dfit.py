@@ -26,13 +26,19 @@ def _resp(sys, w):
     return np.array([complex(np.asarray(sys(1j * wk)).ravel()[0]) for wk in w])
 
 
-def test_recovers_fourteen_decade_dscale():
+@pytest.fixture(params=["trf", "batch"])
+def method(request):
+    """Both refinements of fit_dscale must pass the recovery tests below."""
+    return request.param
+
+
+def test_recovers_fourteen_decade_dscale(method):
     """|D| spans ~14 decades on [0.01, 1e5] rad/s (the extender's real-channel D-scales
     spanned ~12, where naive fits missed by 50-90 %). Corners 0.02, 0.3, 5 / 2e3, 3e4, 2e5:
     the fit must find order 3 and the corners to 1e-4 relative (noise-free data)."""
     d = _mag(1e-3, [0.02, 0.3, 5.0], [2e3, 3e4, 2e5])
     assert np.log10(d.max() / d.min()) > 12
-    fit = fit_dscale(W, d, tol=1e-3)
+    fit = fit_dscale(W, d, tol=1e-3, method=method)
     assert fit.order == 3 and fit.converged
     np.testing.assert_allclose(np.sort(-fit.zeros), [0.02, 0.3, 5.0], rtol=1e-4)
     np.testing.assert_allclose(np.sort(-fit.poles), [2e3, 3e4, 2e5], rtol=1e-4)
@@ -45,36 +51,36 @@ def test_recovers_fourteen_decade_dscale():
         assert np.all(np.linalg.eigvals(sys.A).real < 0)
 
 
-def test_close_corners_and_lowest_order():
+def test_close_corners_and_lowest_order(method):
     """Corners 300 and 400 rad/s nearly cancel; still order 3, and order 0 for a constant."""
     d = _mag(1e-3, [0.05, 2.0, 300.0], [400.0, 5e3, 2e4])
-    fit = fit_dscale(W, d, tol=1e-3)
+    fit = fit_dscale(W, d, tol=1e-3, method=method)
     assert fit.order == 3 and fit.max_error < 1e-3
-    const = fit_dscale(W, np.full(W.size, 7.0))
+    const = fit_dscale(W, np.full(W.size, 7.0), method=method)
     assert const.order == 0 and abs(const.gain - 7.0) < 1e-12
 
 
-def test_noisy_data_within_tolerance():
+def test_noisy_data_within_tolerance(method):
     """1 % log-normal noise on a 2nd-order D: the fit stays within 5 % of the data (the
     noise alone is <= 4 %), is stable and minimum phase, and its order is <= 2 + 1."""
     rng = np.random.default_rng(3)
     d0 = _mag(50.0, [1.0, 20.0], [0.1, 800.0])
     d = d0 * np.exp(0.01 * rng.standard_normal(W.size))
-    fit = fit_dscale(W, d, tol=0.05)
+    fit = fit_dscale(W, d, tol=0.05, method=method)
     assert fit.converged and fit.order <= 3
     assert np.max(np.abs(np.log(np.abs(_resp(fit.D, W)) / d0))) < 0.03
     # D * Dinv = 1 (span of 4 decades: realisations accurate to 1e-8 relative)
     np.testing.assert_allclose(_resp(fit.D * fit.Dinv, W), 1.0, rtol=1e-8)
 
 
-def test_weights_ignore_unweighted_points():
+def test_weights_ignore_unweighted_points(method):
     """Points with weight 0 may be off; the weighted ones are fitted."""
     d = _mag(1.0, [1.0], [100.0])
     bad = d.copy()
     bad[:10] *= 50.0  # outliers at the lowest frequencies
     wts = np.ones(W.size)
     wts[:10] = 0.0
-    fit = fit_dscale(W, bad, weights=wts, tol=1e-3)
+    fit = fit_dscale(W, bad, weights=wts, tol=1e-3, method=method)
     assert fit.order == 1
     np.testing.assert_allclose(np.abs(_resp(fit.D, W[10:])), d[10:], rtol=2e-3)
 
@@ -85,26 +91,27 @@ def test_weights_ignore_unweighted_points():
 def test_random_first_order_recovered(z, gap, sign, logk):
     """Random first-order lead or lag D: fitted at order 1 within 1 %."""
     d = _mag(10.0**logk, [10.0**z], [10.0 ** (z + sign * gap)])
-    fit = fit_dscale(W, d, tol=0.01, max_order=4)
-    assert fit.converged and fit.order == 1
+    for method in ("trf", "batch"):
+        fit = fit_dscale(W, d, tol=0.01, max_order=4, method=method)
+        assert fit.converged and fit.order == 1, method
 
 
-def test_init_refits_at_its_order_under_new_weights():
+def test_init_refits_at_its_order_under_new_weights(method):
     """init= re-fits from a given fit at its order: with the exact order-2 fit of noise-free
     data as the start it stays at the same corners (to 1e-6 relative), and with a
     perturbed order-2 start (corners 30 % off) one local refinement recovers them to
     1e-4, under weights it was not fitted with (order fixed, no search)."""
     zeros, poles = [0.05, 40.0], [3.0, 2e3]
     d = _mag(0.7, zeros, poles)
-    exact = fit_dscale(W, d, tol=1e-4)
+    exact = fit_dscale(W, d, tol=1e-4, method=method)
     assert exact.order == 2
     wts = 1.0 + np.linspace(0, 5, W.size)
-    again = fit_dscale(W, d, weights=wts, tol=1e-4, init=exact)
+    again = fit_dscale(W, d, weights=wts, tol=1e-4, init=exact, method=method)
     assert again.order == 2
     np.testing.assert_allclose(np.sort(-again.zeros), zeros, rtol=1e-6)
-    off = fit_dscale(W, _mag(0.5, [0.065, 28.0], [3.9, 1.4e3]), tol=1e-4)
+    off = fit_dscale(W, _mag(0.5, [0.065, 28.0], [3.9, 1.4e3]), tol=1e-4, method=method)
     assert off.order == 2
-    rec = fit_dscale(W, d, weights=wts, tol=1e-4, init=off)
+    rec = fit_dscale(W, d, weights=wts, tol=1e-4, init=off, method=method)
     np.testing.assert_allclose(np.sort(-rec.zeros), zeros, rtol=1e-4)
     np.testing.assert_allclose(np.sort(-rec.poles), poles, rtol=1e-4)
     assert rec.converged
@@ -119,11 +126,49 @@ def test_init_refits_at_its_order_under_new_weights():
         ((W, np.ones(W.size)), {"max_order": -1}, "max_order"),
         ((W, np.ones(W.size)), {"tol": 0.0}, "tol"),
         ((W, np.ones(W.size)), {"weights": np.zeros(W.size)}, "weights"),
+        ((W, np.ones(W.size)), {"method": "lm"}, "method = 'lm'"),
     ],
 )
 def test_errors(args, kwargs, match):
     with pytest.raises(ValueError, match=match):
         fit_dscale(*args, **kwargs)
+
+
+_FIT_IN_A_FRESH_PROCESS = """
+import sys
+import numpy as np
+ballast = [bytearray(int(sys.argv[2])) for _ in range(50)]  # a different heap layout
+from extender.robust.dfit import fit_dscale
+w = np.logspace(-2, 5, 200)
+rng = np.random.default_rng(7)
+s = 1j * w
+d = np.abs(3e-2 * (s + 0.04) * (s + 9) / ((s + 2) * (s + 4e3)))
+d = d * np.exp(0.2 * rng.standard_normal(w.size))
+f = fit_dscale(w, d, method=sys.argv[1], tol=1e-3)
+print(repr((f.gain, f.zeros.tolist(), f.poles.tolist(), f.max_error)))
+"""
+
+
+@pytest.mark.parametrize("method", ["trf", "batch"])
+def test_the_same_fit_in_every_process(method):
+    """The same data gives bit-identical fits in processes with different heap layouts
+    and hash seeds. scipy's Levenberg-Marquardt (MINPACK, ``least_squares(method="lm")``)
+    did not (measured with scipy 1.17: the same x0 and the same residuals and Jacobians
+    led to a different minimiser), and D-K turns such last digits into a different μ.
+    Noisy data (20 %) at tol 1e-3 makes every order's search run to the end."""
+    import os
+    import subprocess
+    import sys
+
+    outs = set()
+    for ballast, seed in ((1, "0"), (3_000_017, "1"), (40_000, "12345")):
+        env = dict(os.environ, PYTHONHASHSEED=seed)
+        run = subprocess.run(
+            [sys.executable, "-c", _FIT_IN_A_FRESH_PROCESS, method, str(ballast)],
+            capture_output=True, text=True, env=env, check=True, timeout=120,
+        )  # fmt: skip
+        outs.add(run.stdout)
+    assert len(outs) == 1, outs
 
 
 # --------------------------------------------------------------------------------------

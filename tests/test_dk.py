@@ -131,6 +131,12 @@ def test_checkpoint_of_other_problem_is_refused(small, tmp_path):
     musyn(small, BLK, 1, 1, iterations=0, omega=OMEGA, progress=False, checkpoint=ck)
     with pytest.raises(ValueError, match="different problem"):
         musyn(small, BLK, 1, 1, iterations=0, omega=OMEGA[:-1], progress=False, checkpoint=ck)
+    # the D-fit method is part of the problem: its fits, and so the chain, differ
+    with pytest.raises(ValueError, match="different problem"):
+        musyn(small, BLK, 1, 1, iterations=0, omega=OMEGA, progress=False, checkpoint=ck,
+              dfit_method="batch")  # fmt: skip
+    with pytest.raises(ValueError, match="dfit_method is 'lm'"):
+        musyn(small, BLK, 1, 1, omega=OMEGA, progress=False, dfit_method="lm")
 
 
 def test_multistart_checkpoints_resume(small, tmp_path):
@@ -630,6 +636,22 @@ def test_distillation_targets():
     assert r.mu_upper_peak == pytest.approx(min(mu))
     for h in r.history:
         assert h.mu_lower_peak >= 0.99 * h.mu_upper_peak
+
+
+def test_distillation_targets_with_batch_fits():
+    """The same targets with ``dfit_method="batch"`` (the ~5x faster D fits), 2
+    iterations: measured 1.3073, 1.0162, 0.9680, the trust-region fits' values to 4
+    digits on this problem (~5 s on 2 cores)."""
+    from extender.robust.textbook import distillation_dk
+
+    P, blk, ny, nu, w = distillation_dk()
+    r = musyn(
+        P, blk, ny, nu, iterations=2, dscale_order=4, omega=w, progress=False,
+        stop_tol=0.0, patience=6, dfit_method="batch",
+    )  # fmt: skip
+    mu = [h.mu_upper_peak for h in r.history]
+    assert mu[2] <= 1.000
+    assert r.start == min(r.starts, key=lambda cm: cm[1])[0]
 
 
 def test_distillation_plant_against_its_transfer_functions():

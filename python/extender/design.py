@@ -233,6 +233,7 @@ def design(
     checkpoint: str | os.PathLike[str] | None = None,
     disturbance: str = "actuator",
     starts: Sequence[float] = (1.0,),
+    dfit_method: str = "trf",
 ) -> DesignResult:
     """Design the paper's controller: D-K iteration, reduction to ``order``, re-verification.
 
@@ -260,6 +261,9 @@ def design(
         Where the performance input enters (see ``ExtenderProblem.generalized_plant``).
     starts : sequence of float
         Initial D scalings of the D-K chains (``musyn``'s ``starts``).
+    dfit_method : {"trf", "batch"}
+        The D fits' refinement (``musyn``'s ``dfit_method``): "batch" designs in about
+        half the time, but the published results, which are better, come from "trf".
 
     Returns
     -------
@@ -306,6 +310,7 @@ def design(
         checkpoint=checkpoint,
         accept=implementable,
         starts=starts,
+        dfit_method=dfit_method,
     )
     K_full = syn.K
     hsv = hsvd(K_full)

@@ -162,6 +162,7 @@ def fit_dscale(
     margin_decades: float = 2.0,
     merge_tol: float = 1e-4,
     init: DScaleFit | None = None,
+    method: str = "trf",
 ) -> DScaleFit:
     """Fit a stable, minimum-phase rational D(s) to magnitudes |D(jω_k)| ≈ d_k.
 
@@ -186,6 +187,13 @@ def fit_dscale(
         Re-fit from this fit at its order only (one local refinement, no order search):
         for re-weighted passes over the same data, where a full search costs ~25 local
         refinements per order.
+    method : {"trf", "batch"}
+        How each start is refined. ``"trf"`` (default; the published designs):
+        ``scipy.optimize.least_squares``' trust-region method, one start at a time.
+        ``"batch"``: all starts of an order together, by a projected Levenberg-Marquardt
+        iteration (and the linear profiles by an active-set solve), ~5x faster with
+        errors within 1 % of ``"trf"`` on 24 of 28 fits recorded from the paper's design;
+        D-K from it takes a different path (module docstring of :mod:`.dk`).
 
     Returns
     -------
@@ -214,6 +222,8 @@ def fit_dscale(
         raise ValueError(f"max_order = {max_order!r}: expected an integer >= 0")
     if max_order < 0 or max_order > 20:
         raise ValueError(f"max_order = {max_order!r}: expected 0 <= max_order <= 20")
+    if method not in ("trf", "batch"):
+        raise ValueError(f"method = {method!r}: expected 'trf' or 'batch'")
     for name, val in (("tol", tol), ("margin_decades", margin_decades), ("merge_tol", merge_tol)):
         if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
             raise ValueError(f"{name} = {val!r}: expected a finite number > 0")
@@ -246,6 +256,13 @@ def fit_dscale(
         )
         return res.x
 
+    def refine_all(thetas: list[np.ndarray], n: int) -> list[np.ndarray]:
+        if method == "trf":
+            return [refine(th, n) for th in thetas]
+        th = np.clip(np.array(thetas, dtype=float), lo + 1e-9, hi - 1e-9)
+        th[:, 0] = np.array(thetas, dtype=float)[:, 0]  # c = ln|D(0)| is unbounded
+        return list(_refine_batch(th, u, y, sw, n, lo + 1e-9, hi - 1e-9, max_iter=40 * (1 + 2 * n)))
+
     if init is not None:
         n0 = int(init.order)
         if n0 == 0:
@@ -254,7 +271,7 @@ def fit_dscale(
         th0 = np.r_[0.0, np.clip(np.log(np.r_[-init.zeros, -init.poles]), lo + 1e-9, hi - 1e-9)]
         # c = ln|D(0)| chosen so the start equals init at the first frequency
         th0[0] = math.log(float(init(w[:1])[0])) - float(_model(th0, u[:1], n0)[0])
-        th = refine(th0, n0)
+        th = refine_all([th0], n0)[0]
         return _build(th, n0, err(th, n0), err(th, n0) <= target, merge_tol)
 
     # Linear profile: y ≈ c + Σ a_j S(u − g_j) on a dense corner grid (3 per decade), with
@@ -272,6 +289,9 @@ def fit_dscale(
             np.vstack([sw[:, None] * design, reg]),
             np.r_[sw * y, np.zeros(grid.size)],
             bounds=(np.r_[-np.inf, -np.ones(grid.size)], np.r_[np.inf, np.ones(grid.size)]),
+            # "batch": an active-set solve, exact and ~6x faster than the default interior
+            # method on these ~40-column problems
+            method="bvls" if method == "batch" else "trf",
         ).x
         profiles.append(prof[1:])
 
@@ -309,13 +329,103 @@ def fit_dscale(
         for flat in np.argsort(scores, axis=None, kind="stable")[:2]:
             i, j = divmod(int(flat), grid.size)
             starts.append(np.r_[theta[0], theta[1:n], grid[i], theta[n:], grid[j]])
-        fits = [refine(th, n) for th in starts]
+        fits = refine_all(starts, n)
         errs = [err(th, n) for th in fits]
         k = int(np.argmin(errs))
         theta = fits[k]
         if errs[k] < best_err:
             best, best_n, best_err = theta, n, errs[k]
     return _build(best, best_n, best_err, best_err <= target, merge_tol)
+
+
+def _refine_batch(
+    theta: np.ndarray,
+    u: np.ndarray,
+    y: np.ndarray,
+    sw: np.ndarray,
+    n: int,
+    lo: float,
+    hi: float,
+    *,
+    max_iter: int,
+    # 1e-4: the accepted fit error is ~5 % (tol); from 1e-6 to 1e-4 the recorded fits'
+    # errors moved in the 3rd digit and the iterations halved. xtol stays 1e-6 so that
+    # noise-free data is still fitted to 1e-6 (near a zero residual LM converges fast)
+    ftol: float = 1e-4,
+    xtol: float = 1e-6,
+) -> np.ndarray:
+    """Weighted least squares ``min Σ sw² (model(θ) − y)²`` from every row of ``theta``
+    at once, corners kept in [lo, hi]: a projected Levenberg-Marquardt iteration with
+    Nielsen's damping update.
+
+    Hand-written, not ``scipy.optimize.least_squares``: its trust-region method cost
+    ~0.7 ms of Python per iteration on these 200-point, <= 11-parameter problems (85 % of
+    the paper's design time went into ~1500 such solves), and its Levenberg-Marquardt
+    (MINPACK) returned different minimisers for the same data in different processes.
+    Here the starts of one order search are iterated together as one batch of dense
+    (1 + 2n)² normal equations, deterministically.
+    """
+    th = np.array(theta, dtype=float)
+    nb, npar = th.shape
+    lb = np.r_[-np.inf, np.full(npar - 1, lo)]
+    ub = np.r_[np.inf, np.full(npar - 1, hi)]
+    sign = np.r_[np.full(n, 1.0), np.full(n, -1.0)]  # zeros add a ramp, poles remove one
+
+    def evaluate(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # softplus S(x) = ½ ln(1 + e^{2x}) and its slope σ(2x) from one exponential
+        x = u[None, :, None] - t[:, None, 1:]
+        e = np.exp(-2.0 * np.abs(x))
+        sp = np.maximum(x, 0.0) + 0.5 * np.log1p(e)
+        sg = np.where(x >= 0.0, 1.0, e) / (1.0 + e)
+        r = sw * (t[:, :1] + sp @ sign - y)
+        J = np.empty((t.shape[0], u.size, npar))
+        J[..., 0] = sw
+        J[..., 1:] = -(sw[None, :, None] * sg) * sign
+        return r, J
+
+    r, J = evaluate(th)
+    cost = 0.5 * np.einsum("bk,bk->b", r, r)
+    lam = np.full(nb, 1e-3)
+    nu = np.full(nb, 2.0)
+    active = np.ones(nb, dtype=bool)
+    eye = np.eye(npar)[None]
+    for _ in range(max_iter):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        Ji = J[idx]
+        A = np.einsum("bki,bkj->bij", Ji, Ji)
+        g = np.einsum("bki,bk->bi", Ji, r[idx])
+        diag = np.einsum("bii->bi", A)
+        # Marquardt's scaling by diag(JᵀJ), floored: a corner far outside the data has a
+        # vanishing column, and the floor keeps its step finite (the bounds stop it)
+        diag = np.maximum(diag, 1e-12 * diag.max(axis=1, keepdims=True) + 1e-300)
+        lhs = A + (lam[idx, None] * diag)[:, :, None] * eye
+        step = -np.linalg.solve(lhs, g[:, :, None])[:, :, 0]
+        trial = np.clip(th[idx] + step, lb, ub)
+        dx = trial - th[idx]
+        # the model's predicted decrease for the (projected) step taken
+        pred = -(np.einsum("bi,bi->b", g, dx) + 0.5 * np.einsum("bi,bij,bj->b", dx, A, dx))
+        r_t, J_t = evaluate(trial)
+        cost_t = 0.5 * np.einsum("bk,bk->b", r_t, r_t)
+        gain = cost[idx] - cost_t
+        better = gain > 0
+        rho = np.where(pred > 0, gain / np.maximum(pred, 1e-300), 0.0)
+        moved = np.max(np.abs(dx) / (1.0 + np.abs(th[idx])), axis=1)
+        small = (gain <= ftol * cost[idx]) | (moved <= xtol)
+        acc = idx[better]
+        th[acc], r[acc], J[acc], cost[acc] = trial[better], r_t[better], J_t[better], cost_t[better]
+        # Nielsen (1999): shrink λ by how well the quadratic model predicted the decrease
+        lam[acc] *= np.maximum(1.0 / 3.0, 1.0 - (2.0 * rho[better] - 1.0) ** 3)
+        lam[acc] = np.maximum(lam[acc], 1e-12)
+        nu[acc] = 2.0
+        rej = idx[~better]
+        lam[rej] *= nu[rej]
+        nu[rej] *= 2.0
+        # converged: an accepted step that changed little, or no descent at any damping
+        active[idx[better & small]] = False
+        active[rej[lam[rej] > 1e10]] = False
+    return th
 
 
 def _build(theta: np.ndarray, n: int, e: float, ok: bool, merge_tol: float) -> DScaleFit:

@@ -131,6 +131,27 @@ human), so :func:`extender.design.design` keeps ``starts=(1.0,)`` and its 4-iter
 runtime. Other things tried without gain: a log-D line search between successive D's
 (stalls at 1.0165), a tie-break on the fit error among equal-γ candidates, fit order 5
 or 6.
+
+**Where the time goes.** On the paper's design (4 iterations, 200 frequencies, 5 D
+blocks) the D-step is ~80 % of ``design()`` (``benches/bench_dk.py``): ~100 calls of
+``fit_dscale``, each a full order search (the fit errors stay above ``fit_tol``, so
+every re-weighting round searches again) of 5 starts x 5 orders refined by
+``least_squares`` (~19 ms each, mostly scipy's own per-iteration overhead), plus the
+``certify`` H∞ norms. ``dfit_method="batch"`` refines the 5 starts of an order together
+by a hand-written, deterministic projected Levenberg-Marquardt iteration and solves the
+linear profiles with BVLS: on 28 fits recorded from the paper's design, 4.7x faster,
+errors within 1 % on 24 (the rest up to 4 % worse or better). In one bench run the D
+fits took 7.5 s instead of 20.3 s and ``design()`` 14.0 s instead of 25.5 s (the D fits
+still 54 % of it, the certify H∞ norms among them); S&P's benchmark gives the same μ to
+4 digits (0.9680 after 2 D-fits) in 5.3 s instead of 10.8 s. But the paper's designs
+take another D-K path and come out worse: a full ``extender reproduce`` with it measured
+real-k_e μ 0.977 (trust-region fits: 0.849), spring/wire force errors 8.3 % / 8.7 % (5.0
+% / 5.6 %), the actuator design's reduced μ 1.158 (1.045) and not all of its 72
+robustness samples stable (all stable). With ``ftol`` 1e-6 instead of 1e-4 (2x faster
+fits, closer to trust-region): 0.975, 8.1 % / 8.3 %, reduced μ 1.102, and again not all
+samples stable. The differences are D-K's sensitivity to the fits' last digits, not a
+worse fitter, but the trust-region path is the one that meets the claims, so it stays
+the default and the published one.
 """
 
 from __future__ import annotations
@@ -421,6 +442,7 @@ def _fit_block_scalings(
     M: np.ndarray | None = None,
     certify: Callable[[list[DScaleFit | None]], float] | None = None,
     scale: np.ndarray | None = None,
+    method: str = "trf",
 ) -> tuple[list[DScaleFit | None], list[int], list[float], float, float, float]:
     """Fit each block's D magnitude over frequency; the last (performance) block is 1.
 
@@ -479,6 +501,7 @@ def _fit_block_scalings(
                 "max_order": dscale_order,
                 "tol": fit_tol,
                 "margin_decades": FIT_MARGIN_DECADES,
+                "method": method,
             }
             fit = fit_dscale(omega, data, init=prev_round[i], **kw) if r > 0 else None
             if fit is None or not fit.converged:
@@ -595,6 +618,7 @@ def musyn(
     gscales: bool = True,
     starts: Sequence[float] = (1.0, 0.6, 1.7),
     start_iterations: int = 2,
+    dfit_method: str = "trf",
 ) -> MusynResult:
     """μ-synthesis by D-K iteration.
 
@@ -674,6 +698,10 @@ def musyn(
         after one D-fit the ranking is a weak predictor (on examples/own_plant.py the
         chain that led after one fit, 0.817, ended worst, 0.778, against 0.740).
         ``3 × (start_iterations + 1)`` K-steps go to the start phase.
+    dfit_method : {"trf", "batch"}
+        The D fits' refinement (``method`` of :func:`extender.robust.dfit.fit_dscale`).
+        ``"batch"`` fits ~5x faster; D-K then takes a different path, and on the
+        paper's designs a worse one (module docstring, "Where the time goes").
 
     Returns
     -------
@@ -726,6 +754,8 @@ def musyn(
     if accept is not None and not callable(accept):
         raise ValueError(f"accept is {accept!r}; expected a callable K -> bool or None")
     starts_t = _check_starts(starts, start_iterations)
+    if dfit_method not in ("trf", "batch"):
+        raise ValueError(f"dfit_method is {dfit_method!r}; expected 'trf' or 'batch'")
     if iterations == 0:
         starts_t = starts_t[:1]  # the H∞ design alone: nothing for the starts to decide
     a_w = 1.0 if band_weight is None else float(band_weight)
@@ -742,7 +772,9 @@ def musyn(
 
     use_g = bool(mixed and gscales and np.any(blk_arr[:, 0] < 0))
     # the option joins the fingerprint only when it acts, so D-K checkpoints stay valid
-    gopt = {"gscales": True} if use_g else {}
+    gopt: dict[str, Any] = {"gscales": True} if use_g else {}
+    # likewise the fit method (the trf checkpoints predate it)
+    gopt |= {"dfit_method": dfit_method} if dfit_method != "trf" else {}
     opts = dict(
         **gopt,
         dscale_order=dscale_order,
@@ -761,6 +793,7 @@ def musyn(
         ncon=ncon, nz=nz, omega=omega, dscale_order=dscale_order, fit_tol=fit_tol,
         gamma_tol=gamma_tol, stop_tol=stop_tol, patience=patience, accept=accept,
         gamma_relax=gamma_relax, use_g=use_g, total=iterations + 1, nblocks=nblocks,
+        dfit_method=dfit_method,
     )  # fmt: skip
     ckpt = Path(checkpoint) if checkpoint is not None else None
     chains = []
@@ -888,6 +921,7 @@ class _Problem:
     use_g: bool
     total: int  # iterations + 1
     nblocks: int
+    dfit_method: str
 
 
 def _constant_fit(c: float) -> DScaleFit:
@@ -1053,8 +1087,9 @@ class _Chain:
                                 pb.ncon))[0]  # fmt: skip
 
         fits, orders, errors, bound, grid_fit, grid_exact = _fit_block_scalings(
-            sweep_fit, pb.blk, pb.dscale_order, pb.fit_tol, M_fit, certify, w_mag
-        )
+            sweep_fit, pb.blk, pb.dscale_order, pb.fit_tol, M_fit, certify, w_mag,
+            method=pb.dfit_method,
+        )  # fmt: skip
         mu_fit = loss = None
         if math.isfinite(grid_fit) and grid_exact > 0:
             mu_fit, loss = grid_fit, grid_fit / grid_exact - 1.0
