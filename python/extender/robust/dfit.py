@@ -42,7 +42,10 @@ from scipy.optimize import least_squares, lsq_linear
 
 from .reduce import balreal
 
-__all__ = ["DScaleFit", "fit_dscale"]
+__all__ = ["METHODS", "DScaleFit", "fit_dscale"]
+
+#: The refinements ``fit_dscale(method=...)`` offers ("trf" is the default).
+METHODS = ("trf", "batch")
 
 _LN10 = math.log(10.0)
 
@@ -222,8 +225,8 @@ def fit_dscale(
         raise ValueError(f"max_order = {max_order!r}: expected an integer >= 0")
     if max_order < 0 or max_order > 20:
         raise ValueError(f"max_order = {max_order!r}: expected 0 <= max_order <= 20")
-    if method not in ("trf", "batch"):
-        raise ValueError(f"method = {method!r}: expected 'trf' or 'batch'")
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r}: expected one of {METHODS}")
     for name, val in (("tol", tol), ("margin_decades", margin_decades), ("merge_tol", merge_tol)):
         if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
             raise ValueError(f"{name} = {val!r}: expected a finite number > 0")
@@ -259,9 +262,8 @@ def fit_dscale(
     def refine_all(thetas: list[np.ndarray], n: int) -> list[np.ndarray]:
         if method == "trf":
             return [refine(th, n) for th in thetas]
-        th = np.clip(np.array(thetas, dtype=float), lo + 1e-9, hi - 1e-9)
-        th[:, 0] = np.array(thetas, dtype=float)[:, 0]  # c = ln|D(0)| is unbounded
-        return list(_refine_batch(th, u, y, sw, n, lo + 1e-9, hi - 1e-9, max_iter=40 * (1 + 2 * n)))
+        lim = (lo + 1e-9, hi - 1e-9)
+        return list(_refine_batch(np.array(thetas), u, y, sw, n, *lim, max_iter=40 * (1 + 2 * n)))
 
     if init is not None:
         n0 = int(init.order)
@@ -365,14 +367,16 @@ def _refine_batch(
     Here the starts of one order search are iterated together as one batch of dense
     (1 + 2n)² normal equations, deterministically.
     """
-    th = np.array(theta, dtype=float)
-    nb, npar = th.shape
-    lb = np.r_[-np.inf, np.full(npar - 1, lo)]
+    nb, npar = theta.shape
+    lb = np.r_[-np.inf, np.full(npar - 1, lo)]  # c = ln|D(0)| is unbounded
     ub = np.r_[np.inf, np.full(npar - 1, hi)]
+    th = np.clip(np.asarray(theta, dtype=float), lb, ub)
     sign = np.r_[np.full(n, 1.0), np.full(n, -1.0)]  # zeros add a ramp, poles remove one
 
     def evaluate(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        # softplus S(x) = ½ ln(1 + e^{2x}) and its slope σ(2x) from one exponential
+        # _model and _jac for a batch, fused: softplus S(x) = ½ ln(1 + e^{2x}) and its
+        # slope σ(2x) from one exponential. Not shared with them: this rounds differently
+        # from their logaddexp/tanh, and the "trf" path must keep its published digits
         x = u[None, :, None] - t[:, None, 1:]
         e = np.exp(-2.0 * np.abs(x))
         sp = np.maximum(x, 0.0) + 0.5 * np.log1p(e)

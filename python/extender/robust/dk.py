@@ -124,11 +124,10 @@ on the benchmark 1.0162 after 1 D-fit, 0.9680 after 2 (targets <= 1.021 and <= 1
 met), ~15-20 s on this 2-core machine. Two iterations, not one: ranked after one D-fit,
 the mass-spring-damper of examples/own_plant.py continued its c = 0.6 chain (0.817 then,
 0.778 at the end) where c = 1.7 (1.050 then) ends at 0.740; after two both problems
-continue their best chain. On the paper's extender problem the starts change
-nothing (1, 0.5, 2:
-1.0433 / 1.0434 / 1.0665 with d on the actuator, 1.5421 / 1.5427 / 1.5426 with d =
-human), so :func:`extender.design.design` keeps ``starts=(1.0,)`` and its 4-iteration
-runtime. Other things tried without gain: a log-D line search between successive D's
+continue their best chain. On the paper's extender problem the starts change nothing
+(1, 0.5, 2: 1.0433 / 1.0434 / 1.0665 with d on the actuator, 1.5421 / 1.5427 / 1.5426
+with d = human), so :func:`extender.design.design` keeps ``starts=(1.0,)`` and its
+4-iteration runtime. Other things tried without gain: a log-D line search between successive D's
 (stalls at 1.0165), a tie-break on the fit error among equal-γ candidates, fit order 5
 or 6.
 
@@ -171,6 +170,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from . import hinf as _hinf
+from .dfit import METHODS as DFIT_METHODS
 from .dfit import DScaleFit, fit_dscale
 from .dk_checkpoint import (
     CHECKPOINT_FORMAT,
@@ -754,8 +754,8 @@ def musyn(
     if accept is not None and not callable(accept):
         raise ValueError(f"accept is {accept!r}; expected a callable K -> bool or None")
     starts_t = _check_starts(starts, start_iterations)
-    if dfit_method not in ("trf", "batch"):
-        raise ValueError(f"dfit_method is {dfit_method!r}; expected 'trf' or 'batch'")
+    if dfit_method not in DFIT_METHODS:
+        raise ValueError(f"dfit_method is {dfit_method!r}; expected one of {DFIT_METHODS}")
     if iterations == 0:
         starts_t = starts_t[:1]  # the H∞ design alone: nothing for the starts to decide
     a_w = 1.0 if band_weight is None else float(band_weight)
@@ -771,12 +771,12 @@ def musyn(
     blk_mu = blk_arr if mixed else np.column_stack([np.abs(blk_arr[:, 0]), blk_arr[:, 1]])
 
     use_g = bool(mixed and gscales and np.any(blk_arr[:, 0] < 0))
-    # the option joins the fingerprint only when it acts, so D-K checkpoints stay valid
-    gopt: dict[str, Any] = {"gscales": True} if use_g else {}
-    # likewise the fit method (the trf checkpoints predate it)
-    gopt |= {"dfit_method": dfit_method} if dfit_method != "trf" else {}
+    # options join the fingerprint only when they act (G-scales) or differ from the
+    # default they were added with (the fit method), so older D-K checkpoints stay valid
+    added: dict[str, Any] = {"gscales": True} if use_g else {}
+    added |= {"dfit_method": dfit_method} if dfit_method != "trf" else {}
     opts = dict(
-        **gopt,
+        **added,
         dscale_order=dscale_order,
         omega=omega.tolist(),
         mixed=mixed,
