@@ -23,9 +23,10 @@ breakdown (γ of the K-step, μ with the exact per-frequency D, μ with the fitt
 grid and its continuous-frequency bound, the fit's loss), against S&P's own script and
 the book, and issue 13's targets (≤ 1.021 after 2 D-fits, ≤ 1.000 within 6).
 
-Parts 0-2 run with both D-fit refinements, ``dfit_method="trf"`` (the default, the
-published designs) and ``"batch"`` (~5x faster fits, another D-K path: ``robust.dk``'s
-docstring, "Where the time goes"), and print the ratios of the two in the same run.
+Parts 0-2 run with both D-fit refinements, ``dfit_method="batch"`` (the default: all
+starts of every block refined together) and ``"trf"`` (scipy's trust-region method, one
+start at a time: the fits of earlier releases), and print the ratios of the two in the
+same run (``robust.dk``'s docstring, "Where the time goes").
 
 Part 3 (``--mixed-band LO``): D-G-K against D-K with the mixed bound's D only, one
 measurement, on [LO, 1e5] rad/s, both re-measured as mixed μ of the analysis loop.
@@ -52,7 +53,7 @@ _SP_SCRIPT = (1.1798, 1.0275, 1.0207, 1.0130, 0.9998)
 _SP_BOOK = (1.1818, 1.0238, 1.019)
 
 
-def part0(iterations: int, method: str = "trf") -> float:
+def part0(iterations: int, method: str = "batch") -> float:
     """S&P's distillation DK benchmark with the per-iteration breakdown; returns its time."""
     from extender.robust.textbook import distillation_dk
 
@@ -106,7 +107,7 @@ def part0(iterations: int, method: str = "trf") -> float:
     return dt
 
 
-def part1(iterations: int, method: str = "trf") -> tuple[float, float]:
+def part1(iterations: int, method: str = "batch") -> tuple[float, float]:
     """The paper's design, timed per step; returns the whole time and the D fits' (s)."""
     print(
         f"== extender, one measurement, complex mu, {iterations} D-K iterations, 200 w, "
@@ -169,10 +170,10 @@ def part2(skip_dkpy: bool) -> None:
     print("== Skogestad & Postlethwaite p. 325: 3 iterations, order-4 fits, 61 w ==")
     runs = {}
     for label, starts, method in (
-        ("default starts", (1.0, 0.6, 1.7), "trf"),
-        ("D = I only", (1.0,), "trf"),
-        ("default starts, batch fits", (1.0, 0.6, 1.7), "batch"),
-        ("D = I only, batch fits", (1.0,), "batch"),
+        ("default starts", (1.0, 0.6, 1.7), "batch"),
+        ("D = I only", (1.0,), "batch"),
+        ("default starts, trf fits", (1.0, 0.6, 1.7), "trf"),
+        ("D = I only, trf fits", (1.0,), "trf"),
     ):
         t0 = time.perf_counter()
         r = musyn(
@@ -260,16 +261,16 @@ def main() -> None:
     )
     a = ap.parse_args()
     if not a.skip_distillation:
-        t_trf = part0(a.distillation_iterations)
-        t_batch = part0(a.distillation_iterations, "batch")
+        t_batch = part0(a.distillation_iterations)
+        t_trf = part0(a.distillation_iterations, "trf")
         print(f"distillation, batch fits against trust-region: {t_trf / t_batch:.1f}x faster")
     if not a.skip_extender:
-        total, fits = part1(a.iterations)
-        total_b, fits_b = part1(a.iterations, "batch")
+        total_b, fits_b = part1(a.iterations)
+        total, fits = part1(a.iterations, "trf")
         print(
-            f"design(), batch fits against trust-region: whole {total / total_b:.1f}x, "
-            f"D fits {fits / fits_b:.1f}x faster ({fits:.1f} s -> {fits_b:.1f} s); the "
-            "published results use trust-region (docs: the batch path's designs are worse)"
+            f"design(), batch fits (default) against trust-region: whole "
+            f"{total / total_b:.1f}x, D-step {fits / fits_b:.1f}x faster ({fits:.1f} s -> "
+            f"{fits_b:.1f} s)"
         )
     part2(a.skip_dkpy)
     if a.mixed_band is not None:

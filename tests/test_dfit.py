@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from extender.robust.dfit import fit_dscale
+from extender.robust.dfit import _refine_batch, fit_dscale, fit_dscales
 from extender.robust.dgfit import PhaseFit, fit_phase, min_norm_dg, psi_plant, real_channels
 from extender.robust.mu import freqresp, mu_sweep, mussv
 
@@ -132,6 +132,59 @@ def test_init_refits_at_its_order_under_new_weights(method):
 def test_errors(args, kwargs, match):
     with pytest.raises(ValueError, match=match):
         fit_dscale(*args, **kwargs)
+
+
+def _noisy(seed: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return [
+        _mag(3e-2, [0.04, 9.0], [2.0, 4e3]) * np.exp(0.1 * rng.standard_normal(W.size)),
+        _mag(1.0, [30.0], [0.3]),
+        _mag(2.0, [1.0, 100.0], [10.0, 1e3]) * np.exp(0.05 * rng.standard_normal(W.size)),
+    ]
+
+
+def test_fit_dscales_is_fit_dscale_per_data_set():
+    """fit_dscales fits several data sets in one batch per order (D-K's D-step): the
+    result is bit-identical to fitting each alone (each row's arithmetic does not depend
+    on the rest of the batch), with per-set weights and per-set init (a refit from init
+    next to a full search)."""
+    data = _noisy(3)
+    wts = [None, 1.0 + np.linspace(0, 3, W.size), None]
+    many = fit_dscales(W, data, weights=wts, tol=1e-3)
+    for d, wt, got in zip(data, wts, many, strict=True):
+        one = fit_dscale(W, d, weights=wt, tol=1e-3)
+        assert (got.order, got.gain, got.max_error) == (one.order, one.gain, one.max_error)
+        assert np.array_equal(got.zeros, one.zeros) and np.array_equal(got.poles, one.poles)
+    again = fit_dscales(W, data, tol=1e-3, init=[many[0], None, many[2]])
+    for i, ini in ((0, many[0]), (2, many[2])):
+        one = fit_dscale(W, data[i], tol=1e-3, init=ini)
+        assert again[i].order == ini.order and again[i].gain == one.gain
+    assert again[1].gain == fit_dscale(W, data[1], tol=1e-3).gain
+
+
+def test_fit_dscales_errors_name_the_data_set():
+    with pytest.raises(ValueError, match=r"mags\[1\]: mag\[0\] = -1.0"):
+        fit_dscales(W, [np.ones(W.size), np.r_[-1.0, np.ones(W.size - 1)]])
+    with pytest.raises(ValueError, match="one per magnitude"):
+        fit_dscales(W, [np.ones(W.size)] * 2, weights=[None])
+    assert fit_dscales(W, []) == []
+
+
+def test_batch_refinement_without_the_separable_form():
+    """The batch refinement evaluates e^{2(u − t)} as e^{2u} e^{−2t} (one product per
+    corner, one logarithm per frequency) unless that could overflow; the per-element,
+    overflow-free form must give the same fit from the same starts (1e-8 relative in the
+    parameters: both converge to the same minimiser of noise-free data)."""
+    zeros, poles = [0.05, 40.0], [3.0, 2e3]
+    u, y = np.log(W), np.log(_mag(0.7, zeros, poles))
+    start = np.array([[0.0, np.log(0.08), np.log(30.0), np.log(2.0), np.log(3e3)],
+                      [0.5, np.log(0.02), np.log(60.0), np.log(5.0), np.log(1e3)]])  # fmt: skip
+    lo, hi = u.min() - 2.3, u.max() + 2.3
+    sw = np.ones(W.size)
+    out = {d: _refine_batch(start.copy(), u, y, sw, 2, lo, hi, max_iter=400, ftol=1e-14,
+                            xtol=1e-12, direct=d) for d in (True, False)}  # fmt: skip
+    np.testing.assert_allclose(out[True], out[False], rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(np.sort(np.exp(out[True][0, 1:3])), zeros, rtol=1e-6)
 
 
 _FIT_IN_A_FRESH_PROCESS = """

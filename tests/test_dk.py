@@ -134,7 +134,7 @@ def test_checkpoint_of_other_problem_is_refused(small, tmp_path):
     # the D-fit method is part of the problem: its fits, and so the chain, differ
     with pytest.raises(ValueError, match="different problem"):
         musyn(small, BLK, 1, 1, iterations=0, omega=OMEGA, progress=False, checkpoint=ck,
-              dfit_method="batch")  # fmt: skip
+              dfit_method="trf")  # fmt: skip
     with pytest.raises(ValueError, match="dfit_method is 'lm'"):
         musyn(small, BLK, 1, 1, omega=OMEGA, progress=False, dfit_method="lm")
 
@@ -678,3 +678,65 @@ def test_distillation_plant_against_its_transfer_functions():
         A, B, C, D = (np.asarray(m, float) for m in (P.A, P.B, P.C, P.D))
         Ps = C @ np.linalg.solve(s * np.eye(A.shape[0]) - A, B) + D
         np.testing.assert_allclose(Ps, ref, rtol=1e-9, atol=1e-12)
+
+
+def test_score_chooses_the_controller_kept(small, tmp_path):
+    """musyn(score=): the controller kept is the accepted one of lowest score, not of
+    lowest μ; here the score prefers the *fewest* states, so the initial H∞ design
+    (iteration 0, the smallest K) is kept although D-K lowered μ. Scores are recorded per
+    iteration, and a checkpointed run resumes to the same choice."""
+    kw = {"dscale_order": 3, "omega": OMEGA, "progress": False, "stop_tol": 0.0}
+    r = musyn(small, BLK, 1, 1, iterations=2, score=lambda K: float(K.nstates), **kw)
+    orders = [h.controller_order for h in r.history]
+    assert [h.score for h in r.history] == [float(o) for o in orders]
+    assert r.best == int(np.argmin(orders)) == 0
+    assert r.K.nstates == orders[0]
+    assert min(h.mu_upper_peak for h in r.history) < r.history[0].mu_upper_peak
+    ck = tmp_path / "ck.json"
+    musyn(small, BLK, 1, 1, iterations=1, checkpoint=ck, score=lambda K: float(K.nstates), **kw)
+    resumed = musyn(
+        small, BLK, 1, 1, iterations=2, checkpoint=ck, score=lambda K: float(K.nstates), **kw
+    )
+    assert resumed.best == r.best and [h.score for h in resumed.history] == [
+        h.score for h in r.history
+    ]
+    # the checkpoint of a scored run is not the unscored run's
+    with pytest.raises(ValueError, match="different problem"):
+        musyn(small, BLK, 1, 1, iterations=2, checkpoint=ck, **kw)
+
+
+def test_bad_score_raises(small):
+    kw = {"dscale_order": 3, "omega": OMEGA, "progress": False}
+    with pytest.raises(ValueError, match="score is 3"):
+        musyn(small, BLK, 1, 1, iterations=1, score=3, **kw)
+    with pytest.raises(ValueError, match="score"):
+        musyn(small, BLK, 1, 1, iterations=1, score=lambda K: float("nan"), **kw)
+
+
+def test_least_bound_certifies_only_what_it_must():
+    """_least_bound picks the round of lowest certified bound (the first on ties), given
+    that a round's grid peak is a lower bound on its bound: rounds are certified in order
+    of grid peak until the best bound is below every remaining grid peak. Against
+    certifying all rounds, on random cases with bound = grid peak × (1 + slack)."""
+    from extender.robust.dk import _least_bound
+
+    rng = np.random.default_rng(5)
+    saved = 0
+    for _ in range(200):
+        k = int(rng.integers(1, 6))
+        grid = 1.0 + rng.random(k)
+        bound = grid * (1.0 + rng.choice([0.0, 1e-4, 0.05, 0.5], size=k))
+        tried = [([None], float(g)) for g in grid]
+        calls = []
+
+        def certify(fits, _b=bound, _t=tried, _c=calls):
+            i = next(j for j, t in enumerate(_t) if t[0] is fits)
+            _c.append(i)
+            return float(_b[i])
+
+        got = _least_bound(tried, {}, certify)
+        assert got == int(np.argmin(bound))
+        assert len(set(calls)) == len(calls)  # each round certified at most once
+        saved += k - len(calls)
+    assert saved > 0
+    assert _least_bound([([None], 1.0), ([None], 2.0)], {}, None) == 1

@@ -252,3 +252,45 @@ def test_fixed_gamma_against_python_control() -> None:
         hinfsyn(P, 1, 1, gamma=0.9 * g_opt)
     with pytest.raises(ValueError, match="gamma"):
         hinfsyn(P, 1, 1, gamma=float("nan"))
+
+
+@pytest.mark.parametrize("hint_factor", [1.2, 1.001, 0.5, 1e3])
+def test_gamma_hint_keeps_the_guarantee(hint_factor: float) -> None:
+    """gamma_hint only changes where the γ search starts: from a hint above the optimum
+    (20 %, 0.1 %), below it (infeasible: one lost attempt) or far above it, the controller
+    is within gamma_tol of the search without a hint (both are within gamma_tol of a γ at
+    which SB10AD found no verified controller), its loop is stable and its verified norm
+    is its γ. Reference: the D-K plant of iteration 4, where the known controller's bound
+    is 1.0803 (test above)."""
+    Ps, _ = _dk_iteration4()
+    _, _, g0 = hinfsyn(Ps, 1, 1, gamma_tol=1e-3)
+    K, CL, gam = hinfsyn(Ps, 1, 1, gamma_tol=1e-3, gamma_hint=g0 * hint_factor)
+    assert gam == pytest.approx(g0, rel=2.1e-3)
+    assert np.max(CL.poles().real) < 0
+    assert hinfnorm(CL)[0] <= gam * (1 + 1e-3)
+
+
+def test_gamma_hint_saves_attempts(monkeypatch: pytest.MonkeyPatch) -> None:
+    """From a verified hint 2 % above the optimum (D-K's usual case) the search needs
+    fewer SB10AD solves than from the lower bound (counted)."""
+    Ps, _ = _dk_iteration4()
+    calls = []
+    real = slycot.sb10ad
+
+    def counting(*args: object, **kwargs: object) -> object:
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(slycot, "sb10ad", counting)
+    _, _, g0 = hinfsyn(Ps, 1, 1)
+    plain = len(calls)
+    calls.clear()
+    hinfsyn(Ps, 1, 1, gamma_hint=g0 * 1.02)
+    assert len(calls) < plain
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf")])
+def test_gamma_hint_must_be_a_positive_number(bad: float) -> None:
+    Ps, _ = _dk_iteration4()
+    with pytest.raises(ValueError, match="gamma_hint"):
+        hinfsyn(Ps, 1, 1, gamma_hint=bad)

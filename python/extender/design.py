@@ -220,6 +220,11 @@ def analyze_controller(
     return sweep, stable
 
 
+#: Added to the score (see ``design``) of a D-K iterate whose reduced controller does not
+#: stabilise the loop, so that any iterate with a stable reduction is kept before it.
+UNSTABLE_REDUCTION_SCORE = 1e3
+
+
 def design(
     problem: ExtenderProblem | None = None,
     *,
@@ -233,9 +238,14 @@ def design(
     checkpoint: str | os.PathLike[str] | None = None,
     disturbance: str = "actuator",
     starts: Sequence[float] = (1.0,),
-    dfit_method: str = "trf",
+    dfit_method: str = "batch",
 ) -> DesignResult:
     """Design the paper's controller: D-K iteration, reduction to ``order``, re-verification.
+
+    Of the D-K iterates whose controller the runtime can realise, the one kept is the one
+    with the lowest μ of the *worse* of its full and its reduced loop (``musyn``'s
+    ``score``), both analysed on the plant without sensor noise: the reduction, not the
+    full controller, is what differs most between iterates.
 
     Parameters
     ----------
@@ -261,9 +271,9 @@ def design(
         Where the performance input enters (see ``ExtenderProblem.generalized_plant``).
     starts : sequence of float
         Initial D scalings of the D-K chains (``musyn``'s ``starts``).
-    dfit_method : {"trf", "batch"}
-        The D fits' refinement (``musyn``'s ``dfit_method``): "batch" designs in about
-        half the time, but the published results, which are better, come from "trf".
+    dfit_method : {"batch", "trf"}
+        The D fits' refinement (``musyn``'s ``dfit_method``; "trf": the fits of earlier
+        releases, ~3x slower designs).
 
     Returns
     -------
@@ -271,7 +281,7 @@ def design(
 
     Examples
     --------
-    The paper's design (about a minute on 2 cores; see benches/bench_dk.py):
+    The paper's design (about 10 s on 2 cores; see benches/bench_dk.py):
 
     >>> res = design(iterations=4, progress=False)  # doctest: +SKIP
     >>> res.mu_full.peak_upper < 1.05, res.K_reduced.nstates  # doctest: +SKIP
@@ -297,6 +307,31 @@ def design(
             return False
         return sampled_loop_spectral_radius(P_loop, K, nmeas, ncon, RUNTIME_DT) < 1.0
 
+    analysed: list[tuple[control.StateSpace, Any]] = []
+
+    def analyse(K: control.StateSpace) -> tuple[control.StateSpace, MuSweep, bool, MuSweep, bool]:
+        # K, its reduction, and the μ of both loops on the analysis plant (no noise
+        # channel), cached for the controller musyn keeps
+        for K_seen, got in analysed:
+            if K_seen is K:
+                return got
+        K_r = balred(K, order) if order < K.nstates else K
+        kw = {"measurement": measurement, "omega": omega, "mixed": mixed}
+        got = (K_r, *analyze_controller(K, problem, disturbance=disturbance, **kw),
+               *analyze_controller(K_r, problem, disturbance=disturbance, **kw))  # fmt: skip
+        analysed.append((K, got))
+        return got
+
+    def reduction_holds(K: control.StateSpace) -> float:
+        # musyn keeps the iterate with the lowest score: the worse μ of the full and the
+        # reduced loop, so the kept iterate is one whose reduction keeps its μ (D-K's
+        # iterates differ most there: the paper's design 1.045 against 1.158 reduced, from
+        # full controllers of μ 1.043 and 1.037); a reduction that is not stable ranks after
+        # every one that is
+        _, mu_f, _, mu_r, stable_r = analyse(K)
+        worse = max(float(mu_f.peak_upper), float(mu_r.peak_upper))
+        return worse if stable_r else UNSTABLE_REDUCTION_SCORE + worse
+
     syn = musyn(
         P,
         blk,
@@ -311,26 +346,11 @@ def design(
         accept=implementable,
         starts=starts,
         dfit_method=dfit_method,
+        score=reduction_holds,
     )
     K_full = syn.K
     hsv = hsvd(K_full)
-    K_red = balred(K_full, order) if order < K_full.nstates else K_full
-    mu_full, stable_full = analyze_controller(
-        K_full,
-        problem,
-        measurement=measurement,
-        omega=omega,
-        mixed=mixed,
-        disturbance=disturbance,
-    )
-    mu_red, stable_red = analyze_controller(
-        K_red,
-        problem,
-        measurement=measurement,
-        omega=omega,
-        mixed=mixed,
-        disturbance=disturbance,
-    )
+    K_red, mu_full, stable_full, mu_red, stable_red = analyse(K_full)
     return DesignResult(
         problem=problem,
         measurement=measurement,

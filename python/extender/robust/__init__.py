@@ -5,7 +5,7 @@ Names follow MATLAB's Robust Control Toolbox (see docs/api.md).
 
 from __future__ import annotations
 
-from .dfit import DScaleFit, fit_dscale
+from .dfit import DScaleFit, fit_dscale, fit_dscales
 from .dk import DKIteration, MusynResult, musyn
 from .hinf import HinfError, hinfnorm, hinfsyn
 from .mu import MuBounds, MuScalings, MuSweep, mu_sweep, mussv
@@ -26,6 +26,7 @@ __all__ = [
     "WcgainResult",
     "balred",
     "fit_dscale",
+    "fit_dscales",
     "hinfnorm",
     "hinfsyn",
     "hsvd",

@@ -119,38 +119,43 @@ same data varied between processes (heap-layout dependent, scipy 1.17), and D-K
 amplifies such last-digit differences into a different μ (the paper's design: 1.040 vs
 1.043 from two runs of the same call).
 So ``musyn`` runs several chains (``starts``, default 1, 0.6, 1.7), each for
-``start_iterations`` (default 2) D-K steps, and continues the one with the lowest μ:
-on the benchmark 1.0162 after 1 D-fit, 0.9680 after 2 (targets <= 1.021 and <= 1.000
-met), ~15-20 s on this 2-core machine. Two iterations, not one: ranked after one D-fit,
-the mass-spring-damper of examples/own_plant.py continued its c = 0.6 chain (0.817 then,
-0.778 at the end) where c = 1.7 (1.050 then) ends at 0.740; after two both problems
-continue their best chain. On the paper's extender problem the starts change nothing
-(1, 0.5, 2: 1.0433 / 1.0434 / 1.0665 with d on the actuator, 1.5421 / 1.5427 / 1.5426
-with d = human), so :func:`extender.design.design` keeps ``starts=(1.0,)`` and its
-4-iteration runtime. Other things tried without gain: a log-D line search between successive D's
-(stalls at 1.0165), a tie-break on the fit error among equal-γ candidates, fit order 5
-or 6.
+``start_iterations`` (default 2) D-K steps, and continues the one with the lowest μ: on
+the benchmark 1.0162 after 1 D-fit, 0.9680 after 2 (targets <= 1.021 and <= 1.000 met),
+~15-20 s on this 2-core machine (trust-region fits). Two iterations, not one: ranked
+after one D-fit, the mass-spring-damper of examples/own_plant.py continued its c = 0.6
+chain (0.817 then, 0.778 at the end) where c = 1.7 (1.050 then) ends at 0.740; after two
+both problems continue their best chain. On the paper's extender problem the starts
+change nothing (1, 0.5, 2: 1.0433 / 1.0434 / 1.0665 with d on the actuator, 1.5421 /
+1.5427 / 1.5426 with d = human), so :func:`extender.design.design` keeps
+``starts=(1.0,)`` and its 4-iteration runtime. Other things tried without gain: a log-D
+line search between successive D's (stalls at 1.0165), a tie-break on the fit error
+among equal-γ candidates, fit order 5 or 6.
 
 **Where the time goes.** On the paper's design (4 iterations, 200 frequencies, 5 D
-blocks) the D-step is ~80 % of ``design()`` (``benches/bench_dk.py``): ~100 calls of
-``fit_dscale``, each a full order search (the fit errors stay above ``fit_tol``, so
-every re-weighting round searches again) of 5 starts x 5 orders refined by
-``least_squares`` (~19 ms each, mostly scipy's own per-iteration overhead), plus the
-``certify`` H∞ norms. ``dfit_method="batch"`` refines the 5 starts of an order together
-by a hand-written, deterministic projected Levenberg-Marquardt iteration and solves the
-linear profiles with BVLS: on 28 fits recorded from the paper's design, 4.7x faster,
-errors within 1 % on 24 (the rest up to 4 % worse or better). In one bench run the D
-fits took 7.5 s instead of 20.3 s and ``design()`` 14.0 s instead of 25.5 s (the D fits
-still 54 % of it, the certify H∞ norms among them); S&P's benchmark gives the same μ to
-4 digits (0.9680 after 2 D-fits) in 5.3 s instead of 10.8 s. But the paper's designs
-take another D-K path and come out worse: a full ``extender reproduce`` with it measured
-real-k_e μ 0.977 (trust-region fits: 0.849), spring/wire force errors 8.3 % / 8.7 % (5.0
-% / 5.6 %), the actuator design's reduced μ 1.158 (1.045) and not all of its 72
-robustness samples stable (all stable). With ``ftol`` 1e-6 instead of 1e-4 (2x faster
-fits, closer to trust-region): 0.975, 8.1 % / 8.3 %, reduced μ 1.102, and again not all
-samples stable. The differences are D-K's sensitivity to the fits' last digits, not a
-worse fitter, but the trust-region path is the one that meets the claims, so it stays
-the default and the published one.
+blocks) the D-step was ~80 % of ``design()``: ~100 calls of ``fit_dscale``, each a full
+order search (the fit errors stay above ``fit_tol``, so every re-weighting round searches
+again) of 5 starts x 5 orders refined by ``least_squares`` (~19 ms each, mostly scipy's
+own per-iteration overhead), plus the ``certify`` H∞ norms. Now (``benches/bench_dk.py``):
+
+- *D fits* (``dfit_method="batch"``, the default): every start of an order, of every
+  block of the D-step, is refined in one batch by a hand-written projected
+  Levenberg-Marquardt iteration (:func:`.dfit.fit_dscales`), whose residuals and
+  Jacobian need no exponential per (frequency, corner) and one logarithm per frequency;
+  the 113 fits of one design take 2.3 s against 30 s by ``"trf"`` (13x).
+- *Certified bounds*: a round's grid peak of σ̄(D_fit M D_fit⁻¹) is a lower bound on its
+  H∞ bound, so the rounds are certified in order of grid peak only until the best bound
+  is below every remaining grid peak (:func:`_least_bound`): 6 of 15 H∞ norms.
+- *K-step*: the γ search starts at the previous controller's certified bound on the newly
+  scaled plant (``hinfsyn(gamma_hint=)``), ~40 % fewer SB10AD solves.
+
+``design()`` takes ~9-10 s (the D-step ~27 % of it) where it took 25-28 s. The fits are
+not the trust-region method's to the last digit (on the 113 fits, the same error within
+1 % for about half, the rest better or worse by local minima; median difference 0.03 %),
+and D-K turns such differences into another path: the paper's designs moved within the
+spread that any change of the fits' last digits gives (``robust.dk``'s history above;
+the complex designs by < 0.5 %, the D-G-K real-k_e design from 0.849 to 0.977, which the
+trust-region fits with the same γ search and certification reach as 0.974), and every
+reproduction claim holds. ``"trf"`` remains selectable.
 """
 
 from __future__ import annotations
@@ -171,7 +176,7 @@ from threadpoolctl import threadpool_limits
 
 from . import hinf as _hinf
 from .dfit import METHODS as DFIT_METHODS
-from .dfit import DScaleFit, fit_dscale
+from .dfit import DScaleFit, fit_dscale, fit_dscales
 from .dk_checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
@@ -273,6 +278,9 @@ class DKIteration:
     fit_loss : float or None
         The fit's loss, ``mu_fit_peak / exact − 1`` (relative), where *exact* is the
         grid peak of the μ upper bound with the exact per-frequency D on the same loop.
+    score : float or None
+        ``score(K)`` of an accepted controller when musyn was given ``score``, else None
+        (the μ upper peak ranks it).
     """
 
     index: int
@@ -290,6 +298,12 @@ class DKIteration:
     mu_fit_peak: float | None = None
     fit_bound: float | None = None
     fit_loss: float | None = None
+    score: float | None = None
+
+    @property
+    def merit(self) -> float:
+        """What ranks this iterate: ``score`` when recorded, else the μ upper peak."""
+        return self.mu_upper_peak if self.score is None else self.score
 
 
 @dataclass
@@ -434,6 +448,37 @@ def _scaled_norms(
     return np.linalg.norm(Ms, ord=2, axis=(1, 2))
 
 
+def _fit_blocks(
+    omega: np.ndarray, d: np.ndarray, weights: np.ndarray, dscale_order: int, fit_tol: float,
+    method: str, init: list[DScaleFit | None],
+) -> list[DScaleFit]:  # fmt: skip
+    """One round of fits of every block's D magnitude ``d[:, i] / d[:, -1]``: from
+    ``init`` (the last round's fits, if any) at their orders, and a full order search
+    for every refit that misses ``fit_tol``; ``"batch"`` fits the blocks together."""
+    data = [d[:, i] / d[:, -1] for i in range(d.shape[1] - 1)]
+    init = init[: len(data)]
+    kw: dict[str, Any] = {
+        "max_order": dscale_order,
+        "tol": fit_tol,
+        "margin_decades": FIT_MARGIN_DECADES,
+    }
+    if method == "batch":
+        fits = fit_dscales(omega, data, weights=[weights] * len(data), init=init or None, **kw)
+        redo = [i for i, f in enumerate(fits) if init and not f.converged]
+        again = fit_dscales(omega, [data[i] for i in redo], weights=[weights] * len(redo), **kw)
+        for i, f in zip(redo, again, strict=True):
+            fits[i] = f
+        return fits
+    out = []
+    kw.update(weights=weights, method=method)
+    for i, di in enumerate(data):
+        fit = fit_dscale(omega, di, init=init[i], **kw) if init else None
+        if fit is None or not fit.converged:
+            fit = fit_dscale(omega, di, **kw)
+        out.append(fit)
+    return out
+
+
 def _fit_block_scalings(
     sweep: MuSweep,
     blk: Any,
@@ -442,7 +487,7 @@ def _fit_block_scalings(
     M: np.ndarray | None = None,
     certify: Callable[[list[DScaleFit | None]], float] | None = None,
     scale: np.ndarray | None = None,
-    method: str = "trf",
+    method: str = "batch",
 ) -> tuple[list[DScaleFit | None], list[int], list[float], float, float, float]:
     """Fit each block's D magnitude over frequency; the last (performance) block is 1.
 
@@ -473,7 +518,6 @@ def _fit_block_scalings(
     μ upper bound: the K-step sees w M, whose μ scalings are M's (w is a scalar).
     """
     sizes = _block_sizes(blk)
-    nblocks = len(sizes)
     omega = np.asarray(sweep.omega, float)
     d = np.array([sc.d for sc in sweep.scalings], dtype=float)  # (N, k), last column 1
     weights = np.ones_like(omega)
@@ -482,51 +526,71 @@ def _fit_block_scalings(
     if M is not None:
         M = sc[:, None, None] * M
     rounds = FIT_REWEIGHT_ROUNDS if M is not None and peak > 0 else 0
-    best_fits: list[DScaleFit | None] | None = None
-    best_bound = math.inf
-    best_grid = math.nan
-    grid_peak = math.nan
+    # per round: its fits, their grid peak of σ̄(D_fit M D_fit⁻¹) and (once computed) the
+    # certified bound
+    tried: list[tuple[list[DScaleFit | None], float]] = []
+    bounds: dict[int, float] = {}
     prev_round: list[DScaleFit | None] = []
     for r in range(rounds + 1):
-        fits: list[DScaleFit | None] = []
-        for i in range(nblocks - 1):
-            # re-weighted rounds first refine the last round's fit at its order (one local
-            # least-squares solve instead of a fresh order search: D-fits were 85-90 % of
-            # the design's time, three quarters of it in these rounds); only a refit that
-            # misses the tolerance gets the full search (refining alone, never searching,
-            # cost the one-measurement design 1.040 -> 1.055-1.062 over 3 grids)
-            data = d[:, i] / d[:, -1]
-            kw = {
-                "weights": weights,
-                "max_order": dscale_order,
-                "tol": fit_tol,
-                "margin_decades": FIT_MARGIN_DECADES,
-                "method": method,
-            }
-            fit = fit_dscale(omega, data, init=prev_round[i], **kw) if r > 0 else None
-            if fit is None or not fit.converged:
-                fit = fit_dscale(omega, data, **kw)
-            fits.append(fit)
+        # re-weighted rounds first refine the last round's fit at its order (one local
+        # least-squares solve instead of a fresh order search: D-fits were 85-90 % of
+        # the design's time, three quarters of it in these rounds); only a refit that
+        # misses the tolerance gets the full search (refining alone, never searching,
+        # cost the one-measurement design 1.040 -> 1.055-1.062 over 3 grids)
+        fits: list[DScaleFit | None] = list(
+            _fit_blocks(omega, d, weights, dscale_order, fit_tol, method, prev_round)
+        )
         prev_round = fits
-        fits.append(None)
+        fits = [*fits, None]
+        grid_peak = math.nan
         if M is not None:
             resp = [None if f is None else freqresp(f.D, omega)[:, 0, 0] for f in fits]
             ratio = _scaled_norms(M, sizes, resp) / peak
             grid_peak = float(ratio.max()) * peak
-        if certify is not None:
-            bound = certify(fits)
-            if bound < best_bound:
-                best_fits, best_bound, best_grid = fits, bound, grid_peak
+        tried.append((fits, grid_peak))
         if r == rounds or M is None:
             break
-        if ratio.max() <= 1.003 and (certify is None or best_bound <= peak * 1.003):
-            break
+        if ratio.max() <= 1.003:
+            if certify is None:
+                break
+            bounds[r] = certify(fits)
+            if bounds[r] <= peak * 1.003:
+                break
         weights = weights * (1.0 + 20.0 * np.maximum(0.0, ratio - 0.8))
-    if best_fits is not None:
-        fits, grid_peak = best_fits, best_grid
+    k = _least_bound(tried, bounds, certify)
+    fits, grid_peak = tried[k]
+    best_bound = bounds.get(k, math.inf)
     orders = [0 if f is None else int(f.order) for f in fits]
     errors = [0.0 if f is None else float(f.max_error) for f in fits]
     return fits, orders, errors, best_bound, grid_peak, peak
+
+
+def _least_bound(
+    tried: list[tuple[list[DScaleFit | None], float]], bounds: dict[int, float],
+    certify: Callable[[list[DScaleFit | None]], float] | None,
+) -> int:  # fmt: skip
+    """The round whose fits have the lowest certified bound (the first on ties), certifying
+    as few as needed (``bounds`` caches them): a round's grid peak is a lower bound on its
+    bound (the grid is part of all ω), so rounds are certified in order of grid peak until
+    the best bound so far is below every remaining grid peak. On the paper's design this
+    certified 6 of 15 rounds, each an H∞ norm of a ~110-state loop (~0.1 s)."""
+    if certify is None:
+        return len(tried) - 1
+    order = sorted(range(len(tried)), key=lambda i: (_nan_last(tried[i][1]), i))
+    best = order[0]
+    for pos, i in enumerate(order):
+        if i not in bounds:
+            bounds[i] = certify(tried[i][0])
+        if bounds[i] < bounds[best] or (bounds[i] == bounds[best] and i < best):
+            best = i
+        nxt = order[pos + 1] if pos + 1 < len(order) else None
+        if nxt is None or bounds[best] < _nan_last(tried[nxt][1]):
+            break
+    return best
+
+
+def _nan_last(x: float) -> float:
+    return math.inf if math.isnan(x) else x
 
 
 #: D-G-K level: G-scales are computed at β = (1 + this) × the μ upper peak, so every
@@ -618,7 +682,8 @@ def musyn(
     gscales: bool = True,
     starts: Sequence[float] = (1.0, 0.6, 1.7),
     start_iterations: int = 2,
-    dfit_method: str = "trf",
+    dfit_method: str = "batch",
+    score: Callable[[control.StateSpace], float] | None = None,
 ) -> MusynResult:
     """μ-synthesis by D-K iteration.
 
@@ -671,6 +736,13 @@ def musyn(
         grids), so it is done only on rejection.
     gamma_relax : float
         Smallest relative γ relaxation tried for a rejected controller (see ``accept``).
+    score : callable, optional
+        ``score(K) -> float``: the figure of merit of an accepted controller, lower is
+        better; the controller kept is the accepted one with the lowest score (default:
+        its μ upper peak). :func:`extender.design.design` scores the worse of the μ of K
+        and of its balanced truncation, so the iterate kept is one whose reduction holds
+        its μ. Early stopping (``stop_tol``, ``patience``) and the choice among ``starts``
+        still follow μ. Recorded per iteration (``DKIteration.score``) and checkpointed.
     gscales : bool
         With ``mixed=True``: D-G-K, the K-steps after the first run on the G-scaled
         plant (:func:`extender.robust.dgfit.psi_plant`) built from minimum-norm G-scales
@@ -695,13 +767,15 @@ def musyn(
         ``starts=(1.0,)`` is classic D-K from D = I (one chain, 3× cheaper).
     start_iterations : int
         D-K iterations each start runs before the best is chosen (>= 0). Default 2:
-        after one D-fit the ranking is a weak predictor (on examples/own_plant.py the
-        chain that led after one fit, 0.817, ended worst, 0.778, against 0.740).
+        after one D-fit the ranking is a weak predictor (on examples/own_plant.py, with
+        "trf" fits, the chain that led after one fit, 0.817, ended worst, 0.778, against
+        0.740).
         ``3 × (start_iterations + 1)`` K-steps go to the start phase.
-    dfit_method : {"trf", "batch"}
-        The D fits' refinement (``method`` of :func:`extender.robust.dfit.fit_dscale`).
-        ``"batch"`` fits ~5x faster; D-K then takes a different path, and on the
-        paper's designs a worse one (module docstring, "Where the time goes").
+    dfit_method : {"batch", "trf"}
+        The D fits' refinement (``method`` of :func:`extender.robust.dfit.fit_dscale`):
+        ``"batch"`` (default) fits all blocks' starts together, ~13x faster than
+        ``"trf"`` (the fits of earlier releases); D-K takes a different path from each
+        (module docstring, "Where the time goes").
 
     Returns
     -------
@@ -753,6 +827,8 @@ def musyn(
         raise ValueError(f"gamma_relax is {gamma_relax!r}; expected a relative margin in (0, 0.1]")
     if accept is not None and not callable(accept):
         raise ValueError(f"accept is {accept!r}; expected a callable K -> bool or None")
+    if score is not None and not callable(score):
+        raise ValueError(f"score is {score!r}; expected a callable K -> float or None")
     starts_t = _check_starts(starts, start_iterations)
     if dfit_method not in DFIT_METHODS:
         raise ValueError(f"dfit_method is {dfit_method!r}; expected one of {DFIT_METHODS}")
@@ -787,13 +863,14 @@ def musyn(
         band_weight=a_w,
         gamma_relax=gamma_relax,
         accept=accept is not None,
+        **({"score": True} if score is not None else {}),
     )
     pb = _Problem(
         P=P, Pw=Pw, w_ss=w_ss, w_mag_on=w_mag_on, blk=blk_arr, blk_mu=blk_mu, nmeas=nmeas,
         ncon=ncon, nz=nz, omega=omega, dscale_order=dscale_order, fit_tol=fit_tol,
         gamma_tol=gamma_tol, stop_tol=stop_tol, patience=patience, accept=accept,
         gamma_relax=gamma_relax, use_g=use_g, total=iterations + 1, nblocks=nblocks,
-        dfit_method=dfit_method,
+        dfit_method=dfit_method, score=score,
     )  # fmt: skip
     ckpt = Path(checkpoint) if checkpoint is not None else None
     chains = []
@@ -846,6 +923,13 @@ def musyn(
     )
 
 
+def _checked_score(score: Callable[[control.StateSpace], float], K: control.StateSpace) -> float:
+    val = float(score(K))
+    if math.isnan(val):
+        raise ValueError(f"score(K) = {val!r} for a {K.nstates}-state K; expected a number")
+    return val
+
+
 def _check_starts(starts: Any, start_iterations: Any) -> tuple[float, ...]:
     """The initial scalings, each finite and > 0, distinct; ``start_iterations`` >= 0."""
     if isinstance(start_iterations, bool) or not isinstance(start_iterations, int):
@@ -891,6 +975,8 @@ def _advance(ch: _Chain, upto: int, bar: Any, label: bool) -> None:
             post["mu_fit"] = f"{rec.mu_fit_peak:.4f}"
             post["loss"] = f"{100 * rec.fit_loss:+.2f}%"
         post["order"] = str(rec.controller_order)
+        if rec.score is not None:
+            post["score"] = f"{rec.score:.4f}"
         if label:
             post["start"] = f"{ch.start:g}"
         bar.set_postfix(post)
@@ -922,6 +1008,7 @@ class _Problem:
     total: int  # iterations + 1
     nblocks: int
     dfit_method: str
+    score: Callable[[control.StateSpace], float] | None = None
 
 
 def _constant_fit(c: float) -> DScaleFit:
@@ -1017,8 +1104,10 @@ class _Chain:
         plant breaks an H∞ assumption (the run ends; the best K so far is kept)."""
         pb, st = self.pb, self.state
         Ps = scale_plant(self._k_plant(), pb.blk, self.fits, pb.nmeas, pb.ncon)
+        bound = st.get("bound")
         try:
-            K, _, gamma = hinfsyn(Ps, pb.nmeas, pb.ncon, gamma_tol=pb.gamma_tol)
+            # the previous K reaches `bound` on this scaled plant: start the γ search there
+            K, _, gamma = hinfsyn(Ps, pb.nmeas, pb.ncon, gamma_tol=pb.gamma_tol, gamma_hint=bound)
         except _hinf.HinfError as exc:
             if self.best_K is None:
                 raise  # the unscaled plant itself: the user's problem to fix
@@ -1026,7 +1115,6 @@ class _Chain:
             st["stopped"] = f"K-step {index} failed on the scaled plant: {exc}"
             self._save()
             return None
-        bound = st.get("bound")
         if bound is not None and gamma > bound * (1.0 + 10 * pb.gamma_tol):
             # The previous K certifies γ <= bound on this scaled plant, so hinfsyn's
             # γ search missed (SB10AD refusing feasible γ, docs/interconnection.md):
@@ -1136,6 +1224,7 @@ class _Chain:
             mu_fit_peak=mu_fit,
             fit_bound=float(bound) if math.isfinite(bound) else None,
             fit_loss=loss,
+            score=_checked_score(pb.score, K) if pb.score is not None and ok else None,
         )
         self._bookkeeping(rec, K, sweep, fits, bound, Pg)
         return rec
@@ -1147,13 +1236,13 @@ class _Chain:
         """Best controller, early stop, the next K-step's scalings, the checkpoint."""
         pb, st, history = self.pb, self.state, self.history
         prev_best = min((h.mu_upper_peak for h in history), default=math.inf)
-        # the best is the lowest μ among accepted controllers; a rejected one only
-        # while nothing was accepted yet
-        accepted_mu = [h.mu_upper_peak for h in history if h.accepted]
+        # the best is the lowest μ (or score) among accepted controllers; a rejected one
+        # only while nothing was accepted yet
+        accepted_merit = [h.merit for h in history if h.accepted]
         if rec.accepted:
-            is_best = rec.mu_upper_peak < min(accepted_mu, default=math.inf)
+            is_best = rec.merit < min(accepted_merit, default=math.inf)
         else:
-            is_best = not accepted_mu and rec.mu_upper_peak < prev_best
+            is_best = not accepted_merit and rec.mu_upper_peak < prev_best
         history.append(rec)
         st["upper"].append(np.asarray(sweep.upper, float).tolist())
         st["lower"].append(np.asarray(sweep.lower, float).tolist())

@@ -397,6 +397,10 @@ def load_checkpoint(
         for k in ("mu_fit_peak", "fit_bound", "fit_loss"):
             if h.get(k) is not None:
                 ck.number(h[k], f"{fld}.{k}", lo=-1.0 if k == "fit_loss" else 0.0)
+        if h.get("score") is not None:
+            if not h.get("accepted", True):
+                raise ck.fail(f"{fld}.score", "is set for a controller that was not accepted")
+            ck.number(h["score"], f"{fld}.score")
         history.append(history_type(**h))
 
     # --- μ curves: one per iteration, peaks as recorded --------------------------------
@@ -472,9 +476,9 @@ def load_checkpoint(
     # --- best: recomputed from the history; best_K re-measured --------------------------
     best, best_raw = None, st["best"]
     for i, h in enumerate(history):
-        acc = [x.mu_upper_peak for x in history[:i] if x.accepted]
+        acc = [x.merit for x in history[:i] if x.accepted]
         if h.accepted:
-            is_best = h.mu_upper_peak < min(acc, default=math.inf)
+            is_best = h.merit < min(acc, default=math.inf)
         else:
             prev = min((x.mu_upper_peak for x in history[:i]), default=math.inf)
             is_best = not acc and h.mu_upper_peak < prev

@@ -196,6 +196,7 @@ def hinfsyn(
     gamma_tol: float = 1e-3,
     gamma_max: float | None = None,
     gamma: float | None = None,
+    gamma_hint: float | None = None,
 ) -> tuple[control.StateSpace, control.StateSpace, float]:
     """H∞ controller for a generalized plant, with γ bisected to ``gamma_tol`` and verified.
 
@@ -227,6 +228,14 @@ def hinfsyn(
         +298 rad/s, and a 1 kHz sampled loop that was unstable while the continuous loop
         was not; 1 % above γ_opt removed it), see ``accept`` in
         :func:`~extender.robust.dk.musyn`.
+    gamma_hint : float, optional
+        A γ expected just above the optimum, e.g. the norm a known controller reaches on
+        this plant (D-K: the previous controller on the newly scaled plant). The search
+        tries it first and, when it verifies, steps down from it geometrically (×1/1.03,
+        then ×1/1.03², ...) to an infeasible γ before bisecting, instead of growing from
+        the lower bound: about half the SB10AD attempts in D-K. The result has the same
+        guarantee (within ``gamma_tol`` of a γ at which no verified controller was found);
+        a hint that does not verify only costs one attempt.
 
     Returns
     -------
@@ -265,8 +274,9 @@ def hinfsyn(
             raise ValueError(f"{nm} = {val!r}; expected an integer in 1..{hi - 1} for this P")
     if not (math.isfinite(gamma_tol) and gamma_tol > 0):
         raise ValueError(f"gamma_tol = {gamma_tol!r}; expected a positive relative tolerance")
-    if gamma is not None and not (math.isfinite(gamma) and gamma > 0):
-        raise ValueError(f"gamma = {gamma!r}; expected a positive finite γ")
+    for name, g_opt in (("gamma", gamma), ("gamma_hint", gamma_hint)):
+        if g_opt is not None and not (math.isfinite(g_opt) and g_opt > 0):
+            raise ValueError(f"{name} = {g_opt!r}; expected a positive finite γ")
     if n == 0:
         raise HinfError("P has no states; SB10AD needs n >= 1 (wrap static gains in a fast pole)")
     nw, nz = m - ncon, p - nmeas
@@ -379,7 +389,17 @@ def hinfsyn(
     # bracket: grow geometrically (×2) from the lower bound up to g_top until a verified γ
     g = max(lo * (1.0 + gamma_tol), 1e-6 * (1.0 + float(np.linalg.norm(D, 2))))
     g = min(g, g_top)
-    while True:
+    bracketed = False
+    if gamma_hint is not None:
+        h = min(max(gamma_hint, g), g_top)
+        if attempt(h):
+            # verified at the hint: step down to an infeasible γ (lo), then bisect
+            bracketed, f = True, HINT_STEP
+            while h / f > lo * (1.0 + gamma_tol) and attempt(h / f):
+                h, f = h / f, f * f
+        else:
+            g = min(h * 2.0, g_top)
+    while not bracketed:
         attempt(g)
         if (best is not None and best[2] <= g * (1.0 + gamma_tol)) or g >= g_top:
             break
@@ -411,6 +431,12 @@ def hinfsyn(
         attempt(math.sqrt(hi * lo))
     K, CL, gam = best
     return K, CL, float(gam)
+
+
+#: First downward step of the γ search from a verified ``gamma_hint`` (a factor): D-K's
+#: next γ lands 0.8-2 % below the previous controller's bound (:mod:`.dk`), so one step
+#: of 3 % usually brackets the optimum.
+HINT_STEP = 1.03
 
 
 def _gamma_lower_bound(D11: np.ndarray, D12: np.ndarray, D21: np.ndarray) -> float:

@@ -197,7 +197,7 @@ class _Problem:
         self.Dc = Dc
         self.poles = np.linalg.eigvals(self.Ac)
         self._fast, self._precise = _evaluators(A, B, C, D, dt, self.poles)
-        self.trusted = getattr(self._fast, "__name__", "") == "hess"
+        self.trusted = getattr(self._fast, "__name__", "") in ("hess", "hess_above")
         self._grid = np.zeros(0)
         self._vals = np.zeros(0)
 
@@ -467,9 +467,24 @@ def _evaluators(
 
     mags = np.abs(poles[np.abs(poles) > 0])
     probe = [0.0, 1.0] + (list(np.quantile(mags, [0.0, 0.25, 0.5, 0.75, 1.0])) if mags.size else [])
+    probe = sorted(probe)
+    agree = []
     for w in probe:
         lam = complex(np.exp(1j * 2.0 * math.atan(w))) if dt > 0 else 1j * w
         g1, g2 = hess(lam), precise(lam)
-        if float(np.abs(g1 - g2).max()) > 1e-9 * max(float(np.abs(g2).max()), 1e-300):
-            return lu, precise
-    return hess, precise
+        agree.append(float(np.abs(g1 - g2).max()) <= 1e-9 * max(float(np.abs(g2).max()), 1e-300))
+    if all(agree):
+        return hess, precise
+    # TB05AD's error grows near slow poles (ω → 0 with a pole at 1e-4 rad/s and others at
+    # 1e5: D-K's loops), where (jωI − A) is nearly singular on the scale of ‖A‖. When it
+    # agrees at every probe from some frequency up (at least three, ω = 1 among them),
+    # it serves above that frequency and LU below it
+    k = next((i for i in range(len(probe)) if all(agree[i:])), len(probe))
+    split = probe[k] if k < len(probe) else math.inf
+    if dt > 0 or len(probe) - k < 3 or not (0.0 < split <= 1.0):
+        return lu, precise
+
+    def hess_above(lam: complex) -> np.ndarray:
+        return lu(lam) if abs(lam) < split else hess(lam)
+
+    return hess_above, precise
