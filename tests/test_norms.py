@@ -196,3 +196,42 @@ def test_inputs_and_unstable() -> None:
         hinfnorm("not a system")
     with pytest.raises(ValueError, match="non-finite"):
         hinfnorm(([[np.nan]], [[1.0]], [[1.0]], [[0.0]]))
+
+
+def test_fast_evaluator_above_slow_poles(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The D-scaled loops of S&P's distillation D-K (D fits with corners up to ~1e3 rad/s,
+    W_P's pole at 1e-4 rad/s), as musyn certifies them: TB05AD disagrees with LU near
+    ω = 0 but agrees from some pole magnitude up, so it serves above that and LU below
+    (``hess_above``), and the norm is AB13DD's, checked. Reference for each such loop:
+    σ̄ by a dense LU solve at the returned frequency and on a log grid of 1201 points over
+    [1e-6, 1e6] rad/s (plus DC), none of which may exceed it."""
+    from extender.robust import dk, norms
+    from extender.robust.textbook import distillation_dk
+
+    seen: list[control.StateSpace] = []
+    real = dk.hinfnorm
+
+    def recording(sys: control.StateSpace, **kw: float) -> tuple[float, float]:
+        seen.append(sys)
+        return real(sys, **kw)
+
+    monkeypatch.setattr(dk, "hinfnorm", recording)
+    P, blk, ny, nu, w = distillation_dk()
+    dk.musyn(P, blk, ny, nu, iterations=2, dscale_order=4, omega=w, progress=False,
+             starts=(1.0,))  # fmt: skip
+    checked = 0
+    for CL in seen:
+        A, B, C, D = (np.asarray(getattr(CL, m), float) for m in "ABCD")
+        if norms._Problem(A, B, C, D, 0.0)._fast.__name__ != "hess_above":
+            continue
+        n = A.shape[0]
+
+        def sv(x: float, A=A, B=B, C=C, D=D, n=n) -> float:
+            G = C @ np.linalg.solve(1j * x * np.eye(n) - A, B) + D
+            return float(np.linalg.svd(G, compute_uv=False)[0])
+
+        nrm, wp = hinfnorm(CL)
+        assert nrm == pytest.approx(sv(wp), rel=REL)
+        assert max(sv(x) for x in np.r_[0.0, np.logspace(-6, 6, 1201)]) <= nrm * (1 + REL)
+        checked += 1
+    assert checked >= 1
