@@ -254,20 +254,31 @@ def test_fixed_gamma_against_python_control() -> None:
         hinfsyn(P, 1, 1, gamma=float("nan"))
 
 
+@pytest.mark.filterwarnings("ignore:connect:FutureWarning")
 @pytest.mark.parametrize("hint_factor", [1.2, 1.001, 0.5, 1e3])
 def test_gamma_hint_keeps_the_guarantee(hint_factor: float) -> None:
     """gamma_hint only changes where the γ search starts: from a hint above the optimum
-    (20 %, 0.1 %), below it (infeasible: one lost attempt) or far above it, the controller
-    is within gamma_tol of the search without a hint (both are within gamma_tol of a γ at
-    which SB10AD found no verified controller), its loop is stable and its verified norm
-    is its γ. Reference: the D-K plant of iteration 4, where the known controller's bound
-    is 1.0803 (test above)."""
-    Ps, _ = _dk_iteration4()
-    _, _, g0 = hinfsyn(Ps, 1, 1, gamma_tol=1e-3)
-    K, CL, gam = hinfsyn(Ps, 1, 1, gamma_tol=1e-3, gamma_hint=g0 * hint_factor)
-    assert gam == pytest.approx(g0, rel=2.1e-3)
-    assert np.max(CL.poles().real) < 0
-    assert hinfnorm(CL)[0] <= gam * (1 + 1e-3)
+    (20 %, 0.1 %), below it (infeasible: one lost attempt) or far above it, S&P Example
+    2.11 ends within gamma_tol above python-control's hinfsyn (SB10AD's own bisection to
+    √eps), as without a hint, with a stable loop whose verified norm is its γ. On the
+    erratic D-K plant (SB10AD refuses some feasible γ, info 12, on both realisations at
+    γ up to 1.23 while a controller of norm 1.0803 exists) no search guarantees the
+    optimum (from 1.001 × 1.0803 the search ends at 1.161: SB10AD refuses 1.0814, 1.1594);
+    from any hint the loop is stable and its verified norm is its γ. Regression: a failure
+    above a norm that a later controller verifies is spurious and no longer bounds the
+    bisection (from a hint of 1.30, refused, the search ended at 1.2485, the norm of the
+    controller found at 2.59; now 1.063, where the search without a hint ends)."""
+    P = _sp_example_2_11()
+    ref = control.hinfsyn(P, 1, 1)[2]
+    K, CL, gam = hinfsyn(P, 1, 1, gamma_tol=1e-3, gamma_hint=ref * hint_factor)
+    assert ref * (1 - 1e-6) <= gam <= ref * (1 + 2e-3)
+    _check(P, K, CL, gam, 1e-3)
+    Ps, K3 = _dk_iteration4()
+    bound = hinfnorm(_lft(Ps, K3, 1, 1))[0]
+    K, CL, gam = hinfsyn(Ps, 1, 1, gamma_tol=1e-3, gamma_hint=bound * hint_factor)
+    assert np.max(CL.poles().real) < 0 and hinfnorm(CL)[0] <= gam * (1 + 1e-3)
+    if hint_factor == 1.2:
+        assert gam <= 1.07
 
 
 def test_gamma_hint_saves_attempts(monkeypatch: pytest.MonkeyPatch) -> None:

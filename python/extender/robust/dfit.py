@@ -201,8 +201,9 @@ def fit_dscale(
         How each start is refined. ``"batch"`` (default): all starts of an order
         together, by a projected Levenberg-Marquardt iteration (:func:`fit_dscales` fits
         several data sets in the same batches), and the linear profiles by an active-set
-        solve; on the 113 fits of one paper design, 17x faster than ``"trf"`` (2.1 s
-        against 35 s), errors within 1 % of it on most and the same on average.
+        solve; on the 113 fits of one paper design, 13x faster than ``"trf"`` (2.3 s
+        against 30 s), with the same error within 1 % on 53, lower on 24 and higher on
+        36 (other local minima; median difference +0.03 %).
         ``"trf"``: ``scipy.optimize.least_squares``' trust-region method, one start at a
         time (the fits of earlier releases). D-K takes a different path from each
         (module docstring of :mod:`.dk`).

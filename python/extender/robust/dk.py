@@ -146,9 +146,10 @@ own per-iteration overhead), plus the ``certify`` H∞ norms. Now (``benches/ben
   H∞ bound, so the rounds are certified in order of grid peak only until the best bound
   is below every remaining grid peak (:func:`_least_bound`): 6 of 15 H∞ norms.
 - *K-step*: the γ search starts at the previous controller's certified bound on the newly
-  scaled plant (``hinfsyn(gamma_hint=)``), ~40 % fewer SB10AD solves.
+  scaled plant (``hinfsyn(gamma_hint=)``): 89 SB10AD solves instead of 130.
 
-``design()`` takes ~9-10 s (the D-step ~27 % of it) where it took 25-28 s. The fits are
+``design()`` takes 9-15 s (this VM's speed varies by ~1.5x; in both bench runs of this
+release 14.3 s, the D-step 26 % of it, against 42-44 s with ``"trf"`` fits). The fits are
 not the trust-region method's to the last digit (on the 113 fits, the same error within
 1 % for about half, the rest better or worse by local minima; median difference 0.03 %),
 and D-K turns such differences into another path: the paper's designs moved within the

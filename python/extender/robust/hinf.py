@@ -373,6 +373,8 @@ def hinfsyn(
     # left best[2] and lo unchanged, so the same γ was retried up to the 200-step cap
     # (one D-K K-step on the extender: 200 identical SB10AD calls, 11 s instead of 1 s).
     hi_ok = math.inf
+    lo0 = lo
+    failed: list[float] = []  # every γ without a verified controller
 
     def attempt(gam: float) -> bool:
         nonlocal best, lo, hi_ok
@@ -382,8 +384,13 @@ def hinfsyn(
         ok = r is not None and r[2] <= gam * (1.0 + gamma_tol)
         if ok:
             hi_ok = min(hi_ok, gam)
-        if not ok and (best is None or gam < best[2]):
-            lo = max(lo, gam)
+        else:
+            failed.append(gam)
+        # lo: the largest failure below the best verified norm. A controller whose norm is
+        # below an earlier failure proves that failure spurious (SB10AD refuses some
+        # feasible γ), and it must not bound the bisection from below
+        below = [x for x in failed if best is None or x < best[2]]
+        lo = max([lo0, *below])
         return ok
 
     # bracket: grow geometrically (×2) from the lower bound up to g_top until a verified γ
@@ -393,10 +400,20 @@ def hinfsyn(
     if gamma_hint is not None:
         h = min(max(gamma_hint, g), g_top)
         if attempt(h):
-            # verified at the hint: step down to an infeasible γ (lo), then bisect
+            # verified at the hint: step down to an infeasible γ (lo), then bisect. A
+            # failure is confirmed one step further down before it ends the descent:
+            # SB10AD refuses some feasible γ (erratic on D-scaled plants), and one such
+            # refusal just below the hint would otherwise end the search there (the D-K
+            # plant of tests/test_hinf.py: 1.25 from a hint of 1.30, 1.064 without one)
             bracketed, f = True, HINT_STEP
-            while h / f > lo * (1.0 + gamma_tol) and attempt(h / f):
-                h, f = h / f, f * f
+            while h / f > lo * (1.0 + gamma_tol):
+                below = h / (f * HINT_STEP)  # the second opinion
+                if attempt(h / f):
+                    h, f = h / f, f * f
+                elif below > lo * (1.0 + gamma_tol) and attempt(below):
+                    h, f = below, HINT_STEP
+                else:
+                    break
         else:
             g = min(h * 2.0, g_top)
     while not bracketed:

@@ -15,7 +15,9 @@ The method (:func:`hinfnorm`):
    solve per frequency) at those frequencies, at 0 and ∞, at every pole's natural and
    damped frequency (so a ζ = 1e-5 resonance is never stepped over) and on a log grid
    spanning the poles. AB13DD's answer stands when it matches its own frequency's σ̄ and
-   nothing on the grid exceeds it, both to ``rtol``.
+   nothing on the grid exceeds it, both to ``rtol``. Where TB05AD agrees with LU only
+   from some pole magnitude up (slow poles next to fast ones: D-K's scaled loops), it
+   evaluates above that frequency and LU below it.
 3. **Truncation** (the answer failed the check, or TB05AD disagrees with LU so the grid
    would be slow): square-root balanced truncation (AB09AD) of the states with Hankel
    singular values below 1e-14 σ₁, whose realization is well conditioned: it locates the
