@@ -594,8 +594,9 @@ def test_distillation_first_d_fits():
     alone (``starts=(1.0,)``), two iterations (a few seconds). Independent references: the
     H∞ design's μ is 1.1798 in S&P's own script and 1.1818 in the book (1e-3 relative: γ
     tolerance and grid). After the first D-fit the references reach 1.0275 (script) and
-    1.0238 (book); a single chain from D = I reaches 1.0352 / 1.0312 here and 1.0466 /
-    1.0419 with Levenberg-Marquardt fits (it depends on the fits' last digits, see
+    1.0238 (book); a single chain from D = I reaches 1.0357 / 1.0321 here (either fit
+    method; 1.0352 / 1.0312 with the γ search of earlier releases) and 1.0466 / 1.0419
+    with Levenberg-Marquardt fits (it depends on the fits' last digits, see
     robust.dk "Where D-K loses"), so these bounds guard the level of a single chain; the
     targets are met by the default starts (next test)."""
     from extender.robust.textbook import distillation_dk
@@ -619,7 +620,7 @@ def test_distillation_targets():
     (D = c·I for c in 1, 0.6, 1.7; two iterations each, the best chain goes on): μ <= 1.021
     after 2 D-fits and <= 1.000 within 6 iterations (S&P's own script: 1.0207 and 0.9998;
     the book's optimum with fixed 3rd-order D is 0.974). Measured: the c = 0.6 chain,
-    1.3073, 1.0162, 0.9680, then 0.9682 (~11-20 s on 2 cores)."""
+    1.3073, 1.0162, 0.9682, then 0.9684 (~4-6 s on 2 cores)."""
     from extender.robust.textbook import distillation_dk
 
     P, blk, ny, nu, w = distillation_dk()
@@ -638,16 +639,16 @@ def test_distillation_targets():
         assert h.mu_lower_peak >= 0.99 * h.mu_upper_peak
 
 
-def test_distillation_targets_with_batch_fits():
-    """The same targets with ``dfit_method="batch"`` (the ~5x faster D fits), 2
-    iterations: measured 1.3073, 1.0162, 0.9680, the trust-region fits' values to 4
-    digits on this problem (~5 s on 2 cores)."""
+def test_distillation_targets_with_trf_fits():
+    """The same targets with ``dfit_method="trf"`` (scipy's trust-region fits, one start
+    at a time), 2 iterations: measured 1.3073, 1.0162, 0.9682, the batch fits' values to
+    4 digits on this problem (~8-12 s on 2 cores)."""
     from extender.robust.textbook import distillation_dk
 
     P, blk, ny, nu, w = distillation_dk()
     r = musyn(
         P, blk, ny, nu, iterations=2, dscale_order=4, omega=w, progress=False,
-        stop_tol=0.0, patience=6, dfit_method="batch",
+        stop_tol=0.0, patience=6, dfit_method="trf",
     )  # fmt: skip
     mu = [h.mu_upper_peak for h in r.history]
     assert mu[2] <= 1.000
