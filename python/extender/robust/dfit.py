@@ -505,16 +505,16 @@ def fit_dscales(
             out[b] = _build(th, n0, e, e <= target, merge_tol)
     search = [b for b in range(nset) if inits[b] is None]
     if search:
-        for b, fit in zip(search, _search_batch(u, Y, WT, search, max_order, target, lo, hi,
-                                                err, constant), strict=True):  # fmt: skip
+        found = _search_batch(u, Y, WT, SW, search, max_order, target, lo, hi, err, constant)
+        for b, fit in zip(search, found, strict=True):
             out[b] = _build(fit[0], fit[1], fit[2], fit[2] <= target, merge_tol)
     return [f for f in out if f is not None]
 
 
 def _search_batch(
-    u: np.ndarray, Y: np.ndarray, WT: np.ndarray, sets: list[int], max_order: int,
-    target: float, lo: float, hi: float, err: Callable[[np.ndarray, int, int], float],
-    constant: Callable[[int], np.ndarray],
+    u: np.ndarray, Y: np.ndarray, WT: np.ndarray, SW: np.ndarray, sets: list[int],
+    max_order: int, target: float, lo: float, hi: float,
+    err: Callable[[np.ndarray, int, int], float], constant: Callable[[int], np.ndarray],
 ) -> list[tuple[np.ndarray, int, float]]:  # fmt: skip
     """The order search of :func:`fit_dscale` for the data sets ``sets`` together: at
     each order the 5 starts of every set not yet within ``target`` go into one
@@ -534,8 +534,8 @@ def _search_batch(
             sb = _starts(n, theta[b], profiles[b], u, Y[b], WT[b], grid, steps, hi, gram=True)
             starts += sb
             owner += [b] * len(sb)
-        fits = _refine_batch(np.array(starts), u, Y[owner], np.sqrt(WT[owner]), n,
-                             lo + 1e-9, hi - 1e-9, max_iter=40 * (1 + 2 * n))  # fmt: skip
+        fits = _refine_batch(np.array(starts), u, Y[owner], SW[owner], n, lo + 1e-9,
+                             hi - 1e-9, max_iter=40 * (1 + 2 * n))  # fmt: skip
         for b in todo:
             rows = [k for k, o in enumerate(owner) if o == b]
             errs = [err(fits[k], n, b) for k in rows]

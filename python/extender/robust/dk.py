@@ -181,6 +181,7 @@ from .dfit import DScaleFit, fit_dscale, fit_dscales
 from .dk_checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
+    becomes_best,
     load_checkpoint,
     save_checkpoint,
 )
@@ -1237,13 +1238,7 @@ class _Chain:
         """Best controller, early stop, the next K-step's scalings, the checkpoint."""
         pb, st, history = self.pb, self.state, self.history
         prev_best = min((h.mu_upper_peak for h in history), default=math.inf)
-        # the best is the lowest μ (or score) among accepted controllers; a rejected one
-        # only while nothing was accepted yet
-        accepted_merit = [h.merit for h in history if h.accepted]
-        if rec.accepted:
-            is_best = rec.merit < min(accepted_merit, default=math.inf)
-        else:
-            is_best = not accepted_merit and rec.mu_upper_peak < prev_best
+        is_best = becomes_best(history, rec)
         history.append(rec)
         st["upper"].append(np.asarray(sweep.upper, float).tolist())
         st["lower"].append(np.asarray(sweep.lower, float).tolist())

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import MISSING, fields
 from pathlib import Path
 from typing import Any
@@ -40,6 +40,7 @@ __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "CheckpointError",
+    "becomes_best",
     "fit_from_json",
     "fit_json",
     "load_checkpoint",
@@ -81,6 +82,18 @@ _FIT_KEYS = {"D", "Dinv", "num", "den", "order", "zeros", "poles", "gain", "max_
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be used: the message names the file and the field."""
+
+
+def becomes_best(earlier: Sequence[Any], rec: Any) -> bool:
+    """Whether the iteration record ``rec`` becomes musyn's best after ``earlier``: the
+    lowest merit (score, else μ upper peak) among accepted controllers; a rejected one
+    only while nothing was accepted yet, by μ. The one rule for musyn's bookkeeping and
+    for checking a checkpoint's ``best``."""
+    accepted = [x.merit for x in earlier if x.accepted]
+    if rec.accepted:
+        return bool(rec.merit < min(accepted, default=math.inf))
+    prev = min((x.mu_upper_peak for x in earlier), default=math.inf)
+    return not accepted and bool(rec.mu_upper_peak < prev)
 
 
 def ss_json(sys: control.StateSpace) -> dict[str, Any]:
@@ -476,13 +489,7 @@ def load_checkpoint(
     # --- best: recomputed from the history; best_K re-measured --------------------------
     best, best_raw = None, st["best"]
     for i, h in enumerate(history):
-        acc = [x.merit for x in history[:i] if x.accepted]
-        if h.accepted:
-            is_best = h.merit < min(acc, default=math.inf)
-        else:
-            prev = min((x.mu_upper_peak for x in history[:i]), default=math.inf)
-            is_best = not acc and h.mu_upper_peak < prev
-        if is_best:
+        if becomes_best(history[:i], h):
             best = i
     if best_raw != best or isinstance(best_raw, bool):
         raise ck.fail("best", f"is {best_raw!r}; the history gives {best}")
