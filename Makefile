@@ -41,7 +41,7 @@ check-newest: build
 	$(NEWEST)/bin/pip install --quiet --upgrade pip maturin
 	$(NEWEST)/bin/pip install --quiet --upgrade -e '.[dgk]'
 	$(NEWEST)/bin/python -m extender.cli reproduce --out $(OUT)-newest --fresh
-	$(PY) -m extender.results compare $(OUT)/summary.json $(OUT)-newest/summary.json
+	$(PY) -m extender.paper.results compare $(OUT)/summary.json $(OUT)-newest/summary.json
 
 build: setup
 	cargo build --release --bin extender-rt
@@ -58,12 +58,12 @@ test: setup test-rust test-python
 # runtime, a real-time extender-rt run, figures, out/claims.md and out/summary.json.
 demo: build
 	$(PY) -m extender.cli reproduce --out $(OUT)
-	-$(PY) -m extender.results compare docs/results/summary.json $(OUT)/summary.json
+	-$(PY) -m extender.paper.results compare docs/results/summary.json $(OUT)/summary.json
 
 # Publish the run in $(OUT) (a full locked `make demo`): docs/results/summary.json, the
 # README's claims table (between its markers) and docs/figures.
 readme: setup
-	$(PY) -m extender.results readme $(OUT)/summary.json
+	$(PY) -m extender.paper.results readme $(OUT)/summary.json
 
 bench: setup
 	cargo bench --workspace

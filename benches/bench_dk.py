@@ -43,10 +43,10 @@ import time
 import control
 import numpy as np
 
-from extender.design import design
+from extender.paper.design import design
 from extender.robust import mu_sweep
 from extender.robust.dk import musyn
-from extender.robust.hinf import _lft
+from extender.robust.systems import lft as _lft
 
 #: μ after k D-fits: S&P's own script (issue 13's table) and the book (1st ed.)
 _SP_SCRIPT = (1.1798, 1.0275, 1.0207, 1.0130, 0.9998)
@@ -224,8 +224,8 @@ def part3(iterations: int, lo: float) -> None:
     Both designs' mixed μ is re-measured on the analysis loop (no noise inputs) on 300
     points of the band, so the comparison is the honest closed-loop figure.
     """
-    from extender.design import analyze_controller
-    from extender.models import ExtenderProblem
+    from extender.paper.design import analyze_controller
+    from extender.paper.models import ExtenderProblem
 
     print(f"== extender, one measurement, MIXED mu, {iterations} iterations, [{lo:g}, 1e5] ==")
     prob = ExtenderProblem()

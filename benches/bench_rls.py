@@ -19,6 +19,7 @@ import padasip as pa
 
 import extender
 from extender import _core, ident
+from extender.paper import ident as paper_ident
 
 
 def timed(fn) -> tuple[float, object]:
@@ -45,7 +46,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=60_000, help="rows of A (60 000 = 60 s)")
     args = ap.parse_args()
     T = args.samples / 1000.0
-    P = ident.PAPER_TABLE1
+    P = paper_ident.PAPER_TABLE1
     _, u = ident.chirp(T)
     q0 = math.asin(P["E"] * 0.1 / P["Mg"])
     sim = extender.simulate_link(u, 1e-3, P["J"], P["D"], P["Mg"], P["C"], P["E"], q0=q0)

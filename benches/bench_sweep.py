@@ -35,7 +35,7 @@ def _noop(i: int) -> int:
 
 
 def _warm() -> bool:
-    import extender.design  # noqa: F401 - the imports a point pays once per worker
+    import extender.paper.design  # noqa: F401 - the imports a point pays once per worker
     import extender.sweeps.point  # noqa: F401
 
     return True

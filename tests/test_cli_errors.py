@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from extender.cli import main
-from extender.reproduce import FULL
+from extender.paper.reproduce import FULL
 
 
 def test_identify_empty_csv_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

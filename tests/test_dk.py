@@ -313,8 +313,8 @@ def test_two_measurement_design_below_one():
     """Issue 4's target: the two-measurement design has μ < 1 on [0.05, 1e5] rad/s, checked
     on a 400-point grid (twice the design grid's density) by an independent re-analysis
     of the unscaled analysis loop (slow: ~40 s on 2 cores). Measured 0.9888."""
-    from extender.design import analyze_controller
-    from extender.models import ExtenderProblem
+    from extender.paper.design import analyze_controller
+    from extender.paper.models import ExtenderProblem
 
     omega = np.logspace(np.log10(0.05), 5, 200)
     P, blk, nmeas, ncon = ExtenderProblem().generalized_plant(measurement="two")
@@ -341,7 +341,7 @@ def _check_design_dir(out: Path) -> None:
     of the design code), and μ recomputed on design.json's grid equals the file's
     mu_upper_peak (5e-3 relative: same sweep, closed loop assembled differently)."""
     import extender
-    from extender.models import ExtenderProblem
+    from extender.paper.models import ExtenderProblem
     from extender.robust import mu_sweep
 
     summary = json.loads((out / "design.json").read_text())
@@ -512,9 +512,9 @@ def test_analyze_uses_the_files_own_problem(tmp_path):
     (from the file's metadata) with mixed μ, without repeating --config/--mixed: the
     printed peak equals an in-process mixed analysis of that problem (to the 4 printed
     digits) and differs from the paper problem's complex one."""
-    from extender.design import analyze_controller
     from extender.export import load_controller
-    from extender.models import ExtenderProblem
+    from extender.paper.design import analyze_controller
+    from extender.paper.models import ExtenderProblem
 
     out = tmp_path / "d"
     example = Path(__file__).resolve().parents[1] / "examples" / "real_environment.toml"
@@ -559,7 +559,7 @@ def test_breakdown_per_iteration(small, tmp_path):
     scalar blocks: the D bound is convex in log D, so the sweep's D is optimal to its
     1e-6 tolerance), and its grid peak cannot exceed its continuous-frequency bound."""
     from extender.robust.dk_checkpoint import fit_from_json
-    from extender.robust.hinf import _lft
+    from extender.robust.systems import lft as _lft
 
     ck = tmp_path / "ck.json"
     r = musyn(

@@ -10,9 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import extender
-from extender import _core, ident
+from extender import _core
+from extender.paper import ident as paper_ident
 
-P = ident.PAPER_TABLE1
+P = paper_ident.PAPER_TABLE1
 WC, DT = 50.0, 1e-3
 
 
@@ -68,7 +69,7 @@ def test_spring_estimate_against_filtered_true_force() -> None:
     friction there (the dead zone bounds, not removes, it); measured 0.06 N m RMS,
     0.9 N m peak on a 100 N m range.
     """
-    r = ident.spring_experiment(T=10.0)
+    r = paper_ident.spring_experiment(T=10.0)
     ok = np.isfinite(r["f_hat"]) & (r["t"] > 1.0)
     err = r["f_hat"][ok] - r["f_ex_filtered"][ok]
     span = np.ptp(r["f_ex"])

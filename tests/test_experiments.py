@@ -14,8 +14,8 @@ import control
 import numpy as np
 import pytest
 
-from extender.design import closed_loop_stable, sampled_loop_spectral_radius
-from extender.experiments import (
+from extender.paper.design import closed_loop_stable, sampled_loop_spectral_radius
+from extender.paper.experiments import (
     force_error,
     human_profile,
     linear_error,

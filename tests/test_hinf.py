@@ -14,7 +14,7 @@ import pytest
 import slycot
 
 from extender.robust import HinfError, hinfnorm, hinfsyn
-from extender.robust.hinf import _lft
+from extender.robust.systems import lft as _lft
 
 
 def _sp_example_2_11() -> control.StateSpace:

@@ -11,6 +11,7 @@ import scipy.signal
 import extender
 from extender import ident
 from extender.cli import main
+from extender.paper import ident as paper_ident
 
 
 def test_chirp_is_scipy_linear_chirp_with_offset() -> None:
@@ -38,7 +39,7 @@ def test_own_parameter_set_is_recovered() -> None:
 
 def test_table1_recovered_within_done_when_tolerances() -> None:
     """The issue's Done-when: J, D, Mg within 2 %, C within 5 % from simulated data."""
-    tab = ident.reproduce_table1()
+    tab = paper_ident.reproduce_table1()
     err = tab.relative_errors
     assert abs(err["J"]) < 0.02 and abs(err["D"]) < 0.02 and abs(err["Mg"]) < 0.02, err
     assert abs(err["C"]) < 0.05, err
@@ -49,7 +50,7 @@ def test_table1_recovered_within_done_when_tolerances() -> None:
 def test_excluding_stiction_matters() -> None:
     """Without the rest exclusion (tolerance = inf-like), stiction samples bias the fit:
     the default must be closer to the truth than the fit using every sample."""
-    truth = ident.PAPER_TABLE1
+    truth = paper_ident.PAPER_TABLE1
     _, u = ident.chirp(30.0, 1e-3, 0.0, 100.0, 0.3, 0.15)
     q0 = math.asin(truth["E"] * 0.15 / truth["Mg"])
     sim = extender.simulate_link(
@@ -80,7 +81,7 @@ def test_bad_input_raises_value_error(u, q, kw: dict, match: str) -> None:
 
 
 def test_simulate_link_bad_input() -> None:
-    P = ident.PAPER_TABLE1
+    P = paper_ident.PAPER_TABLE1
     args = (1e-3, P["J"], P["D"], P["Mg"], P["C"], P["E"])
     with pytest.raises(ValueError, match="u is NaN"):
         extender.simulate_link(np.array([0.1, np.nan]), *args)
@@ -100,7 +101,7 @@ def test_cli_identify_simulate_and_csv(tmp_path, capsys) -> None:
         assert (tmp_path / name).stat().st_size > 0
     # CSV round trip: a simulated record written as t,u,q.
     t, u = ident.chirp(20.0)
-    P = ident.PAPER_TABLE1
+    P = paper_ident.PAPER_TABLE1
     sim = extender.simulate_link(u, 1e-3, P["J"], P["D"], P["Mg"], P["C"], P["E"], q0=0.1)
     csv = tmp_path / "rec.csv"
     np.savetxt(csv, np.column_stack([t, u, sim["q"]]), delimiter=",", header="t,u,q", comments="")

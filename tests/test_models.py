@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from extender.models import ExtenderProblem
+from extender.paper.models import ExtenderProblem
 
 W = np.logspace(-2, 5, 80)
 S = 1j * W

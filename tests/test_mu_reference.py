@@ -14,8 +14,8 @@ import control
 import numpy as np
 import pytest
 
-from extender.robust.hinf import _lft
 from extender.robust.mu import freqresp, mu_sweep, mussv, parse_blk
+from extender.robust.systems import lft as _lft
 from extender.robust.textbook import distillation_dk
 
 RP_BLK = [[1, 1], [1, 1], [2, 2]]

@@ -18,7 +18,7 @@ import scipy.optimize
 import slycot
 
 from extender.robust import hinfnorm
-from extender.robust.hinf import _lft
+from extender.robust.systems import lft as _lft
 
 REL = 1e-6
 

@@ -19,7 +19,7 @@ import math
 
 import pytest
 
-from extender.reproduce import QUICK, reproduce
+from extender.paper.reproduce import QUICK, reproduce
 
 FIGURES = [
     "design/fig13_wf.png",

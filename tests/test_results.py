@@ -1,6 +1,6 @@
 """The README's results are a run's: the claims table between the README's markers is the
 one rendered from docs/results/summary.json (the full locked run's summary.json), that run
-used the locked package versions, and extender.results.compare tells reproductions apart.
+used the locked package versions, and extender.paper.results.compare tells reproductions apart.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from extender import results
+from extender.paper import results
 
 ROOT = Path(__file__).resolve().parents[1]
 

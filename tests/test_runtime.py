@@ -474,7 +474,7 @@ def test_a_stabilising_design_does_not_trip_in_the_experiments(
     stabilising controller run to the end without a loop trip; the largest of each
     detector stays far from its threshold. (The μ designs' experiments run the same
     pipeline in tests/test_reproduce.py.)"""
-    from extender.experiments import run_experiment
+    from extender.paper.experiments import run_experiment
 
     r = run_experiment(k, name, duration=20.0)
     assert r.sim.latched is None and r.stable

@@ -4,7 +4,7 @@ a killed worker, failures recorded, the CLI.
 The designs are tiny (H∞ only or one D-K iteration, 12 frequencies, order 6) so that
 the file runs in about a minute on a loaded 2-core machine: what is tested is the
 sweep's machinery and that its numbers are the design's (compared against
-``extender.design`` called directly), not the designs' quality.
+``extender.paper.design`` called directly), not the designs' quality.
 """
 
 from __future__ import annotations
@@ -26,10 +26,10 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 from extender.cli import main  # noqa: E402
-from extender.design import design  # noqa: E402
-from extender.experiments import linear_error, static_error  # noqa: E402
 from extender.export import load_controller  # noqa: E402
-from extender.models import ExtenderProblem  # noqa: E402
+from extender.paper.design import design  # noqa: E402
+from extender.paper.experiments import linear_error, static_error  # noqa: E402
+from extender.paper.models import ExtenderProblem  # noqa: E402
 from extender.sweeps import load_spec, sweep  # noqa: E402
 from extender.sweeps.point import performance_bound, scaled_problem  # noqa: E402
 from extender.sweeps.runner import _load_done  # noqa: E402
@@ -435,7 +435,7 @@ def test_cli_without_dask_names_the_extra(tmp_path, monkeypatch, capsys):
 def test_simulated_errors_are_the_experiments_on_the_stored_controller(tmp_path):
     """``[evaluate] simulate = true``: the 1 kHz spring and wire runs of the point's own
     reduced controller, the same as run_experiment on the file the point stores."""
-    from extender.experiments import run_experiment
+    from extender.paper.experiments import run_experiment
     from extender.sweeps.point import evaluate_point
     from extender.sweeps.runner import _task
 

@@ -1,13 +1,16 @@
 """extender: robust, force-sensorless control of human power extenders.
 
 Design (mu-synthesis, in Python) -> controller file -> 1 kHz runtime (Rust).
+
+``import extender`` loads the toolbox alone: the robust-control tools
+(:mod:`extender.robust`, :mod:`extender.uncertain`), export and the controller and plant
+files, identification, and the runtime's simulation. The paper's models, design,
+experiments and reproduction live in :mod:`extender.paper` (docs/architecture.md).
 """
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
-
-from . import ident, robust, uncertain
+from . import _moved, ident, robust, uncertain
 from ._core import (
     Controller,
     ControllerFileError,
@@ -19,21 +22,17 @@ from ._core import (
     PotterRls,
     simulate_link,
 )
+from ._version import __version__
 from .export import discretize, export_controller, export_plant, load_controller, load_plant
-from .models import ExtenderProblem
 from .simulate import LtiSimResult, SimResult, simulate
-from .sweeps import sweep
 
-try:
-    __version__ = version("extender")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0"
+_moved.install()
+
 
 __all__ = [
     "Controller",
     "ControllerFileError",
     "ExtenderError",
-    "ExtenderProblem",
     "ForceEstimator",
     "LoopMismatchError",
     "LtiPlant",
@@ -54,3 +53,19 @@ __all__ = [
     "sweep",
     "uncertain",
 ]
+
+
+def __getattr__(name: str) -> object:
+    """Names that moved (``ExtenderProblem`` to :mod:`extender.paper`), and ``sweep``,
+    imported on first use (it brings Dask's option tables, not needed by the rest)."""
+    if name == "ExtenderProblem":
+        return _moved.moved_attribute(__name__, name, "extender.paper")
+    if name == "paper":  # ``import extender; extender.paper.…`` without importing it first
+        import importlib
+
+        return importlib.import_module(".paper", __name__)
+    if name == "sweep":
+        from .sweeps import sweep
+
+        return sweep
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

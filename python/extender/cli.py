@@ -25,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Robust, force-sensorless control of human power extenders "
         "(mu-synthesis design, identification, 1 kHz simulation).",
     )
-    from . import __version__
+    from ._version import __version__
 
     parser.add_argument("--version", action="version", version=f"extender {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

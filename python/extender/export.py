@@ -204,7 +204,7 @@ def export_controller(
     for nm, M in zip("ABCD", (Ad, Bd, Cd, Dd), strict=True):
         if not np.all(np.isfinite(M)):
             raise ValueError(f"discrete {nm} has non-finite entries after {method}")
-    from . import __version__
+    from ._version import __version__
 
     design = {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -417,7 +417,7 @@ def export_plant(
             "C": _rows(cont.C) if cont.nstates else [[] for _ in range(p)],
             "D": _rows(cont.D),
         }
-    from . import __version__
+    from ._version import __version__
 
     doc["design"] = {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),

@@ -89,7 +89,7 @@ def provenance() -> dict[str, Any]:
 
 @functools.cache
 def _collect() -> dict[str, Any]:
-    from . import __version__
+    from ._version import __version__
 
     return {
         "extender": __version__,

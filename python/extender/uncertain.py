@@ -781,7 +781,7 @@ def lft(usys: UncertainPlant, K: object) -> UncertainPlant:
     0.2
     """
     from .robust import systems as _systems
-    from .robust.hinf import _lft
+    from .robust.systems import lft as _lft
 
     if not isinstance(usys, UncertainPlant):
         raise TypeError(f"lft: usys is {type(usys).__name__}; expected an UncertainPlant")

@@ -12,7 +12,7 @@ def add_omega_argument(p: argparse.ArgumentParser) -> None:
     """``--omega MIN MAX N``: the μ frequency grid (rad/s); default: the function's own.
 
     That is 0.01 … 1e5 rad/s, 200 points, except for two-measurement designs, whose
-    μ < 1 claim is on 0.05 … 1e5 (:data:`extender.design.OMEGA_MIN`).
+    μ < 1 claim is on 0.05 … 1e5 (:data:`extender.paper.design.OMEGA_MIN`).
     """
     p.add_argument(
         "--omega",

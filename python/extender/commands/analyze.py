@@ -47,9 +47,9 @@ def run(args: argparse.Namespace) -> int:
     import control
     import numpy as np
 
-    from ..design import analyze_controller
     from ..export import load_controller
-    from ..models import ExtenderProblem
+    from ..paper.design import analyze_controller
+    from ..paper.models import ExtenderProblem
 
     ctrl = load_controller(args.controller)
     if ctrl.continuous is None:

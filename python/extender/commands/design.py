@@ -39,8 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def run(args: argparse.Namespace) -> int:
     """Run ``extender design``."""
-    from ..design import design, write_design
-    from ..models import ExtenderProblem
+    from ..paper.design import design, write_design
+    from ..paper.models import ExtenderProblem
 
     if args.mixed:  # D-G-K needs the dgk extra: say so before any work, not after a K-step
         import importlib.util

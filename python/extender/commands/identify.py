@@ -63,6 +63,7 @@ def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, float]:
 def run(args: argparse.Namespace) -> int:
     """Run ``extender identify``."""
     from .. import ident
+    from ..paper import ident as paper_ident
 
     delta = _positive(args.delta, "--delta")
     if args.csv is not None:
@@ -70,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         cutoff = _positive(50.0 if args.cutoff is None else args.cutoff, "--cutoff")
         u, q, dt = _read_csv(args.csv)
         p = ident.identify(u, q, dt, E=E, delta=delta, cutoff=cutoff)
-        table = ident.Table1(identified=p, truth=dict(ident.PAPER_TABLE1))
+        table = paper_ident.Table1(identified=p, truth=dict(paper_ident.PAPER_TABLE1))
         print(
             f"identified from {args.csv} ({len(u)} samples, dt = {dt:g} s); "
             "error column: against the paper's values"
@@ -83,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
                 "paper's E = 118 N m/V and a 50 rad/s cut-off (drop the option, or pass --csv)"
             )
         _positive(args.duration, "--duration")
-        table = ident.reproduce_table1(T=args.duration, delta=delta)
+        table = paper_ident.reproduce_table1(T=args.duration, delta=delta)
         p = table.identified
         print(
             f"simulated chirp ({args.duration:g} s at 1 kHz, 400 000 counts/rev encoder), "
@@ -95,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         f"F_s^max estimate {p.fs_max:.3g} N m"
     )
     if args.out is not None:
-        from ..plots_ident import plot_fig9, plot_fig11
+        from ..paper.plots.ident import plot_fig9, plot_fig11
 
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "table1.md").write_text(table.to_markdown() + "\n")

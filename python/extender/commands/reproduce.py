@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="shortened run (CI): 1 D-K iteration, 40 frequencies, short experiments",
     )
     # the defaults shown are read from the configurations, so the help cannot go stale
-    from ..reproduce import FULL, QUICK
+    from ..paper.reproduce import FULL, QUICK
 
     def dflt(field: str) -> str:
         return f"{getattr(FULL, field):g}; --quick: {getattr(QUICK, field):g}"
@@ -51,7 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def run(args: argparse.Namespace) -> int:
     """Run ``extender reproduce``; exit 0 even when a claim fails (claims.md says so)."""
-    from ..reproduce import FULL, QUICK, reproduce
+    from ..paper.reproduce import FULL, QUICK, reproduce
 
     cfg = QUICK if args.quick else FULL
     changes = {

@@ -45,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def run(args: argparse.Namespace) -> int:
     """Run ``extender simulate``; prints a one-line summary."""
-    from ..experiments import force_error
+    from ..paper.experiments import force_error
     from ..simulate import simulate
 
     r = simulate(
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     rms = float(np.sqrt(np.mean(err**2)))
     peak = float(np.abs(r.f_h).max())
     settle = min(2.0, 0.5 * args.duration)
-    # the paper's metric (extender.experiments.force_error): what the claims table reports
+    # the paper's metric (extender.paper.experiments.force_error): what the claims table reports
     metric = force_error(r, args.alpha, settle=settle)
     print(
         f"{len(r.t)} samples in {r.wall_s * 1e3:.1f} ms; |f_h| max {peak:.2f} N; "

@@ -126,7 +126,7 @@ after one D-fit, the mass-spring-damper of examples/own_plant.py continued its c
 chain (0.817 then, 0.778 at the end) where c = 1.7 (1.050 then) ends at 0.740; after two
 both problems continue their best chain. On the paper's extender problem the starts
 change nothing (1, 0.5, 2: 1.0433 / 1.0434 / 1.0665 with d on the actuator, 1.5421 /
-1.5427 / 1.5426 with d = human), so :func:`extender.design.design` keeps
+1.5427 / 1.5426 with d = human), so :func:`extender.paper.design.design` keeps
 ``starts=(1.0,)`` and its 4-iteration runtime. Other things tried without gain: a log-D
 line search between successive D's (stalls at 1.0165), a tie-break on the fit error
 among equal-γ candidates, fit order 5 or 6.
@@ -188,9 +188,9 @@ from .dk_checkpoint import (
 from .dk_checkpoint import fit_json as _fit_json
 from .dk_checkpoint import ss_from_json as _ss_from_json
 from .dk_checkpoint import ss_json as _ss_json
-from .hinf import _lft as lft
 from .hinf import hinfnorm, hinfsyn
 from .mu import MuSweep, freqresp, mu_sweep, parse_blk
+from .systems import lft
 
 __all__ = [
     "DKIteration",
@@ -728,7 +728,7 @@ def musyn(
         Relative tolerance of each H∞ γ bisection.
     accept : callable, optional
         ``accept(K) -> bool``: whether a K-step's controller can be used (e.g. its sampled
-        loop is stable at the runtime's period, as :func:`extender.design.design` asks).
+        loop is stable at the runtime's period, as :func:`extender.paper.design.design` asks).
         A rejected optimal controller is replaced by SB10AD's at γ (1 + r), for r =
         ``gamma_relax`` × 1, 3, 10, the first accepted; near γ_opt some controller poles
         run off (one extender K-step: +298 rad/s, sampled loop unstable), a little above
@@ -741,7 +741,7 @@ def musyn(
     score : callable, optional
         ``score(K) -> float``: the figure of merit of an accepted controller, lower is
         better; the controller kept is the accepted one with the lowest score (default:
-        its μ upper peak). :func:`extender.design.design` scores the worse of the μ of K
+        its μ upper peak). :func:`extender.paper.design.design` scores the worse of the μ of K
         and of its balanced truncation, so the iterate kept is one whose reduction holds
         its μ. Early stopping (``stop_tol``, ``patience``) and the choice among ``starts``
         still follow μ. Recorded per iteration (``DKIteration.score``) and checkpointed.

@@ -29,6 +29,7 @@ import numpy as np
 import slycot
 
 from .norms import hinfnorm, statespace_data
+from .systems import lft
 
 __all__ = ["HinfError", "hinfnorm", "hinfsyn"]
 
@@ -142,34 +143,6 @@ def _zero_pair(
     U, sv, _ = np.linalg.svd(proj)
     r = int(np.sum(sv > 0.5))
     return At, U[:, :r].T @ C
-
-
-def _lft(P: control.StateSpace, K: control.StateSpace, nmeas: int, ncon: int) -> control.StateSpace:
-    """Closed loop w -> z of P with u = K y (positive feedback), built from the matrices."""
-    A, B, C, D = (np.asarray(getattr(P, m), float) for m in "ABCD")
-    nw = B.shape[1] - ncon
-    nz = C.shape[0] - nmeas
-    B1, B2 = B[:, :nw], B[:, nw:]
-    C1, C2 = C[:nz], C[nz:]
-    D11, D12 = D[:nz, :nw], D[:nz, nw:]
-    D21, D22 = D[nz:, :nw], D[nz:, nw:]
-    Ak, Bk, Ck, Dk = (np.asarray(getattr(K, m), float) for m in "ABCD")
-    nk = Ak.shape[0]
-    Ak = Ak.reshape(nk, nk)
-    Bk = Bk.reshape(nk, nmeas)
-    Ck = Ck.reshape(ncon, nk)
-    # u = Ck xk + Dk y, y = C2 x + D21 w + D22 u  =>  (I - Dk D22) u = Ck xk + Dk C2 x + Dk D21 w
-    E = np.linalg.solve(np.eye(ncon) - Dk @ D22, np.hstack([Dk @ C2, Ck, Dk @ D21]))
-    Ux, Uk, Uw = E[:, : A.shape[0]], E[:, A.shape[0] : A.shape[0] + nk], E[:, A.shape[0] + nk :]
-    # y in terms of states and w
-    Yx = C2 + D22 @ Ux
-    Yk = D22 @ Uk
-    Yw = D21 + D22 @ Uw
-    Acl = np.block([[A + B2 @ Ux, B2 @ Uk], [Bk @ Yx, Ak + Bk @ Yk]])
-    Bcl = np.vstack([B1 + B2 @ Uw, Bk @ Yw])
-    Ccl = np.hstack([C1 + D12 @ Ux, D12 @ Uk])
-    Dcl = D11 + D12 @ Uw
-    return control.ss(Acl, Bcl, Ccl, Dcl)
 
 
 _SB10AD_INFO = {
@@ -344,7 +317,7 @@ def hinfsyn(
         # undo the u / y scaling, then close the D22 loop (loop shifting)
         K0 = control.ss(Ak, Bk * sy[None, :], su[:, None] * Ck, su[:, None] * Dk * sy[None, :])
         K = control.feedback(K0, control.ss([], [], [], D22), sign=-1) if np.any(D22) else K0
-        CL = _lft(P, K, nmeas, ncon)
+        CL = lft(P, K, nmeas, ncon)
         if CL.nstates and np.max(CL.poles().real) >= 0:
             return None
         nrm, _ = hinfnorm(CL)

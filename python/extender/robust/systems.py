@@ -37,6 +37,7 @@ __all__ = [
     "freqresp",
     "is_discrete",
     "is_stable",
+    "lft",
     "stability_radius",
     "unstable_poles",
     "warn_if_unstable",
@@ -301,3 +302,46 @@ def default_grid(sys: Any, n: int = 200) -> np.ndarray:
         hi = math.pi / dt
         lo = min(lo, hi / 1e4)
     return np.concatenate([[0.0], np.logspace(math.log10(lo), math.log10(hi), n - 1)])
+
+
+def lft(P: control.StateSpace, K: control.StateSpace, nmeas: int, ncon: int) -> control.StateSpace:
+    """Closed loop w -> z of P with u = K y (positive feedback), built from the matrices.
+
+    The lower linear fractional transformation F_l(P, K): P's last ``nmeas`` outputs are
+    the measurements y, its last ``ncon`` inputs the controls u (MATLAB's ``lft(P, K)``
+    with the same partition). A D22 loop is closed exactly ((I − Dk D22) is solved, not
+    inverted term by term); the result has P's states first, then K's.
+
+    Examples
+    --------
+    ẋ = x + w + u, z = x, y = x, closed with u = −3 y: one pole at 1 − 3 = −2 rad/s.
+
+    >>> P = control.ss([[1.0]], [[1.0, 1.0]], [[1.0], [1.0]], [[0.0, 0.0], [0.0, 0.0]])
+    >>> CL = lft(P, control.ss([], [], [], [[-3.0]]), 1, 1)
+    >>> float(CL.A[0, 0]), float(control.dcgain(CL))
+    (-2.0, 0.5)
+    """
+    A, B, C, D = (np.asarray(getattr(P, m), float) for m in "ABCD")
+    nw = B.shape[1] - ncon
+    nz = C.shape[0] - nmeas
+    B1, B2 = B[:, :nw], B[:, nw:]
+    C1, C2 = C[:nz], C[nz:]
+    D11, D12 = D[:nz, :nw], D[:nz, nw:]
+    D21, D22 = D[nz:, :nw], D[nz:, nw:]
+    Ak, Bk, Ck, Dk = (np.asarray(getattr(K, m), float) for m in "ABCD")
+    nk = Ak.shape[0]
+    Ak = Ak.reshape(nk, nk)
+    Bk = Bk.reshape(nk, nmeas)
+    Ck = Ck.reshape(ncon, nk)
+    # u = Ck xk + Dk y, y = C2 x + D21 w + D22 u  =>  (I - Dk D22) u = Ck xk + Dk C2 x + Dk D21 w
+    E = np.linalg.solve(np.eye(ncon) - Dk @ D22, np.hstack([Dk @ C2, Ck, Dk @ D21]))
+    Ux, Uk, Uw = E[:, : A.shape[0]], E[:, A.shape[0] : A.shape[0] + nk], E[:, A.shape[0] + nk :]
+    # y in terms of states and w
+    Yx = C2 + D22 @ Ux
+    Yk = D22 @ Uk
+    Yw = D21 + D22 @ Uw
+    Acl = np.block([[A + B2 @ Ux, B2 @ Uk], [Bk @ Yx, Ak + Bk @ Yk]])
+    Bcl = np.vstack([B1 + B2 @ Uw, Bk @ Yw])
+    Ccl = np.hstack([C1 + D12 @ Ux, D12 @ Uk])
+    Dcl = D11 + D12 @ Uw
+    return control.ss(Acl, Bcl, Ccl, Dcl)

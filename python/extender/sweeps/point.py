@@ -48,7 +48,7 @@ def scaled_problem(problem: Any, s: float) -> Any:
 
     Examples
     --------
-    >>> from extender.models import ExtenderProblem
+    >>> from extender.paper.models import ExtenderProblem
     >>> scaled_problem(ExtenderProblem(), 0.5).Wpf_num
     (180.0,)
     """
@@ -60,7 +60,7 @@ def performance_bound(problem: Any, s: float) -> float:
 
     Examples
     --------
-    >>> from extender.models import ExtenderProblem
+    >>> from extender.paper.models import ExtenderProblem
     >>> round(performance_bound(ExtenderProblem(), 1.0), 6)   # the paper's 10 %
     0.1
     """
@@ -69,7 +69,7 @@ def performance_bound(problem: Any, s: float) -> float:
 
 
 def _design(problem: Any, opts: dict[str, Any]) -> Any:
-    from ..design import design
+    from ..paper.design import design
 
     w = opts["omega"]
     omega = None if w is None else np.logspace(math.log10(w[0]), math.log10(w[1]), int(w[2]))
@@ -94,7 +94,7 @@ def _files_and_metrics(
     The files are written to a private temporary directory (the worker's own disk) and
     returned as text: the client stores them.
     """
-    from ..design import write_design
+    from ..paper.design import write_design
 
     with tempfile.TemporaryDirectory(prefix="extender-point-") as tmp:
         write_design(result, tmp, figures=False)
@@ -107,13 +107,13 @@ def grid_metrics(result: Any, directory: Path, evaluate: dict[str, Any]) -> dict
 
     Spring and wire errors are the paper's two experiments (4 000 and 20 000 N/m, 20 N
     intention at ``evaluate["intention_omega"]`` rad/s) from the linear closed form
-    (:func:`~extender.experiments.linear_error`) of the reduced controller, the one the
+    (:func:`~extender.paper.experiments.linear_error`) of the reduced controller, the one the
     runtime runs; with ``evaluate["simulate"]`` also at 1 kHz on the simulator, with the
     exported controller in ``directory`` (what ``write_design`` wrote).
     """
     import json
 
-    from ..experiments import EXPERIMENTS, linear_error, run_experiment, static_error
+    from ..paper.experiments import EXPERIMENTS, linear_error, run_experiment, static_error
 
     K = result.K_reduced
     problem = result.problem
@@ -236,7 +236,7 @@ def evaluate_point(task: dict[str, Any]) -> dict[str, Any]:
     """
     from threadpoolctl import threadpool_limits
 
-    from ..models import ExtenderProblem
+    from ..paper.models import ExtenderProblem
 
     t0, c0 = time.perf_counter(), time.process_time()
     name, address = _worker_identity()

@@ -1,8 +1,8 @@
 """The sweep's TOML: its tables, their validation, the points and their keys.
 
-A sweep file has ``[base]`` (any :class:`~extender.models.ExtenderProblem` key),
+A sweep file has ``[base]`` (any :class:`~extender.paper.models.ExtenderProblem` key),
 ``[axes]`` (lists of values of those keys, or ``k_e_max``), ``[design]`` (the options
-of :func:`extender.design.design`), and optionally ``[evaluate]`` (what is measured on
+of :func:`extender.paper.design.design`), and optionally ``[evaluate]`` (what is measured on
 each design) and ``[frontier]`` (turns on the frontier mode: bisection on the
 performance scale s, W_pf → s·W_pf). Unknown tables and keys are refused by name, as
 :meth:`ExtenderProblem.from_toml` refuses unknown problem keys.
@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..models import DISTURBANCES, ExtenderProblem
+from ..paper.models import DISTURBANCES, ExtenderProblem
 
 __all__ = [
     "AXIS_EXTRAS",
@@ -70,7 +70,7 @@ def _refuse_unknown(where: str, data: Mapping[str, Any], known: tuple[str, ...])
 
 @dataclass(frozen=True)
 class DesignOptions:
-    """Options of :func:`extender.design.design` for every point (``[design]``).
+    """Options of :func:`extender.paper.design.design` for every point (``[design]``).
 
     The defaults are ``design()``'s (and ``extender design``'s), so a sweep without a
     ``[design]`` table designs like the paper: 4 iterations, 200 frequencies, order 12.
@@ -157,7 +157,7 @@ class EvaluateOptions:
         reproduction's 0.5).
     simulate : bool
         Also run both experiments at 1 kHz on the Rust simulator (with friction); the
-        linear closed form (:func:`extender.experiments.linear_error`) is always given.
+        linear closed form (:func:`extender.paper.experiments.linear_error`) is always given.
     duration : float or None
         Length of each simulated experiment, s; None: one intention period to settle
         plus two measured (as ``extender reproduce``'s intention sweep).
@@ -310,7 +310,7 @@ class SweepSpec:
 
 
 def _version() -> str:
-    from .. import __version__
+    from .._version import __version__
 
     return __version__
 

@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from . import ident  # noqa: E402
+from .. import ident  # noqa: E402
 
 __all__ = ["plot_fig9", "plot_fig11"]
 
@@ -74,7 +74,7 @@ def plot_fig11(path: str | Path, *, T: float = 10.0, identified: bool = True) ->
     T : float
         Experiment duration, s.
     identified : bool
-        Use parameters identified by :func:`extender.ident.reproduce_table1`.
+        Use parameters identified by :func:`extender.paper.ident.reproduce_table1`.
 
     Returns
     -------

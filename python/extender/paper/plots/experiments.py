@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import NullLocator  # noqa: E402
 
-from .experiments import ExperimentResult, RobustnessResult  # noqa: E402
+from ..experiments import ExperimentResult, RobustnessResult  # noqa: E402
 
 __all__ = [
     "plot_human_vs_estimated",

@@ -28,10 +28,10 @@ from typing import Any
 import control
 import numpy as np
 
-from .export import load_controller
-from .fileio import atomic_write_text, strict_json
+from ..export import load_controller
+from ..fileio import atomic_write_text, strict_json
+from ..provenance import provenance
 from .models import ExtenderProblem
-from .provenance import provenance
 
 __all__ = [
     "DESIGNS",
@@ -223,7 +223,8 @@ def _design_stage(
 
 
 def _ident_stage(out: Path, cfg: ReproduceConfig) -> dict[str, Any]:
-    from . import ident, plots_ident
+    from . import ident
+    from .plots import ident as plots_ident
 
     _say("identification: chirp experiment, Potter RLS (Table 1)")
     table = ident.reproduce_table1(T=cfg.chirp_T)
@@ -251,8 +252,8 @@ def _experiment_stage(
     suffix: str = "",
     K: control.StateSpace | None = None,
 ) -> dict[str, Any]:
-    from . import plots_experiments as pe
     from .experiments import EXPERIMENTS, linear_error, run_experiment, static_error
+    from .plots import experiments as pe
 
     res: dict[str, Any] = {}
     figs = {"spring": (19, 20), "wire": (21, 22)}
@@ -324,8 +325,8 @@ def _robustness_stage(
     suffix: str = "",
     spec: DesignSpec | None = None,
 ) -> dict[str, Any]:
-    from . import plots_experiments as pe
     from .experiments import robustness
+    from .plots import experiments as pe
 
     spec = spec or DESIGNS["design"]
     om = cfg.intention_omega
@@ -556,7 +557,7 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
             "0-25 kN/m (the disk also admits active, negative-damping environments), and is",
             "designed by D-G-K against mixed μ.",
             "",
-            "What sets the error (closed form, `extender.experiments.static_error`): at rest",
+            "What sets the error (closed form, `extender.paper.experiments.static_error`): at rest",
             "the link's torque balance (Eq. 2) gives the error ratio (1 − α)/|1 + α E K(0)|,",
             "so < 10 % needs |1 + α E K(0)| ≥ 9, i.e. K(0) ≥ 0.68 V/N (or ≤ −0.85 V/N).",
             "Our reduced controllers:",
@@ -566,8 +567,8 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
             f"{100 * _filter_gap(om):.1f} % at {om:g} rad/s and {100 * _filter_gap(2.0):.1f} %",
             "at 2 rad/s (E_f's four lags against the Butterworth's two). Friction's share is",
             "the difference to the 'without friction' figures. The 'linear loop alone' figures",
-            "are `extender.experiments.linear_error` (the linear link, human and spring with an",
-            "exact estimator, tested against the frictionless simulation).",
+            "are `extender.paper.experiments.linear_error` (the linear link, human and spring",
+            "with an exact estimator, tested against the frictionless simulation).",
             "",
             *rows,
             "",
@@ -642,7 +643,7 @@ def reproduce(
         summary["robustness" + suffix] = _robustness_stage(
             out, config, ctrl, K, progress, suffix, spec
         )
-    from . import plots_experiments as pe
+    from .plots import experiments as pe
 
     pe.plot_intention_sweep(
         {DESIGNS[k].label: summary["intention_sweep" + _suffix(k)] for k in DESIGNS},

@@ -41,8 +41,8 @@ import control
 import numpy as np
 import slycot
 
-from . import uncertain as unc
-from .robust.reduce import balreal
+from .. import uncertain as unc
+from ..robust.reduce import balreal
 
 __all__ = ["ExtenderProblem"]
 

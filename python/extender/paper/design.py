@@ -1,6 +1,6 @@
 """The paper's design pipeline: D-K iteration, balanced reduction, robust re-verification, export.
 
-``design()`` runs Sec. 4.3 of the paper on an :class:`~extender.models.ExtenderProblem`:
+``design()`` runs Sec. 4.3 of the paper on an :class:`~extender.paper.models.ExtenderProblem`:
 μ-synthesis on the synthesis plant (with sensor noise), μ analysis of every
 controller on the analysis plant (noise inputs dropped, docs/interconnection.md),
 balanced truncation to ``order`` states, and the checks after reduction that the
@@ -22,14 +22,15 @@ import control
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from .export import export_controller
-from .fileio import atomic_write_text, strict_json
+from ..analysis import closed_loop_max_real_pole, closed_loop_stable, sampled_loop_spectral_radius
+from ..export import export_controller
+from ..fileio import atomic_write_text, strict_json
+from ..provenance import provenance
+from ..robust.dk import MusynResult, default_omega, musyn
+from ..robust.mu import MuSweep, mu_sweep
+from ..robust.reduce import balred, hsvd
+from ..robust.systems import lft
 from .models import ExtenderProblem
-from .provenance import provenance
-from .robust.dk import MusynResult, default_omega, musyn
-from .robust.hinf import _lft as lft
-from .robust.mu import MuSweep, mu_sweep
-from .robust.reduce import balred, hsvd
 
 __all__ = [
     "OMEGA_MIN",
@@ -102,68 +103,6 @@ class DesignResult:
     stable_reduced: bool
     mu_kind: str
     disturbance: str = "actuator"
-
-
-def closed_loop_stable(P: control.StateSpace, K: control.StateSpace, nmeas: int, ncon: int) -> bool:
-    """True when every pole of the closed loop of P with u = K y has negative real part.
-
-    Examples
-    --------
-    >>> import control
-    >>> P = control.ss([[1.0]], [[1.0, 1.0]], [[1.0], [1.0]], [[0.0, 0.0], [0.0, 0.0]])
-    >>> closed_loop_stable(P, control.ss([], [], [], [[-2.0]]), 1, 1)  # pole at 1 - 2 = -1
-    True
-    """
-    return closed_loop_max_real_pole(P, K, nmeas, ncon) < 0
-
-
-def closed_loop_max_real_pole(
-    P: control.StateSpace, K: control.StateSpace, nmeas: int, ncon: int
-) -> float:
-    """Largest real part (rad/s) of the poles of P closed with u = K y (−inf: no states).
-
-    Examples
-    --------
-    ẋ = x + u, y = x with u = −3 y: one pole at 1 − 3 = −2 rad/s.
-
-    >>> import control
-    >>> P = control.ss([[1.0]], [[1.0, 1.0]], [[1.0], [1.0]], [[0.0, 0.0], [0.0, 0.0]])
-    >>> closed_loop_max_real_pole(P, control.ss([], [], [], [[-3.0]]), 1, 1)
-    -2.0
-    """
-    CL = lft(P, K, nmeas, ncon)
-    if not CL.nstates:
-        return -math.inf
-    return float(np.max(np.linalg.eigvals(np.asarray(CL.A, float)).real))
-
-
-def sampled_loop_spectral_radius(
-    P: control.StateSpace, K: control.StateSpace, nmeas: int, ncon: int, dt: float = 1e-3
-) -> float:
-    """Spectral radius of the sampled-data loop the runtime realises (< 1: stable).
-
-    The plant is discretised exactly for a held input (ZOH, what the motor amplifier
-    sees), the controller with Tustin (what :func:`~extender.export.export_controller`
-    writes by default), and the two closed at period ``dt`` (s). Continuous
-    stability does not imply this: controller dynamics beyond the Nyquist frequency
-    π/dt (3142 rad/s at 1 kHz) are folded by the discretisation.
-
-    Examples
-    --------
-    >>> import control
-    >>> P = control.ss([[1.0]], [[1.0, 1.0]], [[1.0], [1.0]], [[0.0, 0.0], [0.0, 0.0]])
-    >>> bool(sampled_loop_spectral_radius(P, control.ss([], [], [], [[-2.0]]), 1, 1) < 1)
-    True
-    """
-    from .export import discretize
-
-    Pd = control.sample_system(P, dt, method="zoh")
-    Ad, Bd, Cd, Dd = discretize(K, dt, "tustin")
-    Kd = control.ss(Ad, Bd, Cd, Dd, dt)
-    CL = lft(Pd, Kd, nmeas, ncon)  # the LFT algebra is the same in discrete time
-    if not CL.nstates:
-        return 0.0
-    return float(np.max(np.abs(np.linalg.eigvals(np.asarray(CL.A, float)))))
 
 
 def _complexified(blk: np.ndarray) -> np.ndarray:
@@ -483,7 +422,7 @@ def write_design(
     # strict JSON: a NaN (an unfinished bound) is written as null, never as NaN
     atomic_write_text(files["design"], strict_json(summary, default=_json_default))
     if figures:
-        from . import plots
+        from .plots import design as plots
 
         files.update(plots.design_figures(result, out))
     return files

@@ -27,8 +27,8 @@ from typing import Any
 import control
 import numpy as np
 
+from ..simulate import TABLE1_LINK, SimResult, simulate
 from .models import ExtenderProblem
-from .simulate import TABLE1_LINK, SimResult, simulate
 
 __all__ = [
     "EXPERIMENTS",
@@ -375,7 +375,7 @@ def linear_max_real_pole(
     >>> linear_max_real_pole(K, ExtenderProblem(), {"e": 0.0}) < 0   # 12.5 kN/m: stable
     True
     """
-    from .design import closed_loop_max_real_pole
+    from ..analysis import closed_loop_max_real_pole
 
     up = problem.uncertain_plant(measurement=measurement, noise=False, disturbance=disturbance)
     nmeas = 1 if measurement == "one" else 2
