@@ -119,7 +119,7 @@ def find_runtime_binary() -> Path | None:
     env = os.environ.get("EXTENDER_RT")
     if env:
         return Path(env)
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     for cand in (root / "target" / "release" / "extender-rt",):
         if cand.exists():
             return cand
