@@ -414,14 +414,12 @@ def _filter_gap(omega: float) -> float:
     return float(abs(complex(p.tf("Fs")(1j * omega)) - complex(p.tf("Ef")(1j * omega))))
 
 
-def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[str, Any]]:
+def _design_rows(
+    summary: dict[str, Any], cfg: ReproduceConfig, checks: dict[str, Any]
+) -> list[str]:
+    """The μ, order and reduction rows of every design (Figs. 15, 17); fills ``checks``."""
     omega = f"[{cfg.omega_min:g}, {cfg.omega_max:g}] rad/s"
-    om = cfg.intention_omega
-    checks: dict[str, Any] = {}
-    rows = [
-        "| claim | paper | ours | status | regenerate |",
-        "|---|---|---|---|---|",
-    ]
+    rows = []
     for key, spec in DESIGNS.items():
         d = summary[key]
         full, red = d["mu_full"], d["mu_reduced"]
@@ -465,6 +463,12 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
                 f"extender analyze out/{key}/controller_reduced.json",
             )
         )
+    return rows
+
+
+def _ident_rows(summary: dict[str, Any], checks: dict[str, Any]) -> list[str]:
+    """The Table 1 rows (J, D, Mg within 2 %, C within 5 %); fills ``checks``."""
+    rows = []
     ident = summary["identification"]
     for k, tol in (("J", 0.02), ("D", 0.02), ("Mg", 0.02), ("C", 0.05)):
         err = ident["relative_error"][k]
@@ -478,6 +482,15 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
                 "extender identify --simulate",
             )
         )
+    return rows
+
+
+def _experiment_rows(
+    summary: dict[str, Any], cfg: ReproduceConfig, checks: dict[str, Any]
+) -> list[str]:
+    """The spring and wire rows, the intention sweep and the robustness row per design."""
+    om = cfg.intention_omega
+    rows = []
     for key, spec in DESIGNS.items():
         tag = _suffix(key)
         label = spec.label
@@ -529,6 +542,22 @@ def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[st
                 "extender reproduce --out out",
             )
         )
+    return rows
+
+
+def _claims(summary: dict[str, Any], cfg: ReproduceConfig) -> tuple[str, dict[str, Any]]:
+    """claims.md's text and every claim's status (True/False), from a run's summary."""
+    omega = f"[{cfg.omega_min:g}, {cfg.omega_max:g}] rad/s"
+    om = cfg.intention_omega
+    checks: dict[str, Any] = {}
+    rows = [
+        "| claim | paper | ours | status | regenerate |",
+        "|---|---|---|---|---|",
+        *_design_rows(summary, cfg, checks),
+        *_ident_rows(summary, checks),
+        *_experiment_rows(summary, cfg, checks),
+    ]
+    ident = summary["identification"]
     text = "\n".join(
         [
             "# Claims of the paper, reproduced",
