@@ -180,7 +180,7 @@ def check_python(root: Path) -> list[str]:
     pkg = root / "python" / "extender"
     imports = python_imports(pkg)
     problems: list[str] = []
-    graph: dict[str, set[str]] = {m: set() for m in imports} | {"_core": set()}
+    graph: dict[str, set[str]] = {m: set() for m in [*imports, "_core"]}
     for mod, deps in imports.items():
         where = f"python/extender/{mod.replace('.', '/') or '__init__'}"
         for target, line, top in deps:
