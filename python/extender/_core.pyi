@@ -2,10 +2,18 @@
 # compiled module by `python -m mypy.stubtest extender._core` in `make lint`.
 # Every class is @final: pyo3 classes cannot be subclassed.
 from os import PathLike
-from typing import Any, final
+from typing import Any, TypeAlias, final
 
 import numpy as np
 import numpy.typing as npt
+
+# (A, B, C, D) of a state-space system, each a float64 array
+_ABCD: TypeAlias = tuple[
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float64],
+]
 
 __all__ = [
     "Controller",
@@ -71,26 +79,9 @@ class Controller:
     @property
     def state(self) -> npt.NDArray[np.float64]: ...
     @property
-    def discrete(
-        self,
-    ) -> tuple[
-        npt.NDArray[np.float64],
-        npt.NDArray[np.float64],
-        npt.NDArray[np.float64],
-        npt.NDArray[np.float64],
-    ]: ...
+    def discrete(self) -> _ABCD: ...
     @property
-    def continuous(
-        self,
-    ) -> (
-        tuple[
-            npt.NDArray[np.float64],
-            npt.NDArray[np.float64],
-            npt.NDArray[np.float64],
-            npt.NDArray[np.float64],
-        ]
-        | None
-    ): ...
+    def continuous(self) -> _ABCD | None: ...
 
 # --- issue 5: Potter RLS, force estimator (Eqs. 4-8), link simulator (Eq. 2) ---
 
@@ -162,14 +153,7 @@ def link_regressors(
     min_rest: int = 10,
     rest_tolerance: float = 1e-3,
 ) -> dict[str, npt.NDArray[np.float64] | npt.NDArray[np.bool_]]: ...
-def filter_matrices(
-    cutoff: float, dt: float
-) -> tuple[
-    npt.NDArray[np.float64],
-    npt.NDArray[np.float64],
-    npt.NDArray[np.float64],
-    npt.NDArray[np.float64],
-]: ...
+def filter_matrices(cutoff: float, dt: float) -> _ABCD: ...
 def simulate_link(
     u: npt.ArrayLike,
     dt: float,
@@ -276,26 +260,9 @@ class LtiPlant:
     @property
     def metadata(self) -> Any: ...
     @property
-    def discrete(
-        self,
-    ) -> tuple[
-        npt.NDArray[np.float64],
-        npt.NDArray[np.float64],
-        npt.NDArray[np.float64],
-        npt.NDArray[np.float64],
-    ]: ...
+    def discrete(self) -> _ABCD: ...
     @property
-    def continuous(
-        self,
-    ) -> (
-        tuple[
-            npt.NDArray[np.float64],
-            npt.NDArray[np.float64],
-            npt.NDArray[np.float64],
-            npt.NDArray[np.float64],
-        ]
-        | None
-    ): ...
+    def continuous(self) -> _ABCD | None: ...
 
 def simulate_lti(
     controller: Controller,
