@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -28,6 +29,14 @@ PAPER_TABLE1: dict[str, float] = {"J": 4.48, "D": 23.2, "C": 14.54, "Mg": 35.01,
 
 #: Chirp used to reproduce Table 1 (Fig. 9): V, V, s, rad/s.
 DEFAULT_CHIRP = {"amplitude": 0.4, "offset": 0.1, "T": 60.0, "w0": 0.0, "w1": 100.0}
+
+
+def _simulate(u: FloatArray, dt: float, link: dict[str, float], **options: Any) -> dict[str, Any]:
+    """The simulated link (Eq. 2 with stick-slip) with the parameters ``link`` (Table 1's
+    keys J, D, Mg, C, E) driven by the voltage ``u`` (V) at period ``dt`` (s)."""
+    return _core.simulate_link(
+        u, dt, link["J"], link["D"], link["Mg"], link["C"], link["E"], **options
+    )
 
 
 @dataclass(frozen=True)
@@ -125,18 +134,7 @@ def reproduce_table1(
     _, u = chirp(T, dt, 0.0, w1, amplitude, offset)
     # Start at rest at the static equilibrium of the offset voltage.
     q0 = math.asin(max(-1.0, min(1.0, truth["E"] * offset / truth["Mg"])))
-    sim = _core.simulate_link(
-        u,
-        dt,
-        truth["J"],
-        truth["D"],
-        truth["Mg"],
-        truth["C"],
-        truth["E"],
-        fs_max=fs,
-        counts_per_rev=counts_per_rev,
-        q0=q0,
-    )
+    sim = _simulate(u, dt, truth, fs_max=fs, counts_per_rev=counts_per_rev, q0=q0)
     ident = identify(u, sim["q"], dt, E=truth["E"], delta=delta)
     return Table1(identified=ident, truth=truth)
 
@@ -203,18 +201,8 @@ def spring_experiment(
     ad = amplitude * omega**2 * np.cos(omega * t)
     drive = P["J"] * ad + P["D"] * vd + P["Mg"] * np.sin(qd) + P["C"] * np.sign(vd)
     u = (drive + k * (qd - q_rest)) / P["E"]
-    sim = _core.simulate_link(
-        u,
-        dt,
-        P["J"],
-        P["D"],
-        P["Mg"],
-        P["C"],
-        P["E"],
-        fs_max=fs,
-        counts_per_rev=counts_per_rev,
-        q0=q_rest,
-        spring=(k, q_rest),
+    sim = _simulate(
+        u, dt, P, fs_max=fs, counts_per_rev=counts_per_rev, q0=q_rest, spring=(k, q_rest)
     )
     est = params.estimator(dt=dt)
     fhat = est.run(u, sim["q"])
