@@ -17,7 +17,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_write_text", "strict_json"]
+import numpy as np
+
+__all__ = ["atomic_write_text", "numpy_default", "strict_json"]
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8") -> Path:
@@ -71,14 +73,27 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
-def strict_json(obj: Any, *, default: Any = None, indent: int | None = 1) -> str:
+def numpy_default(o: Any) -> Any:
+    """``json.dumps``'s ``default`` for numpy values: scalars and arrays as Python ones."""
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def strict_json(obj: Any, *, default: Any = numpy_default, indent: int | None = 1) -> str:
     """Standard JSON text: NaN and ±inf (which ``json.dumps`` would write as the
-    non-standard ``NaN``/``Infinity``) become ``null``.
+    non-standard ``NaN``/``Infinity``) become ``null``; numpy scalars and arrays are
+    written as numbers and lists.
 
     Examples
     --------
+    >>> import numpy as np
     >>> strict_json({"mu": float("nan"), "n": [1.0, float("inf")]}, indent=None)
     '{"mu": null, "n": [1.0, null]}'
+    >>> strict_json({"k": np.float64(2.5), "x": np.array([1, 2])}, indent=None)
+    '{"k": 2.5, "x": [1, 2]}'
     """
     # a first pass through ``default`` turns numpy values into Python ones
     text = json.dumps(obj, default=default)

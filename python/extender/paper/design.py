@@ -11,7 +11,6 @@ controllers at 1 kHz with their design metadata and draws Figs. 13-17.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -420,19 +419,9 @@ def write_design(
     }
     files["design"] = out / "design.json"
     # strict JSON: a NaN (an unfinished bound) is written as null, never as NaN
-    atomic_write_text(files["design"], strict_json(summary, default=_json_default))
+    atomic_write_text(files["design"], strict_json(summary))
     if figures:
         from .plots import design as plots
 
         files.update(plots.design_figures(result, out))
     return files
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -686,7 +686,7 @@ def reproduce(
     summary["claims"] = checks
     summary["seconds"] = time.perf_counter() - t0
     (out / "claims.md").write_text(text)
-    atomic_write_text(out / "summary.json", strict_json(summary, default=_default))
+    atomic_write_text(out / "summary.json", strict_json(summary))
     _say(f"done in {summary['seconds']:.0f} s: {out / 'claims.md'}, {out / 'summary.json'}")
     return summary
 
@@ -698,11 +698,3 @@ def _trim(design: dict[str, Any]) -> dict[str, Any]:
     for key in ("mu_full", "mu_reduced"):
         out[key] = {k: v for k, v in design[key].items() if k not in ("upper", "lower")}
     return out
-
-
-def _default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
