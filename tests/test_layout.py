@@ -73,7 +73,7 @@ def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
     return tmp_path
 
 
-def test_the_layout_check_finds_a_circle_an_upward_import_and_a_paper_import(
+def test_the_layout_check_finds_circles_upward_paper_and_private_imports(
     tmp_path: Path,
 ) -> None:
     root = _tree(
@@ -86,13 +86,15 @@ def test_the_layout_check_finds_a_circle_an_upward_import_and_a_paper_import(
             "python/extender/export.py": "def f():\n    from .simulate import x\n",
             "python/extender/simulate.py": "from .paper.models import P\n",
             "python/extender/paper/__init__.py": "",
-            "python/extender/paper/models.py": "P = 1\n",
+            "python/extender/paper/models.py": "from ..robust.a import _helper, public\nP = 1\n",
         },
     )
     found = "\n".join(_checker().check_python(root))
     assert "python import circle: extender.robust.a -> extender.robust.b" in found
     assert "export:2: imports extender.simulate (layer 3) from layer 2" in found
     assert "simulate:1: imports extender.paper.models: the toolbox imports no paper" in found
+    assert "paper/models.py:1: imports the private _helper from extender.robust.a" in found
+    assert "public" not in found.replace("make it public", "")
 
 
 def test_the_layout_check_finds_a_long_body_and_a_rust_circle(tmp_path: Path) -> None:

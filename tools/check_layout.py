@@ -11,7 +11,10 @@ Fails (exit 1, one line per finding) on
 - a module-circle between the Rust modules of ``crates/extender-core/src`` (``crate::``
   and ``super::`` paths; a folder module's files are nodes of their own),
 - a function body over :data:`MAX_BODY` lines, Python or Rust (from the ``def``/``fn``
-  line to the last line of the body).
+  line to the last line of the body),
+- a private name (``_x``) imported from another package folder of ``python/extender``
+  (within a folder, modules share their private helpers; across folders, a name that is
+  needed is public).
 
 Hand-written: import-linter would cover the Python layers but not the Rust ones or the
 body lengths, and one small script that knows both is easier to keep than two tools.
@@ -128,6 +131,36 @@ def python_imports(pkg_root: Path) -> dict[str, list[tuple[str, int, bool]]]:
     return out
 
 
+def _folder(mod: str, is_pkg: bool) -> str:
+    return mod if is_pkg else mod.rpartition(".")[0]
+
+
+def private_imports(pkg_root: Path) -> list[str]:
+    """``path:line: name from module`` for every private name imported across folders."""
+    out = []
+    for path in sorted(pkg_root.rglob("*.py")):
+        mod = _module_name(pkg_root, path)
+        here = _folder(mod, path.name == "__init__.py")
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if not isinstance(node, ast.ImportFrom) or node.module == "__future__":
+                continue
+            targets = _resolve(mod, path.name == "__init__.py", node)
+            if not targets or node.module is None:
+                continue  # ``from . import x``: a module, in its own folder's package
+            src_pkg = (pkg_root / targets[0].replace(".", "/")).is_dir()
+            there = _folder(targets[0], src_pkg)
+            if there == here:
+                continue
+            for a in node.names:
+                if a.name.startswith("_") and not a.name.startswith("__") and a.name != "_core":
+                    rel = path.relative_to(pkg_root.parents[1])
+                    out.append(
+                        f"{rel}:{node.lineno}: imports the private {a.name} from "
+                        f"extender.{targets[0]}: make it public, or keep it in its folder"
+                    )
+    return out
+
+
 def _known(mod: str, modules: Iterable[str]) -> str | None:
     """The longest module of the package that ``mod`` names (``a.b.name`` → ``a.b``)."""
     mods = set(modules) | {"_core"}  # the Rust extension has no .py file
@@ -203,7 +236,7 @@ def check_python(root: Path) -> list[str]:
                 )
     for comp in _cycles(graph):
         problems.append("python import circle: " + " -> ".join(f"extender.{c}" for c in comp))
-    return problems
+    return problems + private_imports(pkg)
 
 
 def python_bodies(paths: Iterable[Path]) -> list[tuple[Path, int, str, int]]:
