@@ -10,8 +10,8 @@ import extender
 def test_api_names():
     for name in ("mussv", "mu_sweep", "hinfsyn", "hinfnorm", "musyn", "balred", "hsvd"):
         assert callable(getattr(extender.robust, name)), name
+    assert callable(extender.paper.ExtenderProblem)
     for name in (
-        "ExtenderProblem",
         "export_controller",
         "load_controller",
         "Controller",
