@@ -33,3 +33,18 @@ def omega_grid(args: argparse.Namespace) -> np.ndarray | None:
     if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi) or n < 3 or n != int(n):
         raise ValueError(f"--omega is {lo:g} {hi:g} {n:g}; expected 0 < MIN < MAX and N >= 3")
     return np.logspace(math.log10(lo), math.log10(hi), int(n))
+
+
+def mu_blocks(blk: np.ndarray, mixed: bool) -> np.ndarray:
+    """``blk`` as μ analyses it: real scalar blocks ``[-n, 0]`` kept (``mixed``) or made
+    complex ``[n, 0]`` (complex μ, what ``musyn`` reports without ``--mixed``).
+
+    Examples
+    --------
+    >>> mu_blocks(np.array([[-1, 0], [1, 0], [2, 2]]), False).tolist()
+    [[1, 0], [1, 0], [2, 2]]
+    """
+    out = np.array(blk, dtype=int).reshape(-1, 2)
+    if not mixed:
+        out[:, 0] = np.abs(out[:, 0])
+    return out
