@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +22,6 @@ def own_plant() -> U.UncertainPlant:
     spec = importlib.util.spec_from_file_location("own_plant", ROOT / "examples" / "own_plant.py")
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("own_plant", mod)
     spec.loader.exec_module(mod)
     return mod.model()  # type: ignore[no-any-return]
 
