@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -179,4 +180,12 @@ def run(args: argparse.Namespace) -> int:
         f"stable: {stable}, sampled at {args.dt:g} s: spectral radius {rho:.6g}; wrote "
         f"{args.out} (order {ctrl.order}, dt {ctrl.dt:g} s, inputs {chans}, outputs {cmds})."
     )
-    return 0 if stable and rho < 1 else 1
+    if stable and rho < 1:
+        return 0
+    print(
+        f"extender musyn: error: the controller written to {args.out} does not stabilise the "
+        f"nominal plant (continuous: {stable}, sampled spectral radius {rho:.6g}); expected "
+        "a stabilising design (more --iterations, another --omega band or other weights)",
+        file=sys.stderr,
+    )
+    return 1
