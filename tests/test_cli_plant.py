@@ -208,3 +208,49 @@ def test_musyn_refuses_bad_arguments_before_any_work(
     d_path = discrete.save(tmp_path / "d.json")
     rc, _, err = _main(["musyn", str(d_path), "--nmeas", "1", "--ncon", "1", "--out", out])
     assert rc == 1 and "musyn designs from a continuous plant" in err
+
+
+def test_analyze_wires_by_name_not_by_position(tmp_path: Path) -> None:
+    """Two measurements listed in the other order in the controller file: the same loop."""
+    k = U.ureal("k", 1.0, percent=20)
+    parts = [
+        U.named(control.tf([1.0], [1.0, 1.0]), "f", "x"),
+        k.block("u", "ua"),
+        U.combine("f", {"ua": 1.0, "d": 1.0}),
+        U.combine("e", {"x": 1.0}),
+        U.combine("y1", {"x": 1.0}),
+        U.combine("y2", {"x": 2.0}),
+    ]
+    plant = U.assemble(parts, inputs=["d", "u"], outputs=["e", "y1", "y2"]).save(
+        tmp_path / "p.json"
+    )
+
+    def analyze(name: str, inputs: list[str], gains: list[float]) -> str:
+        K = control.ss([], [], [], [gains])  # u = −0.5 y1 − 0.25 y2: a pole at −2 rad/s
+        path = tmp_path / name
+        extender.export_controller(
+            K, path, name="k", inputs=[(n, "") for n in inputs], outputs=[("u", "")]
+        )
+        argv = ["analyze", str(path), "--plant", str(plant), "--omega", "0.1", "100", "20"]
+        rc, out, err = _main([*argv, "--no-worst-case"])
+        assert rc == 0, err
+        return out.replace(str(path), "K")
+
+    same = analyze("a.json", ["y1", "y2"], [-0.5, -0.25])
+    assert analyze("b.json", ["y2", "y1"], [-0.25, -0.5]) == same
+    assert analyze("c.json", ["y2", "y1"], [-0.5, -0.25]) != same  # the gains swapped: another loop
+
+
+def test_musyn_resumes_from_its_checkpoint(designed: dict[str, Any], tmp_path: Path) -> None:
+    ckpt = tmp_path / "dk.json"
+    argv = ["musyn", str(designed["plant"]), "--nmeas", "1", "--ncon", "1", "--iterations", "1"]
+    argv += ["--starts", "1", *OMEGA, "--checkpoint", str(ckpt), "--no-progress"]
+    rc, first, _ = _main([*argv, "--out", str(tmp_path / "K1.json")])
+    assert rc == 0 and ckpt.exists()
+    rc, again, _ = _main([*argv, "--out", str(tmp_path / "K2.json")])  # nothing left to run
+    assert rc == 0
+    assert again.split("; controller")[0] == first.split("; controller")[0]
+    K1 = extender.load_controller(tmp_path / "K1.json").continuous
+    K2 = extender.load_controller(tmp_path / "K2.json").continuous
+    assert K1 is not None and K2 is not None
+    assert all(np.array_equal(a, b) for a, b in zip(K1, K2, strict=True))
