@@ -63,7 +63,7 @@ def test_musyn_writes_a_controller_with_the_plants_channels(designed: dict[str, 
     assert [c[:2] for c in ctrl.output_channels] == [("u", "N")]
     assert ctrl.dt == 1e-3
     meta = ctrl.metadata
-    # measured on this grid: H∞ alone 2.889, one D-K step 0.948 (28 states), reduced 0.948
+    # measured on this grid: H∞ alone 2.889, one D-K step 0.955 (28 states), balred 10 states 0.955
     assert float(meta["mu_upper_peak"]) < float(meta["mu_upper_hinf"])  # type: ignore[arg-type]
     assert float(meta["mu_upper_peak"]) < 1.0  # type: ignore[arg-type]
     assert float(meta["mu_upper_reduced"]) < 1.0  # type: ignore[arg-type]
