@@ -105,10 +105,20 @@ def _check_args(args: argparse.Namespace) -> None:
 def controller_channels(
     usys: Any, nmeas: int, ncon: int
 ) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
-    """(inputs, outputs) of the controller of ``usys``: (name, unit) pairs.
+    """The channels of a controller for ``usys``, as ``export_controller`` takes them.
 
-    Inputs are the plant's last ``nmeas`` output labels (the measurements), outputs its
-    last ``ncon`` input labels (the controls); units from ``usys.units`` ("" if none).
+    Parameters
+    ----------
+    usys : extender.uncertain.UncertainPlant
+        The plant; its last ``nmeas`` outputs are measured, its last ``ncon`` inputs driven.
+    nmeas, ncon : int
+        Number of measurements and controls.
+
+    Returns
+    -------
+    (inputs, outputs) : two lists of (name, unit)
+        Inputs: the measurement labels; outputs: the control labels; units (SI strings,
+        e.g. "m", "N") from ``usys.units``, "" for a channel without one.
     """
     meas = list(usys.P.output_labels[usys.P.noutputs - nmeas :])
     cons = list(usys.P.input_labels[usys.P.ninputs - ncon :])
