@@ -14,10 +14,11 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_write_text", "strict_json"]
+__all__ = ["atomic_write_text", "refuse_unknown", "strict_json"]
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8") -> Path:
@@ -59,6 +60,41 @@ def atomic_write_text(path: str | os.PathLike[str], text: str, *, encoding: str 
             pass
         raise
     return path
+
+
+def refuse_unknown(where: str, data: Mapping[str, Any], known: Iterable[str]) -> None:
+    """Refuse the keys of ``data`` that are not in ``known``, naming them and the known ones.
+
+    The one check behind every "unknown key" error of the package's files (sweep and
+    problem TOML tables), so they all read alike.
+
+    Parameters
+    ----------
+    where : str
+        What ``data`` is, for the message: a file, or a file and its table
+        (``"s.toml: [design]"``).
+    data : mapping
+        The keys given (a parsed table).
+    known : iterable of str
+        The keys accepted.
+
+    Raises
+    ------
+    ValueError
+        ``"{where}: unknown key(s) [...]; expected some of [...]"``, both lists sorted.
+
+    Examples
+    --------
+    >>> refuse_unknown("s.toml: [design]", {"order": 6}, ("order", "mixed"))
+    >>> refuse_unknown("s.toml: [design]", {"ordr": 6}, ("order", "mixed"))
+    Traceback (most recent call last):
+    ...
+    ValueError: s.toml: [design]: unknown key(s) ['ordr']; expected some of ['mixed', 'order']
+    """
+    names = set(known)
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; expected some of {sorted(names)}")
 
 
 def _finite(obj: Any) -> Any:

@@ -42,6 +42,7 @@ import numpy as np
 import slycot
 
 from .. import uncertain as unc
+from ..fileio import refuse_unknown
 from ..robust.reduce import balreal
 
 __all__ = ["ExtenderProblem"]
@@ -154,15 +155,7 @@ class ExtenderProblem:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(f.default, bool):
-                if not isinstance(v, bool | np.bool_):
-                    raise ValueError(f"ExtenderProblem.{f.name} = {v!r}: expected true or false")
-                setattr(self, f.name, bool(v))
-            elif f.name.endswith(("_num", "_den")):
-                setattr(self, f.name, self._coeffs(f.name, v))
-            else:
-                setattr(self, f.name, self._number(f.name, v))
+            setattr(self, f.name, self.field_value(f.name, getattr(self, f.name)))
         for name in ("E", "Hm", "Hd", "Hk", "Hk_corner", "k_n", "noise"):
             if not getattr(self, name) > 0:
                 self._fail(name, "a finite number > 0")
@@ -193,6 +186,38 @@ class ExtenderProblem:
                 f"{len(self.Pm_den) - len(self.Pm_num)}; expected >= 2 (the plant feeds back "
                 "s² x through the human mass)"
             )
+
+    @classmethod
+    def field_value(cls, name: str, v: object) -> bool | float | tuple[float, ...]:
+        """One field's value, converted and checked alone: true/false, a finite number,
+        or polynomial coefficients (a tuple of floats, leading zeros dropped).
+
+        The checks across fields (ranges, properness, stable weights) run when the whole
+        problem is built; this is what a table of values (a sweep's axes) can check and
+        normalise before that.
+
+        Raises
+        ------
+        KeyError
+            ``name`` is not a field.
+        ValueError
+            The value is not of the field's kind (the message names the field).
+
+        Examples
+        --------
+        >>> ExtenderProblem.field_value("Wpf_num", [0, 360])
+        (360.0,)
+        >>> ExtenderProblem.field_value("alpha", 1)
+        1.0
+        """
+        default = cls.__dataclass_fields__[name].default
+        if isinstance(default, bool):
+            if not isinstance(v, bool | np.bool_):
+                raise ValueError(f"ExtenderProblem.{name} = {v!r}: expected true or false")
+            return bool(v)
+        if name.endswith(("_num", "_den")):
+            return cls._coeffs(name, v)
+        return cls._number(name, v)
 
     def _unit(self, name: str) -> str:
         return self.__dataclass_fields__[name].metadata["unit"]
@@ -446,10 +471,7 @@ class ExtenderProblem:
                 data = tomllib.load(fh)
             except tomllib.TOMLDecodeError as exc:
                 raise ValueError(f"{path}: not valid TOML ({exc})") from None
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"{path}: unknown key(s) {unknown}; expected some of {sorted(names)}")
+        refuse_unknown(str(path), data, (f.name for f in dataclasses.fields(cls)))
         return cls(**data)
 
 
