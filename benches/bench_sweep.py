@@ -36,6 +36,7 @@ def _noop(i: int) -> int:
 
 def _warm() -> bool:
     import extender.paper.design  # noqa: F401 - the imports a point pays once per worker
+    import extender.paper.sweep  # noqa: F401
     import extender.sweeps.point  # noqa: F401
 
     return True

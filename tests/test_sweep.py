@@ -30,8 +30,8 @@ from extender.export import load_controller  # noqa: E402
 from extender.paper.design import design  # noqa: E402
 from extender.paper.experiments import linear_error, static_error  # noqa: E402
 from extender.paper.models import ExtenderProblem  # noqa: E402
-from extender.sweeps import load_spec, sweep  # noqa: E402
-from extender.sweeps.point import performance_bound, scaled_problem  # noqa: E402
+from extender.paper.sweep import mode, performance_bound, scaled_problem  # noqa: E402
+from extender.sweeps import DEFAULT_POINT, load_spec, sweep  # noqa: E402
 from extender.sweeps.runner import _load_done  # noqa: E402
 from extender.sweeps.spec import spec_from_dict  # noqa: E402
 
@@ -115,8 +115,8 @@ def test_bad_values_name_the_field_and_the_value(data, message):
 def test_k_e_max_is_the_papers_range():
     spec = spec_from_dict({"axes": {"k_e_max": [25000]}})
     (pt,) = spec.points()
-    assert (pt.problem.k_n, pt.problem.k_percent) == (12500.0, 100.0)
-    assert pt.problem == ExtenderProblem()  # the paper's 0 … 25 000 N/m
+    assert (pt.params["k_n"], pt.params["k_percent"]) == (12500.0, 100.0)
+    assert ExtenderProblem(**pt.params) == ExtenderProblem()  # the paper's 0 … 25 000 N/m
 
 
 def test_keys_are_stable_and_change_with_what_changes_the_result():
@@ -138,7 +138,8 @@ def test_keys_are_stable_and_change_with_what_changes_the_result():
 
 def test_the_example_file_is_valid():
     spec = load_spec(Path(__file__).parents[1] / "examples" / "sweep_small.toml")
-    assert spec.mode == "frontier" and len(spec.points()) == 6
+    assert mode(spec.options) == "frontier" and len(spec.points()) == 6
+    assert spec.point == DEFAULT_POINT == "extender.paper.sweep:evaluate_point"
 
 
 # ------------------------------------------------------------------- one point
@@ -194,9 +195,10 @@ def test_a_point_is_the_design_and_its_closed_forms(local_run):
     """A worker's row against design() called here and the closed forms of experiments."""
     cfg, out, res = local_run
     pt = load_spec(cfg).points()[2]  # alpha 0.2
+    problem = ExtenderProblem(**pt.params)
     row = res.rows[2]
     ref = design(
-        pt.problem, iterations=0, omega=np.logspace(-2, 5, 12), order=6,
+        problem, iterations=0, omega=np.logspace(-2, 5, 12), order=6,
         disturbance="human", progress=False,
     )  # fmt: skip
     assert row["mu_upper"] == ref.mu_full.peak_upper
@@ -205,11 +207,9 @@ def test_a_point_is_the_design_and_its_closed_forms(local_run):
     k0 = complex(np.squeeze(ref.K_reduced(1e-9j)))
     assert row["K0"] == k0.real
     assert row["static_error"] == static_error(k0, alpha=0.2)
-    assert row["spring_error_linear"] == linear_error(
-        ref.K_reduced, 0.5, 4000.0, problem=pt.problem
-    )
+    assert row["spring_error_linear"] == linear_error(ref.K_reduced, 0.5, 4000.0, problem=problem)
     assert row["wire_error_linear"] == linear_error(
-        ref.K_reduced, 0.5, 20000.0, one_sided=True, problem=pt.problem
+        ref.K_reduced, 0.5, 20000.0, one_sided=True, problem=problem
     )
     stored = load_controller(out / "points" / row["key"] / "controller_reduced.json")
     assert stored.order == 6
@@ -392,7 +392,7 @@ def test_frontier_search_brackets_the_threshold(monkeypatch, s_star):
     """The bracket/bisection logic on a known μ(s) = s/s*: μ < 1 exactly for s < s*."""
     import types
 
-    from extender.sweeps import point
+    from extender.paper.sweep import point
 
     def fake_design(problem, opts):
         s = problem.Wpf_num[0] / 360.0
@@ -411,7 +411,7 @@ def test_frontier_search_brackets_the_threshold(monkeypatch, s_star):
 def test_frontier_search_reports_no_feasible_scale(monkeypatch):
     import types
 
-    from extender.sweeps import point
+    from extender.paper.sweep import point
 
     def never(problem, opts):
         return types.SimpleNamespace(
@@ -436,7 +436,7 @@ def test_simulated_errors_are_the_experiments_on_the_stored_controller(tmp_path)
     """``[evaluate] simulate = true``: the 1 kHz spring and wire runs of the point's own
     reduced controller, the same as run_experiment on the file the point stores."""
     from extender.paper.experiments import run_experiment
-    from extender.sweeps.point import evaluate_point
+    from extender.sweeps.point import run_point
     from extender.sweeps.runner import _task
 
     spec = spec_from_dict({
@@ -445,7 +445,7 @@ def test_simulated_errors_are_the_experiments_on_the_stored_controller(tmp_path)
                    "disturbance": "human"},
         "evaluate": {"simulate": True, "intention_omega": 2.0, "duration": 8.0},
     })  # fmt: skip
-    out = evaluate_point(_task(spec, spec.points()[0]))
+    out = run_point(_task(spec, spec.points()[0]))
     row = out["row"]
     assert row["status"] == "ok", row["reason"]
     path = tmp_path / "controller_reduced.json"
@@ -455,3 +455,4 @@ def test_simulated_errors_are_the_experiments_on_the_stored_controller(tmp_path)
         r = run_experiment(ctrl, name, alpha=0.1, duration=8.0, omega=2.0, settle=math.pi)
         assert row[f"{name}_error_sim"] == r.error
         assert row[f"{name}_stable_sim"] == r.stable
+

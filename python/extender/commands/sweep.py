@@ -1,4 +1,5 @@
-"""``extender sweep``: the trade-off of Sec. 4.3 as a map, designed point by point on Dask."""
+"""``extender sweep``: a sweep file's point function on Dask (by default the paper's
+trade-off of Sec. 4.3 as a map, designed point by point)."""
 
 from __future__ import annotations
 
@@ -11,11 +12,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add the ``sweep`` subcommand."""
     p = sub.add_parser(
         "sweep",
-        help="design sweep (grid or performance frontier) on Dask: results.csv, frontier.png",
-        description="Design a controller at every point of the [axes] grid of a sweep TOML "
-        "(or, with a [frontier] table, find per point the largest performance scale s, "
-        "W_pf -> s W_pf, with mu < 1) and write DIR/results.csv, DIR/frontier.png and each "
-        "point's controllers under DIR/points/<key>/. Points run on a local Dask cluster "
+        help="parameter sweep on Dask (by default the paper's design grid or performance "
+        "frontier): results.csv, frontier.png",
+        description='Run the sweep TOML\'s point function (point = "module:function"; by '
+        "default the paper's, extender.paper.sweep:evaluate_point) at every point of its "
+        "[axes] grid and write DIR/results.csv and each point's files under "
+        "DIR/points/<key>/. The paper's point designs a controller per point (or, with a "
+        "[frontier] table, finds the largest performance scale s, W_pf -> s W_pf, with "
+        "mu < 1) and also writes DIR/frontier.png. Points run on a local Dask cluster "
         "(one single-threaded worker process per core) or on a cluster given by its "
         "scheduler's address. Resumable: points already in DIR are not recomputed.",
     )

@@ -3,10 +3,12 @@
 Layout of the output directory ``DIR``::
 
     DIR/spec.json                  the sweep as parsed (provenance)
-    DIR/points/<key>/result.json   one point's row (and frontier steps): written last,
-                                   so its presence means the point is done
-    DIR/points/<key>/controller_{full,reduced}.json, design.json
-    DIR/results.csv (+ results.parquet with pyarrow), DIR/frontier.png
+    DIR/points/<key>/result.json   one point's row and detail: written last, so its
+                                   presence means the point is done
+    DIR/points/<key>/<files>       the files the point function returned (the paper's:
+                                   controller_{full,reduced}.json, design.json)
+    DIR/results.csv (+ results.parquet with pyarrow), and the point module's own
+    outputs (the paper's: DIR/frontier.png)
 
 A re-run reads ``result.json`` of every point whose key it finds and submits only the
 others; with nothing left it does not even start a cluster.
@@ -14,7 +16,6 @@ others; with nothing left it does not even start a cluster.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -26,13 +27,13 @@ from pathlib import Path
 from typing import Any
 
 from ..fileio import atomic_write_text
-from .output import write_frontier_png, write_tables
-from .spec import Point, SweepSpec, load_spec
+from .output import write_tables
+from .spec import Point, SweepSpec, _version, load_spec
 
 __all__ = ["SweepResult", "sweep", "BLAS_ENV"]
 
 #: Environment of the local workers: one BLAS/OpenMP thread each (one worker process per
-#: core; the design's matrices are small, and threads only contend on a busy machine).
+#: core; a point's matrices are small, and threads only contend on a busy machine).
 #: The point itself also pins BLAS with threadpoolctl, which covers external workers.
 BLAS_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
@@ -50,7 +51,8 @@ class SweepResult:
     computed, reused : int
         Points computed in this run, and points found done and not recomputed.
     files : dict of str to Path
-        results.csv, results.parquet (if written), frontier.png.
+        results.csv, results.parquet (if written), and the point module's outputs (the
+        paper's frontier.png).
     wall_seconds : float
         Wall time of this run, s.
     """
@@ -69,14 +71,8 @@ class SweepResult:
 
 
 def _task(spec: SweepSpec, point: Point) -> dict[str, Any]:
-    opts = spec.options()
-    return {
-        "key": point.key,
-        "problem": dataclasses.asdict(point.problem),
-        "design": opts["design"],
-        "evaluate": opts["evaluate"],
-        "frontier": opts["frontier"],
-    }
+    """What a worker receives for ``point`` (:func:`~extender.sweeps.point.run_point`)."""
+    return {"key": point.key, "point": spec.point, "params": point.params, "options": spec.options}
 
 
 def _load_done(pdir: Path, retry_failed: bool) -> dict[str, Any] | None:
@@ -183,12 +179,12 @@ def _compute(
 ) -> None:
     from distributed import as_completed
 
-    from .point import evaluate_point
+    from .point import run_point
 
     futures = {}
     for pt in todo:
         # the key names the task on the scheduler: the same point is one task
-        fut = client.submit(evaluate_point, _task(spec, pt), key=f"extender-point-{pt.key}")
+        fut = client.submit(run_point, _task(spec, pt), key=f"extender-point-{pt.key}")
         futures[fut] = pt
     if on_submit is not None:
         on_submit({"keys": [f.key for f in futures], "client": client})
@@ -222,9 +218,10 @@ def _compute(
 
 def _rows(spec: SweepSpec, points: list[Point], stored: dict[str, dict[str, Any]]) -> list[dict]:
     rows = []
+    constants = spec.columns()
     for pt in points:
         r = dict(stored[pt.key]["row"])
-        rows.append({"index": pt.index, "key": pt.key, "mode": spec.mode, **pt.axes, **r})
+        rows.append({"index": pt.index, "key": pt.key, **constants, **pt.axes, **r})
     return rows
 
 
@@ -238,7 +235,10 @@ def sweep(
     retry_failed: bool = False,
     on_submit: Callable[[dict[str, Any]], None] | None = None,
 ) -> SweepResult:
-    """Run a design sweep (grid or frontier) on Dask and write its results under ``out``.
+    """Run a sweep on Dask and write its results under ``out``.
+
+    Every point not already stored under ``out/points/<key>/`` runs the sweep file's point
+    function on a worker (the paper's design, grid or frontier, when the file names none).
 
     Parameters
     ----------
@@ -298,14 +298,10 @@ def sweep(
     elif progress:
         print(f"sweep: all {len(points)} points done in {out}; nothing to compute", file=sys.stderr)
     rows = _rows(spec, points, stored)
-    files = {p.name: p for p in write_tables(out, rows, list(spec.axes))}
-    plot_rows = [
-        r | {"_alpha": pt.problem.alpha, "_k_n": pt.problem.k_n, "_k_percent": pt.problem.k_percent}
-        for r, pt in zip(rows, points, strict=True)
-    ]
-    files["frontier.png"] = write_frontier_png(
-        out / "frontier.png", plot_rows, list(spec.axes), spec.mode
-    )
+    first = list(spec.columns())
+    files = {p.name: p for p in write_tables(out, rows, list(spec.axes), first=first)}
+    if spec.hooks.outputs is not None:
+        files.update(spec.hooks.outputs(out, rows, points, spec))
     return SweepResult(
         rows=rows,
         out=out,
@@ -317,15 +313,14 @@ def sweep(
 
 
 def _spec_doc(spec: SweepSpec, points: list[Point]) -> dict[str, Any]:
-    from .spec import _version
-
     return {
         "source": spec.source,
+        "point": spec.point,
         "version": _version(),
         "base": {k: list(v) if isinstance(v, tuple) else v for k, v in spec.base.items()},
         "axes": {
             k: [list(x) if isinstance(x, tuple) else x for x in v] for k, v in spec.axes.items()
         },
-        "options": spec.options(),
+        "options": spec.options,
         "points": [{"index": p.index, "key": p.key} for p in points],
     }
