@@ -1,5 +1,6 @@
 """extender sweep: the TOML, the points' keys, Dask runs (local and external), resuming,
-a killed worker, failures recorded, the CLI.
+a killed worker, failures recorded, the CLI; the engine with a point function that is
+not the paper's (tests/sweep_points.py), and a bad ``point`` refused.
 
 The designs are tiny (H∞ only or one D-K iteration, 12 frequencies, order 6) so that
 the file runs in about a minute on a loaded 2-core machine: what is tested is the
@@ -456,3 +457,113 @@ def test_simulated_errors_are_the_experiments_on_the_stored_controller(tmp_path)
         assert row[f"{name}_error_sim"] == r.error
         assert row[f"{name}_stable_sim"] == r.stable
 
+
+# ------------------------------------------------- the engine with another point
+
+
+POWER = """
+point = "sweep_points:power"
+[base]
+label = "a"
+[axes]
+x = [1.0, 2.0, -1.0]
+[power]
+p = 3
+"""
+
+
+def test_another_point_function_runs_on_dask_and_resumes(tmp_path):
+    """A point function of the tests' own (not the paper's): its rows, files and detail
+    go through the engine; a re-run computes nothing, a lost point only that one."""
+    import json
+
+    cfg = _write(tmp_path, POWER)
+    res = sweep(cfg, tmp_path / "out", workers=1, progress=False)
+    assert (res.computed, res.reused) == (3, 0)
+    assert [r["y"] for r in res.rows[:2]] == [1.0, 8.0] and res.rows[0]["label"] == "a"
+    assert [r["status"] for r in res.rows] == ["ok", "ok", "failed"]
+    assert res.rows[2]["reason"] == "ValueError: x = -1.0: expected x >= 0"
+    assert "mode" not in res.rows[0] and set(res.files) <= {"results.csv", "results.parquet"}
+    rows = _csv(tmp_path / "out" / "results.csv")
+    assert list(rows[0])[:6] == ["index", "key", "status", "reason", "x", "y"]
+    pdir = tmp_path / "out" / "points" / res.rows[1]["key"]
+    assert json.loads((pdir / "y.json").read_text()) == {"y": 8.0}
+    assert json.loads((pdir / "result.json").read_text())["detail"] == {"p": 3}
+    doc = json.loads((tmp_path / "out" / "spec.json").read_text())
+    assert doc["point"] == "sweep_points:power" and doc["options"] == {"power": {"p": 3}}
+    # resumed: nothing to compute, so no cluster (a missing Dask would not matter)
+    again = sweep(cfg, tmp_path / "out", workers=1, progress=False)
+    assert (again.computed, again.reused) == (0, 3) and again.rows == res.rows
+    (pdir / "result.json").unlink()  # as if the sweep had been interrupted there
+    third = sweep(cfg, tmp_path / "out", workers=1, progress=False)
+    assert (third.computed, third.reused) == (1, 2)
+    assert [r["y"] for r in third.rows[:2]] == [1.0, 8.0]
+
+
+def test_the_key_hashes_the_function_its_parameters_and_options():
+    def key(text: str) -> str:
+        import tomllib
+
+        return spec_from_dict(tomllib.loads(text), "s.toml").points()[0].key
+
+    one = 'point = "sweep_points:power"\n[base]\nx = 2.0\n'
+    assert key(one) == key(one)
+    assert key(one) != key(one.replace(":power", ":copy"))
+    assert key(one) != key(one.replace("2.0", "3.0"))
+    assert key(one) != key(one + "[power]\np = 3\n")
+    assert key(one) == key(one + "[power]\np = 2\n")  # the default, as validated
+
+
+@pytest.mark.parametrize(
+    ("point", "message"),
+    [
+        ('"no_such_module_xyz:power"', "point = 'no_such_module_xyz:power': cannot import"),
+        ('"sweep_points:nope"', "point = 'sweep_points:nope': module sweep_points has no"),
+        ('"sweep_points:NOT_CALLABLE"', "NOT_CALLABLE is a int, not callable"),
+        ('"sweep_points.power"', "point = 'sweep_points.power': expected 'module:function'"),
+        ("3", "point = 3: expected 'module:function'"),
+    ],
+)
+def test_a_bad_point_function_is_refused_naming_the_field(tmp_path, point, message):
+    with pytest.raises(ValueError, match=message) as err:
+        load_spec(_write(tmp_path, f"point = {point}\n[base]\nx = 1.0\n"))
+    assert "sweep.toml: point = " in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        # the paper's tables belong to the paper's point function only
+        ("[design]\norder = 6\n", r"unknown key\(s\) \['design'\]"),
+        ("[power]\nq = 1\n", r"\[power\]: unknown key\(s\) \['q'\]"),
+        ("[power]\np = 0\n", r"\[power\] p = 0: expected an integer >= 1"),
+        ("power = 3\n", r"power = 3: expected a \[power\] table"),
+        ("[axes]\nx = [1.0, 1.0]\n", r"\[axes\] x = \[1.0, 1.0\]: expected distinct"),
+        ("[axes]\ny = [1.0]\n", r"point \{'y': 1.0\}: x is not set"),
+    ],
+)
+def test_the_point_module_checks_its_own_tables(tmp_path, text, message):
+    body = 'point = "sweep_points:power"\n' + text
+    with pytest.raises(ValueError, match=message):
+        load_spec(_write(tmp_path, body))
+
+
+def test_the_engine_imports_no_paper_module():
+    """Parsing and running a non-paper sweep in-process loads no ``extender.paper``."""
+    code = "\n".join([
+        "import sys",
+        "from extender.sweeps.spec import spec_from_dict",
+        "from extender.sweeps.point import run_point",
+        "from extender.sweeps.runner import _task",
+        "spec = spec_from_dict({'point': 'sweep_points:power', 'axes': {'x': [2.0]}})",
+        "out = run_point(_task(spec, spec.points()[0]))",
+        "assert out['row']['y'] == 4.0, out",
+        "print(sorted(m for m in sys.modules if m.startswith('extender.paper')))",
+    ])  # fmt: skip
+    env = os.environ | {
+        "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), *sys.path]),
+    }
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    assert done.stdout.strip() == "[]"
