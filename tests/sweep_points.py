@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
+from extender.fileio import refuse_unknown
 from extender.sweeps import SweepHooks
 
 #: Not callable: a sweep file naming ``sweep_points:NOT_CALLABLE`` is refused.
@@ -34,9 +35,7 @@ def _validate(
     base: dict[str, Any], axes: dict[str, list[Any]], options: dict[str, Any], source: str
 ) -> tuple[dict[str, Any], dict[str, list[Any]], dict[str, Any]]:
     table = options.get("power", {})
-    unknown = sorted(set(table) - {"p"})
-    if unknown:
-        raise ValueError(f"{source}: [power]: unknown key(s) {unknown}; expected some of ['p']")
+    refuse_unknown(f"{source}: [power]", table, ("p",))
     p = table.get("p", 2)
     if not isinstance(p, int) or p < 1:
         raise ValueError(f"{source}: [power] p = {p!r}: expected an integer >= 1")
