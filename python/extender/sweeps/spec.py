@@ -277,7 +277,7 @@ def _tables(data: Mapping[str, Any], source: str, names: tuple[str, ...]) -> dic
     return out
 
 
-def _axes(axes_in: Mapping[str, Any], base: Mapping[str, Any], source: str) -> dict[str, list]:
+def _axes(axes_in: Mapping[str, Any], base: Mapping[str, Any], source: str) -> dict[str, list[Any]]:
     """``[axes]``: each a non-empty list, none also in ``[base]``."""
     axes: dict[str, list[Any]] = {}
     for name, values in axes_in.items():
