@@ -54,6 +54,11 @@ def test_old_attribute_paths_warn_and_give_the_paper_objects() -> None:
         assert extender.ExtenderProblem is ExtenderProblem
     with pytest.warns(DeprecationWarning, match=r"extender\.paper\.ident\.reproduce_table1"):
         assert ident.reproduce_table1 is paper_ident.reproduce_table1
+    import extender.sweeps
+    from extender.paper import sweep as paper_sweep
+
+    with pytest.warns(DeprecationWarning, match=r"extender\.paper\.sweep\.DesignOptions"):
+        assert extender.sweeps.DesignOptions is paper_sweep.DesignOptions  # type: ignore[attr-defined]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         with pytest.raises(AttributeError, match="no attribute 'nope'"):
