@@ -1,8 +1,8 @@
 """The ``extender`` command: one subcommand per pipeline stage.
 
-Each subcommand lives in ``extender/commands/<name>.py`` and exposes
-``register(subparsers)``, which adds its parser and sets ``func`` to a callable
-taking the parsed arguments and returning an exit code.
+Each subcommand lives in ``extender/commands/<name>.py`` and declares ``NAME``,
+``HELP`` (one line), ``DESCRIPTION`` (its ``--help`` text), ``add_arguments(parser)``
+and ``run(args) -> exit code``; :func:`build_parser` turns them into subparsers.
 """
 
 from __future__ import annotations
@@ -36,7 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
             if err.name != f"{__package__}.commands.{name}":
                 raise
             continue  # a stage not built yet
-        module.register(sub)
+        p = sub.add_parser(module.NAME, help=module.HELP, description=module.DESCRIPTION)
+        module.add_arguments(p)
+        p.set_defaults(func=module.run)
     return parser
 
 

@@ -12,17 +12,19 @@ import numpy as np
 
 from . import add_omega_argument, mu_blocks, omega_grid
 
+#: The subcommand's name, its one-line help and its ``--help`` description.
+NAME = "analyze"
+HELP = "mu analysis of a saved controller against the extender problem or your plant"
+DESCRIPTION = (
+    "Re-run robust stability/performance analysis (mu upper and lower "
+    "bounds) of a controller file's continuous matrices on the analysis plant: the "
+    "extender problem's, or with --plant any uncertain-plant file whose channels the "
+    "controller's match by name (docs/uncertain-format.md)."
+)
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add the ``analyze`` subcommand."""
-    p = sub.add_parser(
-        "analyze",
-        help="mu analysis of a saved controller against the extender problem or your plant",
-        description="Re-run robust stability/performance analysis (mu upper and lower "
-        "bounds) of a controller file's continuous matrices on the analysis plant: the "
-        "extender problem's, or with --plant any uncertain-plant file whose channels the "
-        "controller's match by name (docs/uncertain-format.md).",
-    )
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``extender analyze``."""
     p.add_argument("controller", type=Path, help="controller file (format 1)")
     p.add_argument(
         "--plant",
@@ -54,7 +56,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="keep real parameters real (default for a file designed with mixed mu)",
     )
     p.add_argument("--plot", type=Path, help="write the mu plot to this PNG")
-    p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:

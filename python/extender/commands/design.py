@@ -7,16 +7,18 @@ from pathlib import Path
 
 from . import add_omega_argument, omega_grid
 
+#: The subcommand's name, its one-line help and its ``--help`` description.
+NAME = "design"
+HELP = "D-K iteration, balanced reduction and export of the extender controller"
+DESCRIPTION = (
+    "Run the paper's mu-synthesis (Sec. 4.3): D-K iteration on the "
+    "generalized plant of docs/interconnection.md, balanced truncation, "
+    "robust re-verification, and export of both controllers at 1 kHz with Figs. 13-17."
+)
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add the ``design`` subcommand."""
-    p = sub.add_parser(
-        "design",
-        help="D-K iteration, balanced reduction and export of the extender controller",
-        description="Run the paper's mu-synthesis (Sec. 4.3): D-K iteration on the "
-        "generalized plant of docs/interconnection.md, balanced truncation, "
-        "robust re-verification, and export of both controllers at 1 kHz with Figs. 13-17.",
-    )
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``extender design``."""
     p.add_argument("--config", type=Path, help="problem TOML (default: the paper's values)")
     p.add_argument("--measurement", choices=["one", "two"], default="one")
     p.add_argument(
@@ -34,7 +36,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--out", type=Path, required=True, help="output directory")
-    p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -7,16 +7,18 @@ from pathlib import Path
 
 import numpy as np
 
+#: The subcommand's name, its one-line help and its ``--help`` description.
+NAME = "identify"
+HELP = "identify J, D, Mg, C of the link (Potter RLS) and print Table 1"
+DESCRIPTION = (
+    "Identify the link of Eq. 2 with Potter's square-root RLS from a CSV "
+    "record (columns t, u, q: s, V, rad) or from a simulated chirp experiment with the "
+    "paper's Table 1 values, and print the result beside Table 1."
+)
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add the ``identify`` subcommand."""
-    p = sub.add_parser(
-        "identify",
-        help="identify J, D, Mg, C of the link (Potter RLS) and print Table 1",
-        description="Identify the link of Eq. 2 with Potter's square-root RLS from a CSV "
-        "record (columns t, u, q: s, V, rad) or from a simulated chirp experiment with the "
-        "paper's Table 1 values, and print the result beside Table 1.",
-    )
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``extender identify``."""
     src = p.add_mutually_exclusive_group()
     src.add_argument("--csv", type=Path, help="record with header t,u,q (s, V, rad)")
     src.add_argument("--simulate", action="store_true", help="simulated chirp (the default)")
@@ -30,7 +32,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--duration", type=float, default=60.0, help="simulated chirp length, s")
     p.add_argument("--out", type=Path, help="directory for table1.md, fig9.png, fig11.png")
-    p.set_defaults(func=run)
 
 
 def _positive(value: float, flag: str) -> float:

@@ -17,17 +17,19 @@ from typing import Any
 
 from . import add_omega_argument, mu_blocks, omega_grid
 
+#: The subcommand's name, its one-line help and its ``--help`` description.
+NAME = "musyn"
+HELP = "D-K iteration on your own uncertain plant file, reduction and export"
+DESCRIPTION = (
+    "mu-synthesis (D-K iteration, extender.robust.musyn) of an uncertain "
+    "plant file (docs/uncertain-format.md): the plant's blocks plus a performance "
+    "block over the remaining channels; optional balanced reduction; the controller "
+    "exported for the 1 kHz runtime with the plant's channel names."
+)
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add the ``musyn`` subcommand."""
-    p = sub.add_parser(
-        "musyn",
-        help="D-K iteration on your own uncertain plant file, reduction and export",
-        description="mu-synthesis (D-K iteration, extender.robust.musyn) of an uncertain "
-        "plant file (docs/uncertain-format.md): the plant's blocks plus a performance "
-        "block over the remaining channels; optional balanced reduction; the controller "
-        "exported for the 1 kHz runtime with the plant's channel names.",
-    )
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``extender musyn``."""
     p.add_argument("plant", type=Path, help="uncertain-plant file (UncertainPlant.save)")
     p.add_argument("--nmeas", type=int, required=True, help="measurements: the last N outputs")
     p.add_argument("--ncon", type=int, required=True, help="controls: the last M inputs")
@@ -59,7 +61,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="output limits, in the control's unit (the runtime's safety layer needs "
         "them, or its --u-max)",
     )
-    p.set_defaults(func=run)
 
 
 def _musyn_options(args: argparse.Namespace) -> dict[str, Any]:

@@ -6,17 +6,19 @@ import argparse
 import dataclasses
 from pathlib import Path
 
+#: The subcommand's name, its one-line help and its ``--help`` description.
+NAME = "reproduce"
+HELP = "design, identify, run the paper's experiments at 1 kHz, write figures and claims"
+DESCRIPTION = (
+    "Run the whole pipeline (mu-synthesis, reduction, export, identification, "
+    "spring and wire experiments through the Rust runtime, robustness sweep) and write "
+    "the paper's figures, out/claims.md and out/summary.json. Resumable: a finished "
+    "design in OUT/design is reused unless --fresh."
+)
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add the ``reproduce`` subcommand."""
-    p = sub.add_parser(
-        "reproduce",
-        help="design, identify, run the paper's experiments at 1 kHz, write figures and claims",
-        description="Run the whole pipeline (mu-synthesis, reduction, export, identification, "
-        "spring and wire experiments through the Rust runtime, robustness sweep) and write "
-        "the paper's figures, out/claims.md and out/summary.json. Resumable: a finished "
-        "design in OUT/design is reused unless --fresh.",
-    )
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``extender reproduce``."""
     p.add_argument("--out", type=Path, default=Path("out"), help="output directory (out)")
     p.add_argument("--fresh", action="store_true", help="redo the design")
     p.add_argument(
@@ -46,7 +48,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help=f"real-time extender-rt run, s ({dflt('rt_seconds')}; 0 skips)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -7,15 +7,17 @@ from pathlib import Path
 
 import numpy as np
 
+#: The subcommand's name, its one-line help and its ``--help`` description.
+NAME = "simulate"
+HELP = "run a controller file against the extender simulator (full speed)"
+DESCRIPTION = (
+    "Closed-loop run through the same Rust pipeline as extender-rt "
+    "(estimate -> control -> safety) against the simulated link, human and environment."
+)
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add the ``simulate`` subcommand."""
-    p = sub.add_parser(
-        "simulate",
-        help="run a controller file against the extender simulator (full speed)",
-        description="Closed-loop run through the same Rust pipeline as extender-rt "
-        "(estimate -> control -> safety) against the simulated link, human and environment.",
-    )
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``extender simulate``."""
     p.add_argument("controller", type=Path, help="controller file (format 1)")
     p.add_argument(
         "--env",
@@ -40,7 +42,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="arm of Eq. 1: kg, N s/m, N/m",
     )
     p.add_argument("--out", type=Path, help="write the arrays to this .npz")
-    p.set_defaults(func=run)  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:

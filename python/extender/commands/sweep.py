@@ -7,22 +7,26 @@ import argparse
 import sys
 from pathlib import Path
 
+#: The subcommand's name, its one-line help and its ``--help`` description.
+NAME = "sweep"
+HELP = (
+    "parameter sweep on Dask (by default the paper's design grid or performance "
+    "frontier): results.csv, frontier.png"
+)
+DESCRIPTION = (
+    'Run the sweep TOML\'s point function (point = "module:function"; by '
+    "default the paper's, extender.paper.sweep:evaluate_point) at every point of its "
+    "[axes] grid and write DIR/results.csv and each point's files under "
+    "DIR/points/<key>/. The paper's point designs a controller per point (or, with a "
+    "[frontier] table, finds the largest performance scale s, W_pf -> s W_pf, with "
+    "mu < 1) and also writes DIR/frontier.png. Points run on a local Dask cluster "
+    "(one single-threaded worker process per core) or on a cluster given by its "
+    "scheduler's address. Resumable: points already in DIR are not recomputed."
+)
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add the ``sweep`` subcommand."""
-    p = sub.add_parser(
-        "sweep",
-        help="parameter sweep on Dask (by default the paper's design grid or performance "
-        "frontier): results.csv, frontier.png",
-        description='Run the sweep TOML\'s point function (point = "module:function"; by '
-        "default the paper's, extender.paper.sweep:evaluate_point) at every point of its "
-        "[axes] grid and write DIR/results.csv and each point's files under "
-        "DIR/points/<key>/. The paper's point designs a controller per point (or, with a "
-        "[frontier] table, finds the largest performance scale s, W_pf -> s W_pf, with "
-        "mu < 1) and also writes DIR/frontier.png. Points run on a local Dask cluster "
-        "(one single-threaded worker process per core) or on a cluster given by its "
-        "scheduler's address. Resumable: points already in DIR are not recomputed.",
-    )
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``extender sweep``."""
     p.add_argument("--config", type=Path, required=True, help="sweep TOML (docs/sweep.md)")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     where = p.add_mutually_exclusive_group()
@@ -32,7 +36,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     where.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     p.add_argument("--retry-failed", action="store_true", help="recompute points stored as failed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
