@@ -26,7 +26,7 @@ from ..analysis import closed_loop_max_real_pole, closed_loop_stable, sampled_lo
 from ..export import export_controller
 from ..fileio import atomic_write_text, strict_json
 from ..provenance import provenance
-from ..robust.dk import MusynResult, default_omega, musyn
+from ..robust.dk import MusynOptions, MusynResult, default_omega, musyn
 from ..robust.mu import MuSweep, mu_sweep
 from ..robust.reduce import balred, hsvd
 from ..robust.systems import lft
@@ -230,6 +230,15 @@ def design(
     if omega is None:
         omega = default_omega(lo=OMEGA_MIN.get(measurement, 1e-2))
     omega = np.asarray(omega, float)
+    # every option checked before any work; the paper's defaults are musyn's except starts
+    options = MusynOptions(
+        iterations=iterations,
+        dscale_order=dscale_order,
+        omega=omega,
+        mixed=mixed,
+        starts=tuple(starts),
+        dfit_method=dfit_method,
+    )
     P, blk, nmeas, ncon = problem.generalized_plant(
         measurement=measurement, noise=True, disturbance=disturbance
     )
@@ -276,15 +285,10 @@ def design(
         blk,
         nmeas,
         ncon,
-        iterations=iterations,
-        dscale_order=dscale_order,
-        omega=omega,
-        mixed=mixed,
+        options=options,
         progress=progress,
         checkpoint=checkpoint,
         accept=implementable,
-        starts=starts,
-        dfit_method=dfit_method,
         score=reduction_holds,
     )
     K_full = syn.K

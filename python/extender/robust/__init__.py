@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from .dfit import DScaleFit, fit_dscale, fit_dscales
 from .dk import DKIteration, MusynResult, musyn
+from .dk_options import MusynOptions
 from .hinf import HinfError, hinfnorm, hinfsyn
 from .mu import MuBounds, MuScalings, MuSweep, mu_sweep, mussv
 from .reduce import balred, hsvd
@@ -20,6 +21,7 @@ __all__ = [
     "MuBounds",
     "MuScalings",
     "MuSweep",
+    "MusynOptions",
     "MusynResult",
     "RobstabResult",
     "UnstableSystemWarning",

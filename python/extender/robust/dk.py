@@ -161,22 +161,19 @@ reproduction claim holds. ``"trf"`` remains selectable.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import os
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple, Unpack
 
 import control
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from . import hinf as _hinf
-from .dfit import METHODS as DFIT_METHODS
 from .dfit import DScaleFit, fit_dscale, fit_dscales
 from .dk_checkpoint import (
     CHECKPOINT_FORMAT,
@@ -185,18 +182,23 @@ from .dk_checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
+from .dk_checkpoint import fingerprint as dk_fingerprint
 from .dk_checkpoint import fit_json as _fit_json
 from .dk_checkpoint import ss_from_json as _ss_from_json
 from .dk_checkpoint import ss_json as _ss_json
+from .dk_options import MusynKeywords, MusynOptions
 from .hinf import hinfnorm, hinfsyn
 from .mu import MuSweep, freqresp, mu_sweep, parse_blk
 from .systems import lft
 
 __all__ = [
     "DKIteration",
+    "KStep",
+    "MusynOptions",
     "MusynResult",
     "band_weight_ss",
     "default_omega",
+    "k_step",
     "musyn",
     "scale_plant",
 ]
@@ -414,14 +416,6 @@ def scale_plant(
     Dl = control.append(*left, *([eye] * nmeas))
     Dr = control.append(*right, *([eye] * ncon))
     return control.series(Dr, P, Dl)
-
-
-def _fingerprint(P: control.StateSpace, blk: Any, nmeas: int, ncon: int, **opts: Any) -> str:
-    h = hashlib.sha256()
-    for M in (P.A, P.B, P.C, P.D, np.asarray(blk, float)):
-        h.update(np.ascontiguousarray(np.asarray(M, float)).tobytes())
-    h.update(json.dumps({"nmeas": nmeas, "ncon": ncon, **opts}, sort_keys=True).encode())
-    return h.hexdigest()
 
 
 #: D-fit corners are kept within this many decades of the μ grid: beyond it the data
@@ -668,24 +662,12 @@ def musyn(
     nmeas: int,
     ncon: int | None = None,
     *,
-    iterations: int = 4,
-    dscale_order: int = 5,
-    omega: Any = None,
-    mixed: bool = False,
+    options: MusynOptions | None = None,
     progress: bool = True,
     checkpoint: str | os.PathLike[str] | None = None,
-    fit_tol: float = 0.05,
-    stop_tol: float = 1e-3,
-    patience: int = 2,
-    gamma_tol: float = 1e-3,
-    band_weight: float | None = 0.9,
     accept: Callable[[control.StateSpace], bool] | None = None,
-    gamma_relax: float = 0.01,
-    gscales: bool = True,
-    starts: Sequence[float] = (1.0, 0.6, 1.7),
-    start_iterations: int = 2,
-    dfit_method: str = "batch",
     score: Callable[[control.StateSpace], float] | None = None,
+    **keywords: Unpack[MusynKeywords],
 ) -> MusynResult:
     """μ-synthesis by D-K iteration.
 
@@ -702,6 +684,40 @@ def musyn(
         Block structure (``mussv`` convention); the last block is the performance block.
     nmeas, ncon : int
         Number of measurements and control inputs.
+    options : MusynOptions, optional
+        Every plain-data option (below), checked when built; default ``MusynOptions()``.
+        Alternatively the same options as keywords (``musyn(..., iterations=2)``, as
+        before :class:`MusynOptions` existed); giving both ``options`` and an option
+        keyword is a ``TypeError`` (one source of the options: to change one field of
+        existing options, use ``dataclasses.replace(options, iterations=2)``).
+    progress : bool
+        Show a progress bar (tqdm) on stderr.
+    checkpoint : path, optional
+        JSON file written after each iteration; an existing one of the same problem is
+        resumed from.
+    accept : callable, optional
+        ``accept(K) -> bool``: whether a K-step's controller can be used (e.g. its sampled
+        loop is stable at the runtime's period, as :func:`extender.paper.design.design` asks).
+        A rejected optimal controller is replaced by SB10AD's at γ (1 + r), for r =
+        ``options.gamma_relax`` × 1, 3, 10, the first accepted; near γ_opt some controller poles
+        run off (one extender K-step: +298 rad/s, sampled loop unstable), a little above
+        it they do not. If none is accepted the optimal one is kept and the iteration is
+        marked ``accepted=False``; the best controller is chosen among accepted ones
+        first. Relaxing every K-step instead cost ~1 % of μ (1.040 → 1.050-1.055 on three
+        grids), so it is done only on rejection.
+    score : callable, optional
+        ``score(K) -> float``: the figure of merit of an accepted controller, lower is
+        better; the controller kept is the accepted one with the lowest score (default:
+        its μ upper peak). :func:`extender.paper.design.design` scores the worse of the μ of K
+        and of its balanced truncation, so the iterate kept is one whose reduction holds
+        its μ. Early stopping (``stop_tol``, ``patience``) and the choice among ``starts``
+        still follow μ. Recorded per iteration (``DKIteration.score``) and checkpointed.
+    **keywords
+        The fields of :class:`MusynOptions` (see Other Parameters), when ``options`` is
+        not given.
+
+    Other Parameters
+    ----------------
     iterations : int
         D-K iterations after the initial H∞ design (>= 0).
     dscale_order : int
@@ -711,11 +727,6 @@ def musyn(
     mixed : bool
         Keep real blocks real in the μ-step (D-G bound); with ``gscales`` the K-step
         uses their G-scales too (D-G-K, module docstring).
-    progress : bool
-        Show a progress bar (tqdm) on stderr.
-    checkpoint : path, optional
-        JSON file written after each iteration; an existing one of the same problem is
-        resumed from.
     fit_tol : float
         Relative tolerance of the D fits (0.05 = 5 %).
     stop_tol : float
@@ -726,25 +737,8 @@ def musyn(
         monotone: on the extender, an iteration that got worse was followed by the best).
     gamma_tol : float
         Relative tolerance of each H∞ γ bisection.
-    accept : callable, optional
-        ``accept(K) -> bool``: whether a K-step's controller can be used (e.g. its sampled
-        loop is stable at the runtime's period, as :func:`extender.paper.design.design` asks).
-        A rejected optimal controller is replaced by SB10AD's at γ (1 + r), for r =
-        ``gamma_relax`` × 1, 3, 10, the first accepted; near γ_opt some controller poles
-        run off (one extender K-step: +298 rad/s, sampled loop unstable), a little above
-        it they do not. If none is accepted the optimal one is kept and the iteration is
-        marked ``accepted=False``; the best controller is chosen among accepted ones
-        first. Relaxing every K-step instead cost ~1 % of μ (1.040 → 1.050-1.055 on three
-        grids), so it is done only on rejection.
     gamma_relax : float
         Smallest relative γ relaxation tried for a rejected controller (see ``accept``).
-    score : callable, optional
-        ``score(K) -> float``: the figure of merit of an accepted controller, lower is
-        better; the controller kept is the accepted one with the lowest score (default:
-        its μ upper peak). :func:`extender.paper.design.design` scores the worse of the μ of K
-        and of its balanced truncation, so the iterate kept is one whose reduction holds
-        its μ. Early stopping (``stop_tol``, ``patience``) and the choice among ``starts``
-        still follow μ. Recorded per iteration (``DKIteration.score``) and checkpointed.
     gscales : bool
         With ``mixed=True``: D-G-K, the K-steps after the first run on the G-scaled
         plant (:func:`extender.robust.dgfit.psi_plant`) built from minimum-norm G-scales
@@ -795,50 +789,86 @@ def musyn(
     ...           progress=False)
     >>> bool(r.mu_upper_peak > 0)
     True
+    >>> from extender.robust import MusynOptions
+    >>> opts = MusynOptions(iterations=1, omega=tuple(np.logspace(-2, 2, 30)))
+    >>> r2 = musyn(P, [[1, 1], [2, 1]], 1, 1, options=opts, progress=False)
+    >>> r2.mu_upper_peak == r.mu_upper_peak  # the same options, the same numbers
+    True
     """
+    opts = _options(options, keywords)
     # musyn(usys, nmeas, ncon) with an UncertainPlant, input types, blk coverage
     from .generalized import check_prerequisites, musyn_arguments
 
     P, blk, nmeas, ncon = musyn_arguments(P, blk, nmeas, ncon)
-    check_prerequisites(blk, mixed=mixed, gscales=gscales, checkpoint=checkpoint)
-    if isinstance(patience, bool) or not isinstance(patience, int) or patience < 1:
-        raise ValueError(f"patience is {patience!r}; expected an integer >= 1")
-    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
-        raise ValueError(f"iterations is {iterations!r}; expected an integer >= 0")
-    if not isinstance(dscale_order, int) or not 0 <= dscale_order <= 20:
-        raise ValueError(f"dscale_order is {dscale_order!r}; expected an integer in [0, 20]")
-    s = parse_blk(blk)
-    nblocks = s.nblocks
+    check_prerequisites(blk, mixed=opts.mixed, gscales=opts.gscales, checkpoint=checkpoint)
+    if accept is not None and not callable(accept):
+        raise ValueError(f"accept is {accept!r}; expected a callable K -> bool or None")
+    if score is not None and not callable(score):
+        raise ValueError(f"score is {score!r}; expected a callable K -> float or None")
+    if opts.omega is None:
+        opts = replace(opts, omega=tuple(float(x) for x in default_omega()))
+    pb = _problem(P, blk, nmeas, ncon, opts, accept, score)
+    ckpt = Path(checkpoint) if checkpoint is not None else None
+    # iterations=0 is the H∞ design alone: nothing for the starts to decide
+    starts = opts.starts[:1] if opts.iterations == 0 else opts.starts
+    chains = []
+    for i, c in enumerate(starts):
+        fp = dk_fingerprint(
+            P, pb.blk, nmeas, ncon, opts, start=c, accept=accept is not None,
+            score=score is not None,
+        )  # fmt: skip
+        chains.append(_Chain(pb, fp, _start_path(ckpt, i), c))
+    chosen, summary = _run_chains(chains, pb, opts.start_iterations, progress)
+    if chosen.best_K is None:
+        raise RuntimeError("musyn finished without a controller")  # unreachable: total >= 1
+    return MusynResult(
+        K=chosen.best_K,
+        CL=lft(P, chosen.best_K, nmeas, ncon),
+        history=chosen.history,
+        best=int(chosen.state["best"]),
+        omega=pb.omega,
+        upper=[np.asarray(u, float) for u in chosen.state["upper"]],
+        lower=[np.asarray(v, float) for v in chosen.state["lower"]],
+        stopped=str(chosen.state.get("stopped", "")),
+        mu_kind="mixed" if opts.mixed else "complex",
+        start=chosen.start,
+        starts=summary,
+    )
+
+
+def _options(options: MusynOptions | None, keywords: Mapping[str, Any]) -> MusynOptions:
+    """musyn's options: ``options``, or built from the option keywords (not both)."""
+    if options is None:
+        return MusynOptions(**keywords)
+    if not isinstance(options, MusynOptions):
+        raise TypeError(f"options is {options!r}; expected a MusynOptions or None")
+    if keywords:
+        raise TypeError(
+            f"musyn got options= and the option keyword(s) {', '.join(sorted(keywords))}; "
+            "give one of them (dataclasses.replace(options, ...) changes a field)"
+        )
+    return options
+
+
+def _problem(
+    P: control.StateSpace, blk: Any, nmeas: int, ncon: int, opts: MusynOptions,
+    accept: Callable[[control.StateSpace], bool] | None,
+    score: Callable[[control.StateSpace], float] | None,
+) -> _Problem:  # fmt: skip
+    """What every chain shares: the checked arguments, the band-weighted plant and the
+    μ-step's block structure (``opts.omega`` resolved)."""
+    nblocks = parse_blk(blk).nblocks
     if nblocks < 2:
         raise ValueError(
             f"blk has {nblocks} block(s); expected at least one uncertainty block and the "
             "performance block"
         )
-    omega = default_omega() if omega is None else np.asarray(omega, dtype=float)
-    if omega.ndim != 1 or omega.size < 3 or not np.all(np.isfinite(omega)) or np.any(omega <= 0):
-        raise ValueError(
-            f"omega has shape {omega.shape}; expected at least 3 finite frequencies > 0 (rad/s)"
-        )
-    if band_weight is not None and not (
-        isinstance(band_weight, (int, float))
-        and not isinstance(band_weight, bool)
-        and 0.0 < band_weight <= 1.0
-    ):
-        raise ValueError(f"band_weight is {band_weight!r}; expected a number in (0, 1] or None")
-    if not (isinstance(gamma_relax, (int, float)) and 0.0 < gamma_relax <= 0.1):
-        raise ValueError(f"gamma_relax is {gamma_relax!r}; expected a relative margin in (0, 0.1]")
-    if accept is not None and not callable(accept):
-        raise ValueError(f"accept is {accept!r}; expected a callable K -> bool or None")
-    if score is not None and not callable(score):
-        raise ValueError(f"score is {score!r}; expected a callable K -> float or None")
-    starts_t = _check_starts(starts, start_iterations)
-    if dfit_method not in DFIT_METHODS:
-        raise ValueError(f"dfit_method is {dfit_method!r}; expected one of {DFIT_METHODS}")
-    if iterations == 0:
-        starts_t = starts_t[:1]  # the H∞ design alone: nothing for the starts to decide
-    a_w = 1.0 if band_weight is None else float(band_weight)
+    assert opts.omega is not None  # resolved by musyn
+    omega = np.asarray(opts.omega, dtype=float)
+    a_w = opts.band_weight_dc
     nz = P.noutputs - nmeas
-    # the K-step's plant before D scaling: weighted once the low edge binds (see below)
+    # the K-step's plant before D scaling: weighted once the low edge binds (see
+    # band_weight in musyn)
     Pw, w_mag_on, w_ss = P, None, None
     if a_w < 1.0:
         w_ss = band_weight_ss(float(omega.min()), a_w)
@@ -846,40 +876,22 @@ def musyn(
         w_mag_on = np.abs(freqresp(w_ss, omega)[:, 0, 0])
     # Structure used in the μ-step: with mixed=False, real blocks are analysed as complex.
     blk_arr = np.asarray(blk, dtype=int).reshape(-1, 2)
-    blk_mu = blk_arr if mixed else np.column_stack([np.abs(blk_arr[:, 0]), blk_arr[:, 1]])
-
-    use_g = bool(mixed and gscales and np.any(blk_arr[:, 0] < 0))
-    # options join the fingerprint only when they act (G-scales) or differ from the
-    # default they were added with (the fit method), so older D-K checkpoints stay valid
-    added: dict[str, Any] = {"gscales": True} if use_g else {}
-    added |= {"dfit_method": dfit_method} if dfit_method != "trf" else {}
-    opts = dict(
-        **added,
-        dscale_order=dscale_order,
-        omega=omega.tolist(),
-        mixed=mixed,
-        fit_tol=fit_tol,
-        gamma_tol=gamma_tol,
-        stop_tol=stop_tol,
-        patience=patience,
-        band_weight=a_w,
-        gamma_relax=gamma_relax,
-        accept=accept is not None,
-        **({"score": True} if score is not None else {}),
-    )
-    pb = _Problem(
+    blk_mu = blk_arr if opts.mixed else np.column_stack([np.abs(blk_arr[:, 0]), blk_arr[:, 1]])
+    use_g = bool(opts.mixed and opts.gscales and np.any(blk_arr[:, 0] < 0))
+    return _Problem(
         P=P, Pw=Pw, w_ss=w_ss, w_mag_on=w_mag_on, blk=blk_arr, blk_mu=blk_mu, nmeas=nmeas,
-        ncon=ncon, nz=nz, omega=omega, dscale_order=dscale_order, fit_tol=fit_tol,
-        gamma_tol=gamma_tol, stop_tol=stop_tol, patience=patience, accept=accept,
-        gamma_relax=gamma_relax, use_g=use_g, total=iterations + 1, nblocks=nblocks,
-        dfit_method=dfit_method, score=score,
+        ncon=ncon, nz=nz, omega=omega, dscale_order=opts.dscale_order, fit_tol=opts.fit_tol,
+        gamma_tol=opts.gamma_tol, stop_tol=opts.stop_tol, patience=opts.patience,
+        accept=accept, gamma_relax=opts.gamma_relax, use_g=use_g,
+        total=opts.iterations + 1, nblocks=nblocks, dfit_method=opts.dfit_method, score=score,
     )  # fmt: skip
-    ckpt = Path(checkpoint) if checkpoint is not None else None
-    chains = []
-    for i, c in enumerate(starts_t):
-        # a start other than D = I joins the fingerprint (checkpoints of D = I stay valid)
-        fp = _fingerprint(P, blk_arr, nmeas, ncon, **opts, **({"start": c} if c != 1 else {}))
-        chains.append(_Chain(pb, fp, _start_path(ckpt, i), c))
+
+
+def _run_chains(
+    chains: list[_Chain], pb: _Problem, start_iterations: int, progress: bool
+) -> tuple[_Chain, list[tuple[float, float]]]:
+    """The start phase (every chain to ``start_iterations + 1`` iterations), then the best
+    chain to the end: the chain chosen, and per start (scaling, its μ after the phase)."""
     probe = min(pb.total, start_iterations + 1) if len(chains) > 1 else pb.total
     bar = None
     if progress:
@@ -894,7 +906,6 @@ def musyn(
     # 130 ms instead of 5 ms (spin-waiting). threadpoolctl reaches slycot's own OpenBLAS.
     limiter = threadpool_limits(limits=1, user_api="blas")
     try:
-        # start phase: every start's chain to `probe` iterations, then the best goes on
         for ch in chains:
             _advance(ch, probe, bar, len(chains) > 1)
         # the first of equals: the starts' order
@@ -905,24 +916,100 @@ def musyn(
         limiter.restore_original_limits()
         if bar is not None:
             bar.close()
+    return chosen, summary
 
-    if chosen.best_K is None:
-        raise RuntimeError("musyn finished without a controller")  # unreachable: total >= 1
-    best = int(chosen.state["best"])
-    CL = lft(P, chosen.best_K, nmeas, ncon)
-    return MusynResult(
-        K=chosen.best_K,
-        CL=CL,
-        history=chosen.history,
-        best=best,
-        omega=omega,
-        upper=[np.asarray(u, float) for u in chosen.state["upper"]],
-        lower=[np.asarray(v, float) for v in chosen.state["lower"]],
-        stopped=str(chosen.state.get("stopped", "")),
-        mu_kind="mixed" if mixed else "complex",
-        start=chosen.start,
-        starts=summary,
-    )
+
+class KStep(NamedTuple):
+    """A K-step's outcome (:func:`k_step`)."""
+
+    #: the controller, u = K y (positive feedback)
+    K: control.StateSpace
+    #: its verified γ on the scaled plant (dimensionless: z per unit w)
+    gamma: float
+    #: whether ``accept(K)`` holds (True without ``accept``)
+    accepted: bool
+
+
+def _hinfsyn_or_none(
+    Ps: control.StateSpace, nmeas: int, ncon: int, **kw: Any
+) -> tuple[control.StateSpace, float] | None:
+    """``hinfsyn``'s (K, γ), or None where it finds no controller (a second try of the
+    K-step: its failure leaves the first try's controller in place)."""
+    try:
+        K, _, gamma = hinfsyn(Ps, nmeas, ncon, **kw)
+    except _hinf.HinfError:
+        return None
+    return K, gamma
+
+
+def k_step(
+    Ps: control.StateSpace,
+    nmeas: int,
+    ncon: int,
+    *,
+    gamma_tol: float,
+    bound: float | None = None,
+    accept: Callable[[control.StateSpace], bool] | None = None,
+    gamma_relax: float = 0.01,
+) -> KStep:
+    """D-K's K-step: H∞ synthesis on the D-scaled plant ``Ps``, retried and relaxed.
+
+    1. ``hinfsyn`` with its γ search started at ``bound`` (the previous controller's
+       certified H∞ norm on ``Ps``, dimensionless; None: no hint);
+    2. *retry*: a γ above ``bound`` (1 + 10 ``gamma_tol``) means the search missed
+       (SB10AD refusing feasible γ, docs/interconnection.md), since the previous K
+       certifies γ <= bound: search again below ``1.02 bound`` and keep the lower γ;
+    3. *relax*: a controller that ``accept`` rejects is replaced by SB10AD's at
+       γ (1 + r), r = ``gamma_relax`` × 1, 3, 10 (relative), the first accepted; if none
+       is, the optimal one is returned with ``accepted=False``.
+
+    Parameters
+    ----------
+    Ps : control.StateSpace
+        The scaled generalized plant (last ``nmeas`` outputs y, last ``ncon`` inputs u).
+    nmeas, ncon : int
+        Number of measurements and control inputs.
+    gamma_tol : float
+        Relative tolerance of the γ searches.
+    bound, accept, gamma_relax
+        See above; ``accept(K) -> bool``.
+
+    Returns
+    -------
+    KStep
+        (K, γ, accepted).
+
+    Raises
+    ------
+    HinfError
+        When step 1 finds no controller (a failed retry or relaxation is not an error).
+
+    Examples
+    --------
+    >>> import control
+    >>> P = control.ss([[-1.0]], [[0, 1.0, 0, 1.0]], [[0.5], [1.0], [-1.0]],
+    ...                [[0, 0, 0, 0], [0, 0, 0, 0.1], [0, -1.0, 0.01, 0]])
+    >>> ks = k_step(P, 1, 1, gamma_tol=1e-3)
+    >>> ks.accepted, round(ks.gamma, 4), ks.K.nstates
+    (True, 0.0414, 1)
+    >>> # nothing accepted: the optimal controller comes back, marked
+    >>> k_step(P, 1, 1, gamma_tol=1e-3, accept=lambda K: False).accepted
+    False
+    """
+    K, _, gamma = hinfsyn(Ps, nmeas, ncon, gamma_tol=gamma_tol, gamma_hint=bound)
+    if bound is not None and gamma > bound * (1.0 + 10 * gamma_tol):
+        got = _hinfsyn_or_none(Ps, nmeas, ncon, gamma_tol=gamma_tol, gamma_max=bound * 1.02)
+        if got is not None and got[1] < gamma:
+            K, gamma = got
+    ok = True
+    if accept is not None and not accept(K):
+        ok = False
+        for r in (gamma_relax, 3 * gamma_relax, 10 * gamma_relax):
+            got = _hinfsyn_or_none(Ps, nmeas, ncon, gamma_tol=gamma_tol, gamma=gamma * (1 + r))
+            if got is not None and accept(got[0]):
+                (K, gamma), ok = got, True
+                break
+    return KStep(K, float(gamma), ok)
 
 
 def _checked_score(score: Callable[[control.StateSpace], float], K: control.StateSpace) -> float:
@@ -930,28 +1017,6 @@ def _checked_score(score: Callable[[control.StateSpace], float], K: control.Stat
     if math.isnan(val):
         raise ValueError(f"score(K) = {val!r} for a {K.nstates}-state K; expected a number")
     return val
-
-
-def _check_starts(starts: Any, start_iterations: Any) -> tuple[float, ...]:
-    """The initial scalings, each finite and > 0, distinct; ``start_iterations`` >= 0."""
-    if isinstance(start_iterations, bool) or not isinstance(start_iterations, int):
-        raise ValueError(f"start_iterations is {start_iterations!r}; expected an integer >= 0")
-    if start_iterations < 0:
-        raise ValueError(f"start_iterations is {start_iterations!r}; expected an integer >= 0")
-    try:
-        vals = tuple(float(c) for c in starts)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"starts is {starts!r}; expected a sequence of positive numbers (initial D scalings)"
-        ) from None
-    if not vals or any(not math.isfinite(c) or c <= 0 for c in vals):
-        raise ValueError(
-            f"starts is {starts!r}; expected a non-empty sequence of finite numbers > 0 "
-            "(initial D scalings of the uncertainty blocks; 1 is D = I)"
-        )
-    if len(set(vals)) != len(vals):
-        raise ValueError(f"starts is {starts!r}; expected distinct values")
-    return vals
 
 
 def _start_path(ckpt: Path | None, i: int) -> Path | None:
@@ -1101,15 +1166,16 @@ class _Chain:
             return _ss_from_json(st["gplant"])
         return pb.Pw if st.get("weighted", False) else pb.P
 
-    def _k_step(self, index: int) -> tuple[control.StateSpace, float, bool] | None:
-        """H∞ synthesis on the D-scaled plant: (K, γ, accepted), or None when a scaled
-        plant breaks an H∞ assumption (the run ends; the best K so far is kept)."""
+    def _k_step(self, index: int) -> KStep | None:
+        """The K-step on the D-scaled plant (:func:`k_step`), or None when a scaled plant
+        breaks an H∞ assumption (the run ends; the best K so far is kept)."""
         pb, st = self.pb, self.state
         Ps = scale_plant(self._k_plant(), pb.blk, self.fits, pb.nmeas, pb.ncon)
-        bound = st.get("bound")
         try:
-            # the previous K reaches `bound` on this scaled plant: start the γ search there
-            K, _, gamma = hinfsyn(Ps, pb.nmeas, pb.ncon, gamma_tol=pb.gamma_tol, gamma_hint=bound)
+            return k_step(
+                Ps, pb.nmeas, pb.ncon, gamma_tol=pb.gamma_tol, bound=st.get("bound"),
+                accept=pb.accept, gamma_relax=pb.gamma_relax,
+            )  # fmt: skip
         except _hinf.HinfError as exc:
             if self.best_K is None:
                 raise  # the unscaled plant itself: the user's problem to fix
@@ -1117,32 +1183,6 @@ class _Chain:
             st["stopped"] = f"K-step {index} failed on the scaled plant: {exc}"
             self._save()
             return None
-        if bound is not None and gamma > bound * (1.0 + 10 * pb.gamma_tol):
-            # The previous K certifies γ <= bound on this scaled plant, so hinfsyn's
-            # γ search missed (SB10AD refusing feasible γ, docs/interconnection.md):
-            # search again from just above the certified bound.
-            try:
-                K2, _, g2 = hinfsyn(
-                    Ps, pb.nmeas, pb.ncon, gamma_tol=pb.gamma_tol, gamma_max=bound * 1.02
-                )
-                if g2 < gamma:
-                    K, gamma = K2, g2
-            except _hinf.HinfError:
-                pass
-        ok = True
-        if pb.accept is not None and not pb.accept(K):
-            ok = False
-            for r in (pb.gamma_relax, 3 * pb.gamma_relax, 10 * pb.gamma_relax):
-                try:
-                    K2, _, g2 = hinfsyn(
-                        Ps, pb.nmeas, pb.ncon, gamma_tol=pb.gamma_tol, gamma=gamma * (1 + r)
-                    )
-                except _hinf.HinfError:
-                    continue
-                if pb.accept(K2):
-                    K, gamma, ok = K2, g2, True
-                    break
-        return K, float(gamma), ok
 
     def _d_step(
         self, index: int, K: control.StateSpace, sweep: MuSweep, M: np.ndarray

@@ -23,12 +23,13 @@ Writes are atomic (:func:`extender.fileio.atomic_write_text`) and strict
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import MISSING, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import control
 import numpy as np
@@ -36,11 +37,15 @@ import numpy as np
 from ..fileio import atomic_write_text
 from .dfit import DScaleFit, _cascade
 
+if TYPE_CHECKING:
+    from .dk_options import MusynOptions
+
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "CheckpointError",
     "becomes_best",
+    "fingerprint",
     "fit_from_json",
     "fit_json",
     "load_checkpoint",
@@ -94,6 +99,47 @@ def becomes_best(earlier: Sequence[Any], rec: Any) -> bool:
         return bool(rec.merit < min(accepted, default=math.inf))
     prev = min((x.mu_upper_peak for x in earlier), default=math.inf)
     return not accepted and bool(rec.mu_upper_peak < prev)
+
+
+def fingerprint(
+    P: control.StateSpace,
+    blk: Any,
+    nmeas: int,
+    ncon: int,
+    options: MusynOptions,
+    *,
+    start: float,
+    accept: bool,
+    score: bool,
+) -> str:
+    """The SHA-256 (hex) that ties a checkpoint to its problem: the plant's matrices and
+    ``blk``, ``nmeas``/``ncon``, every option that decides a chain's numbers
+    (:meth:`MusynOptions.fingerprint_fields`: all fields but ``iterations``, ``starts``
+    and ``start_iterations``, so a run resumes with more iterations), the chain's initial
+    scaling ``start``, and whether ``accept`` and ``score`` are given (callables: only
+    their presence can be hashed). ``options.omega`` must be resolved (not None): the
+    grid itself is hashed.
+
+    Examples
+    --------
+    >>> import control
+    >>> from extender.robust.dk_options import MusynOptions
+    >>> P = control.ss([[-1.0]], [[1.0, 1.0]], [[1.0], [1.0]], [[0.0, 1.0], [1.0, 0.0]])
+    >>> o = MusynOptions(omega=(0.1, 1.0, 10.0))
+    >>> a = fingerprint(P, [[1, 1]], 1, 1, o, start=1.0, accept=False, score=False)
+    >>> b = fingerprint(P, [[1, 1]], 1, 1, o, start=0.6, accept=False, score=False)
+    >>> len(a), a == b
+    (64, False)
+    """
+    if options.omega is None:
+        raise ValueError("options.omega is None; expected the resolved grid (rad/s)")
+    h = hashlib.sha256()
+    for M in (P.A, P.B, P.C, P.D, np.asarray(blk, float)):
+        h.update(np.ascontiguousarray(np.asarray(M, float)).tobytes())
+    head = {"nmeas": nmeas, "ncon": ncon, "start": float(start), "accept": bool(accept)}
+    head["score"] = bool(score)
+    h.update(json.dumps({**head, **options.fingerprint_fields()}, sort_keys=True).encode())
+    return h.hexdigest()
 
 
 def ss_json(sys: control.StateSpace) -> dict[str, Any]:
