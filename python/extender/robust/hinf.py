@@ -22,6 +22,7 @@ assumption fails on purpose (regularise them: small control weights, small senso
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import control
@@ -237,11 +238,23 @@ def hinfsyn(
     True
     """
     P = _as_ss(P, "P")
-    A = np.asarray(P.A, float)
-    B = np.asarray(P.B, float)
-    C = np.asarray(P.C, float)
-    D = np.asarray(P.D, float)
-    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    _check_arguments(P, nmeas, ncon, gamma_tol, gamma, gamma_hint)
+    plant = _scaled_plant(P, nmeas, ncon)
+    if gamma_max is not None and not (math.isfinite(gamma_max) and gamma_max > 0):
+        raise ValueError(f"gamma_max = {gamma_max!r}; expected a positive finite γ")
+    oracle = _Oracle(P, plant, nmeas, ncon, gamma_tol)
+    if gamma is not None:
+        return _at_gamma(oracle, gamma, gamma_tol)
+    return _GammaSearch(oracle, plant, gamma_tol, gamma_max).run(gamma_hint)
+
+
+def _check_arguments(
+    P: control.StateSpace, nmeas: int, ncon: int, gamma_tol: float,
+    gamma: float | None, gamma_hint: float | None,
+) -> None:  # fmt: skip
+    """hinfsyn's checks before any work: argument values (ValueError), then the plant's
+    dimensions and D12/D21 ranks (HinfError, each with its usual fix)."""
+    m, p = np.asarray(P.B).shape[1], np.asarray(P.C).shape[0]
     for nm, val, hi in (("nmeas", nmeas, p), ("ncon", ncon, m)):
         if not (isinstance(val, int | np.integer) and 0 < val < hi):
             raise ValueError(f"{nm} = {val!r}; expected an integer in 1..{hi - 1} for this P")
@@ -250,7 +263,7 @@ def hinfsyn(
     for name, g_opt in (("gamma", gamma), ("gamma_hint", gamma_hint)):
         if g_opt is not None and not (math.isfinite(g_opt) and g_opt > 0):
             raise ValueError(f"{name} = {g_opt!r}; expected a positive finite γ")
-    if n == 0:
+    if np.asarray(P.A).shape[0] == 0:
         raise HinfError("P has no states; SB10AD needs n >= 1 (wrap static gains in a fast pole)")
     nw, nz = m - ncon, p - nmeas
     if nmeas > nw or ncon > nz:
@@ -259,14 +272,43 @@ def hinfsyn(
             f"measurements and {ncon} controls; need nmeas <= nw and ncon <= nz (D21 full "
             "row rank, D12 full column rank): add sensor noise inputs / control-weight outputs"
         )
+    D = np.asarray(P.D, float)
+    _check_rank(D[:nz, nw:], D[nz:, :nw])
+
+
+@dataclass
+class _ScaledPlant:
+    """P with u and y scaled (D12's columns and D21's rows of unit norm) and D22 set
+    aside, in the realisations SB10AD is tried on (balanced first)."""
+
+    n: int
+    m: int
+    p: int
+    nw: int
+    nz: int
+    D: np.ndarray  # P's own feedthrough
+    su: np.ndarray  # u scaling (K is unscaled with it afterwards)
+    sy: np.ndarray  # y scaling
+    Ds: np.ndarray  # scaled feedthrough, D22 part zeroed (loop shifting)
+    D22: np.ndarray
+    #: (A, B, C): TB01ID-balanced, then the unbalanced scaled one
+    realisations: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
+
+
+def _scaled_plant(P: control.StateSpace, nmeas: int, ncon: int) -> _ScaledPlant:
+    """Scale u and y (allowed: K is unscaled afterwards) so D12's columns and D21's rows
+    have unit norm; then balance the whole [A B; C 0] (TB01ID), which SB10AD needs on
+    badly scaled plants (docs/interconnection.md, numerical pitfalls); then check the
+    synthesis assumptions (HinfError) on the balanced, scaled plant."""
+    A = np.asarray(P.A, float)
+    B = np.asarray(P.B, float)
+    C = np.asarray(P.C, float)
+    D = np.asarray(P.D, float)
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    nw, nz = m - ncon, p - nmeas
     B1, B2 = B[:, :nw], B[:, nw:]
     C1, C2 = C[:nz], C[nz:]
     D12, D21, D22 = D[:nz, nw:], D[nz:, :nw], D[nz:, nw:]
-    _check_rank(D12, D21)
-
-    # Scale u and y (allowed: K is unscaled afterwards) so D12's columns and D21's rows
-    # have unit norm; then balance the whole [A B; C 0] (TB01ID), which SB10AD needs on
-    # badly scaled plants (docs/interconnection.md, numerical pitfalls).
     su = 1.0 / np.linalg.norm(D12, axis=0)
     sy = 1.0 / np.linalg.norm(D21, axis=1)
     Bs = np.hstack([B1, B2 * su])
@@ -278,46 +320,60 @@ def hinfsyn(
     _, Ab, Bb, Cb, _ = slycot.tb01id(n, m, p, 10.0, A.copy(), Bs.copy(), Cs.copy(), job="A")
     # the structural checks run on the balanced, scaled plant (tolerances are relative)
     _check_assumptions(Ab, Bb[:, :nw], Bb[:, nw:], Cb[:nz], Cb[nz:], Ds[:nz, nw:], Ds[nz:, :nw])
-
-    if gamma_max is not None and not (math.isfinite(gamma_max) and gamma_max > 0):
-        raise ValueError(f"gamma_max = {gamma_max!r}; expected a positive finite γ")
-    g_top = gamma_max if gamma_max is not None else 1e8 * (1.0 + float(np.abs(D).max()))
-    infos: dict[int, int] = {}  # SB10AD failure codes seen, for the final error message
-
-    def synth(gam: float) -> tuple[control.StateSpace, control.StateSpace, float] | None:
-        """SB10AD at fixed γ, verified. Returns (K, CL, ‖CL‖∞) for a closed loop that is
-        stable (AB13DD norm recomputed on the loop built from P and K; a controller that
-        misses ``gam`` still certifies its own norm), None if SB10AD fails (any info:
-        treated as infeasible at this γ, SB10AD is erratic on badly scaled plants) or the
-        closed loop is unstable."""
-        best_r = None
-        for Ar, Br, Cr in realisations:
-            r = synth_one(gam, Ar, Br, Cr)
-            if r is not None and (best_r is None or r[2] < best_r[2]):
-                best_r = r
-            if best_r is not None and best_r[2] <= gam * (1.0 + gamma_tol):
-                break
-        return best_r
-
     # SB10AD at fixed γ on the TB01ID-balanced realisation, then (if that fails or misses
     # γ) on the unbalanced one: on D-scaled plants (D-fit poles at 1e5 rad/s) each fails at
     # γ where the other succeeds, and every controller is verified on P anyway.
-    realisations = ((Ab, Bb, Cb), (A, Bs, Cs))
+    return _ScaledPlant(
+        n=n, m=m, p=p, nw=nw, nz=nz, D=D, su=su, sy=sy, Ds=Ds, D22=D22,
+        realisations=((Ab, Bb, Cb), (A, Bs, Cs)),
+    )  # fmt: skip
 
-    def synth_one(
-        gam: float, Ar: np.ndarray, Br: np.ndarray, Cr: np.ndarray
-    ) -> tuple[control.StateSpace, control.StateSpace, float] | None:
+
+_Verified = tuple[control.StateSpace, control.StateSpace, float]
+
+
+class _Oracle:
+    """SB10AD at a fixed γ, every controller verified on P; counts SB10AD's failures."""
+
+    def __init__(
+        self, P: control.StateSpace, plant: _ScaledPlant, nmeas: int, ncon: int,
+        gamma_tol: float,
+    ) -> None:  # fmt: skip
+        self.P, self.plant, self.nmeas, self.ncon, self.gamma_tol = P, plant, nmeas, ncon, gamma_tol
+        self.infos: dict[int, int] = {}  # SB10AD failure codes seen, for the error message
+
+    def synth(self, gam: float) -> _Verified | None:
+        """(K, CL, ‖CL‖∞) for a closed loop that is stable (AB13DD norm recomputed on the
+        loop built from P and K; a controller that misses ``gam`` still certifies its own
+        norm), None if SB10AD fails (any info: treated as infeasible at this γ, SB10AD is
+        erratic on badly scaled plants) or the closed loop is unstable."""
+        best_r = None
+        for Ar, Br, Cr in self.plant.realisations:
+            r = self._synth_one(gam, Ar, Br, Cr)
+            if r is not None and (best_r is None or r[2] < best_r[2]):
+                best_r = r
+            if best_r is not None and best_r[2] <= gam * (1.0 + self.gamma_tol):
+                break
+        return best_r
+
+    def _synth_one(
+        self, gam: float, Ar: np.ndarray, Br: np.ndarray, Cr: np.ndarray
+    ) -> _Verified | None:
+        pl = self.plant
         try:
-            out = slycot.sb10ad(n, m, p, ncon, nmeas, gam, Ar, Br, Cr, Ds, job=4)
+            out = slycot.sb10ad(
+                pl.n, pl.m, pl.p, self.ncon, self.nmeas, gam, Ar, Br, Cr, pl.Ds, job=4
+            )
         except (slycot.exceptions.SlycotArithmeticError, ValueError) as exc:
             info = int(getattr(exc, "info", 0) or 0)
-            infos[info] = infos.get(info, 0) + 1
+            self.infos[info] = self.infos.get(info, 0) + 1
             return None
         Ak, Bk, Ck, Dk = out[1:5]
+        su, sy, D22 = pl.su, pl.sy, pl.D22
         # undo the u / y scaling, then close the D22 loop (loop shifting)
         K0 = control.ss(Ak, Bk * sy[None, :], su[:, None] * Ck, su[:, None] * Dk * sy[None, :])
         K = control.feedback(K0, control.ss([], [], [], D22), sign=-1) if np.any(D22) else K0
-        CL = lft(P, K, nmeas, ncon)
+        CL = lft(self.P, K, self.nmeas, self.ncon)
         if CL.nstates and np.max(CL.poles().real) >= 0:
             return None
         nrm, _ = hinfnorm(CL)
@@ -325,102 +381,131 @@ def hinfsyn(
             return None
         return K, CL, nrm
 
-    if gamma is not None:
-        fixed = synth(gamma)
-        if fixed is None or fixed[2] > gamma * (1.0 + gamma_tol):
-            seen = ", ".join(f"info {k} x{v}" for k, v in sorted(infos.items()))
-            raise HinfError(
-                f"no verified H∞ controller at gamma = {gamma:.6g} (SB10AD: "
-                f"{seen or 'no failure code'}; or the loop was unstable or missed gamma); "
-                "try a larger gamma or let hinfsyn search (gamma=None)"
-            )
-        return fixed[0], fixed[1], float(fixed[2])
 
-    # γ search with an unreliable oracle (SB10AD fails at some feasible γ on badly scaled
-    # plants, non-monotonically): every attempt is verified, the best verified controller is
-    # kept, `hi` is the smallest verified γ and `lo` the largest γ < hi found infeasible.
-    best: tuple[control.StateSpace, control.StateSpace, float] | None = None
-    lo = _gamma_lower_bound(D[:nz, :nw], D12, D21)
-    # smallest γ whose attempt succeeded: the bisection's upper end. Not best[2]: a
-    # controller verified within tolerance but with a norm just above the current best
-    # left best[2] and lo unchanged, so the same γ was retried up to the 200-step cap
-    # (one D-K K-step on the extender: 200 identical SB10AD calls, 11 s instead of 1 s).
-    hi_ok = math.inf
-    lo0 = lo
-    failed: list[float] = []  # every γ without a verified controller
+def _at_gamma(oracle: _Oracle, gamma: float, gamma_tol: float) -> _Verified:
+    """hinfsyn(gamma=): the verified controller at that γ, or HinfError."""
+    fixed = oracle.synth(gamma)
+    if fixed is None or fixed[2] > gamma * (1.0 + gamma_tol):
+        seen = ", ".join(f"info {k} x{v}" for k, v in sorted(oracle.infos.items()))
+        raise HinfError(
+            f"no verified H∞ controller at gamma = {gamma:.6g} (SB10AD: "
+            f"{seen or 'no failure code'}; or the loop was unstable or missed gamma); "
+            "try a larger gamma or let hinfsyn search (gamma=None)"
+        )
+    return fixed[0], fixed[1], float(fixed[2])
 
-    def attempt(gam: float) -> bool:
-        nonlocal best, lo, hi_ok
-        r = synth(gam)
-        if r is not None and (best is None or r[2] < best[2]):
-            best = r
-        ok = r is not None and r[2] <= gam * (1.0 + gamma_tol)
+
+class _GammaSearch:
+    """γ search with an unreliable oracle (SB10AD fails at some feasible γ on badly scaled
+    plants, non-monotonically): every attempt is verified, the best verified controller is
+    kept, ``hi_ok`` is the smallest verified γ and ``lo`` the largest γ below the best
+    norm found infeasible."""
+
+    def __init__(
+        self, oracle: _Oracle, plant: _ScaledPlant, gamma_tol: float, gamma_max: float | None
+    ) -> None:
+        self.oracle, self.tol, self.gamma_max = oracle, gamma_tol, gamma_max
+        D, nw, nz = plant.D, plant.nw, plant.nz
+        self.D = D
+        self.g_top = gamma_max if gamma_max is not None else 1e8 * (1.0 + float(np.abs(D).max()))
+        self.best: _Verified | None = None
+        self.lo = self.lo0 = _gamma_lower_bound(D[:nz, :nw], D[:nz, nw:], D[nz:, :nw])
+        # smallest γ whose attempt succeeded: the bisection's upper end. Not best[2]: a
+        # controller verified within tolerance but with a norm just above the current best
+        # left best[2] and lo unchanged, so the same γ was retried up to the 200-step cap
+        # (one D-K K-step on the extender: 200 identical SB10AD calls, 11 s instead of 1 s).
+        self.hi_ok = math.inf
+        self.failed: list[float] = []  # every γ without a verified controller
+
+    def attempt(self, gam: float) -> bool:
+        """SB10AD at ``gam``; whether a controller verified within tolerance of it."""
+        r = self.oracle.synth(gam)
+        if r is not None and (self.best is None or r[2] < self.best[2]):
+            self.best = r
+        ok = r is not None and r[2] <= gam * (1.0 + self.tol)
         if ok:
-            hi_ok = min(hi_ok, gam)
+            self.hi_ok = min(self.hi_ok, gam)
         else:
-            failed.append(gam)
+            self.failed.append(gam)
         # lo: the largest failure below the best verified norm. A controller whose norm is
         # below an earlier failure proves that failure spurious (SB10AD refuses some
         # feasible γ), and it must not bound the bisection from below
-        below = [x for x in failed if best is None or x < best[2]]
-        lo = max([lo0, *below])
+        best = self.best
+        below = [x for x in self.failed if best is None or x < best[2]]
+        self.lo = max([self.lo0, *below])
         return ok
 
-    # bracket: grow geometrically (×2) from the lower bound up to g_top until a verified γ
-    g = max(lo * (1.0 + gamma_tol), 1e-6 * (1.0 + float(np.linalg.norm(D, 2))))
-    g = min(g, g_top)
-    bracketed = False
-    if gamma_hint is not None:
-        h = min(max(gamma_hint, g), g_top)
-        if attempt(h):
-            # verified at the hint: step down to an infeasible γ (lo), then bisect. A
-            # failure is confirmed one step further down before it ends the descent:
-            # SB10AD refuses some feasible γ (erratic on D-scaled plants), and one such
-            # refusal just below the hint would otherwise end the search there (the D-K
-            # plant of tests/test_hinf.py: 1.25 from a hint of 1.30, 1.064 without one)
-            bracketed, f = True, HINT_STEP
-            while h / f > lo * (1.0 + gamma_tol):
-                below = h / (f * HINT_STEP)  # the second opinion
-                if attempt(h / f):
-                    h, f = h / f, f * f
-                elif below > lo * (1.0 + gamma_tol) and attempt(below):
-                    h, f = below, HINT_STEP
-                else:
+    def run(self, gamma_hint: float | None) -> _Verified:
+        """Bracket (from the hint, else growing from the lower bound), then bisect."""
+        tol, g_top = self.tol, self.g_top
+        # bracket: grow geometrically (×2) from the lower bound up to g_top until a verified γ
+        g = max(self.lo * (1.0 + tol), 1e-6 * (1.0 + float(np.linalg.norm(self.D, 2))))
+        g = min(g, g_top)
+        bracketed = False
+        if gamma_hint is not None:
+            h = min(max(gamma_hint, g), g_top)
+            bracketed = self._descend(h)
+            if not bracketed:
+                g = min(h * 2.0, g_top)
+        while not bracketed:
+            self.attempt(g)
+            if (self.best is not None and self.best[2] <= g * (1.0 + tol)) or g >= g_top:
+                break
+            g = min(g * 2.0, g_top)
+        best = self.best
+        if best is not None and self.gamma_max is not None:
+            if best[2] > self.gamma_max * (1.0 + tol):
+                best = self.best = None  # only controllers above the requested limit
+        if best is None:
+            raise self._none_found()
+        if self.lo <= 0.0:
+            # nothing infeasible below yet (γ_opt may be 0): halve until SB10AD fails
+            h = best[2]
+            for _ in range(40):
+                h = h / 2.0
+                if not self.attempt(h):
                     break
-        else:
-            g = min(h * 2.0, g_top)
-    while not bracketed:
-        attempt(g)
-        if (best is not None and best[2] <= g * (1.0 + gamma_tol)) or g >= g_top:
-            break
-        g = min(g * 2.0, g_top)
-    if best is not None and gamma_max is not None and best[2] > gamma_max * (1.0 + gamma_tol):
-        best = None  # only controllers above the requested limit were found
-    if best is None:
+        # geometric bisection between the largest infeasible and the smallest verified γ
+        for _ in range(200):
+            assert self.best is not None
+            hi = min(self.best[2], self.hi_ok)
+            if self.lo <= 0.0 or hi / self.lo - 1.0 <= tol:
+                break
+            self.attempt(math.sqrt(hi * self.lo))
+        assert self.best is not None
+        K, CL, gam = self.best
+        return K, CL, float(gam)
+
+    def _descend(self, h: float) -> bool:
+        """Try the hint ``h``; verified there, step down to an infeasible γ (``lo``) and
+        return True (bracketed). A failure is confirmed one step further down before it
+        ends the descent: SB10AD refuses some feasible γ (erratic on D-scaled plants), and
+        one such refusal just below the hint would otherwise end the search there (the
+        D-K plant of tests/test_hinf.py: 1.25 from a hint of 1.30, 1.064 without one)."""
+        if not self.attempt(h):
+            return False
+        f = HINT_STEP
+        while h / f > self.lo * (1.0 + self.tol):
+            below = h / (f * HINT_STEP)  # the second opinion
+            if self.attempt(h / f):
+                h, f = h / f, f * f
+            elif below > self.lo * (1.0 + self.tol) and self.attempt(below):
+                h, f = below, HINT_STEP
+            else:
+                break
+        return True
+
+    def _none_found(self) -> HinfError:
         seen = ", ".join(
-            f"info {k} ({_SB10AD_INFO.get(k, 'see SB10AD')}) x{v}" for k, v in sorted(infos.items())
+            f"info {k} ({_SB10AD_INFO.get(k, 'see SB10AD')}) x{v}"
+            for k, v in sorted(self.oracle.infos.items())
         )
-        raise HinfError(
-            f"no verified H∞ controller for gamma up to {g_top:.6g}: SB10AD failed "
+        return HinfError(
+            f"no verified H∞ controller for gamma up to {self.g_top:.6g}: SB10AD failed "
             f"({seen or 'no failure codes'}) or its controllers were unstable in closed "
             "loop; raise gamma_max, check the plant's scaling and the assumptions (small "
             "control weight / sensor noise)"
         )
-    if lo <= 0.0:
-        # nothing infeasible below yet (γ_opt may be 0): halve until SB10AD fails
-        h = best[2]
-        for _ in range(40):
-            h = h / 2.0
-            if not attempt(h):
-                break
-    # geometric bisection between the largest infeasible and the smallest verified γ
-    for _ in range(200):
-        hi = min(best[2], hi_ok)
-        if lo <= 0.0 or hi / lo - 1.0 <= gamma_tol:
-            break
-        attempt(math.sqrt(hi * lo))
-    K, CL, gam = best
-    return K, CL, float(gam)
 
 
 #: First downward step of the γ search from a verified ``gamma_hint`` (a factor): D-K's
