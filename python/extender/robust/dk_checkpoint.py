@@ -383,12 +383,33 @@ def load_checkpoint(
     again), the history as records, the fits (:class:`DScaleFit` or None per block),
     best_K (StateSpace or None) and the G-scaled plant (StateSpace or None).
 
+    The steps, in this order (the first failure is reported): the header
+    (:func:`_read_header`), the iterations (:func:`_read_history`), the μ curves, the D
+    fits, the stopping rule, the G-scaled plant, and ``best`` with its controller.
+
     Raises
     ------
     CheckpointError
         One line naming the file and the first field that is wrong.
     """
     ck = _Checker(Path(path))
+    st = _read_header(ck, fingerprint)
+    history = _read_history(ck, st["history"], total, omega, nblocks, dscale_order, history_type)
+    _check_curves(ck, st, history, omega)
+    fits = _read_fits(ck, st["fits"], history, nblocks, dscale_order)
+    _check_stopping(ck, st, history, total, stop_tol, patience)
+    gplant = None
+    if st.get("gplant") is not None:
+        if not gplant_allowed:
+            raise ck.fail("gplant", "is set, but the request is not D-G-K")
+        gplant = ck.statespace(st["gplant"], "gplant", *plant_shape)
+    best_K = _read_best(ck, st, history, controller_shape, remeasure)
+    return st, history, fits, best_K, gplant
+
+
+def _read_header(ck: _Checker, fingerprint: str) -> dict[str, Any]:
+    """Read: strict JSON, this format and version, this problem's fingerprint, only known
+    top-level fields and every required one."""
     st = _read_strict_json(ck)
     if not isinstance(st, dict):
         raise ck.fail("file", "expected a JSON object")
@@ -405,9 +426,14 @@ def load_checkpoint(
     for key in ("history", "upper", "lower", "fits", "best", "best_K", "done"):
         if key not in st:
             raise ck.fail(key, "is missing")
+    return st
 
-    # --- history ---------------------------------------------------------------------
-    hist_raw = st["history"]
+
+def _read_history(
+    ck: _Checker, hist_raw: Any, total: int, omega: np.ndarray, nblocks: int,
+    dscale_order: int, history_type: type,
+) -> list[Any]:  # fmt: skip
+    """The iteration records: indices 0, 1, ..., at most ``total``, every field in range."""
     if not isinstance(hist_raw, list):
         raise ck.fail("history", "expected a list")
     if len(hist_raw) > total:
@@ -415,7 +441,6 @@ def load_checkpoint(
             "history",
             f"has {len(hist_raw)} iterations; the request is {total} (iterations={total - 1})",
         )
-    n_om = omega.size
     names = {f.name for f in fields(history_type)}
     required = {
         f.name
@@ -461,8 +486,12 @@ def load_checkpoint(
                 raise ck.fail(f"{fld}.score", "is set for a controller that was not accepted")
             ck.number(h["score"], f"{fld}.score")
         history.append(history_type(**h))
+    return history
 
-    # --- μ curves: one per iteration, peaks as recorded --------------------------------
+
+def _check_curves(ck: _Checker, st: dict[str, Any], history: list[Any], omega: np.ndarray) -> None:
+    """One μ curve per iteration, lower <= upper, each recorded peak its curve's maximum."""
+    n_om = omega.size
     curves = {}
     for key in ("upper", "lower"):
         v = st[key]
@@ -480,8 +509,12 @@ def load_checkpoint(
         if float(omega[int(np.argmax(u))]) != h.omega_peak:
             raise ck.fail(f"history[{i}].omega_peak", f"is not where upper[{i}] peaks")
 
-    # --- fits: one per block, the performance block's None -----------------------------
-    fr = st["fits"]
+
+def _read_fits(
+    ck: _Checker, fr: Any, history: list[Any], nblocks: int, dscale_order: int
+) -> list[DScaleFit | None]:
+    """One D fit per block (the performance block's None), rebuilt and compared, of the
+    orders the last iteration records."""
     if not isinstance(fr, list) or len(fr) != nblocks:
         raise ck.fail("fits", f"expected a list of {nblocks} entries (one per block)")
     if fr[-1] is not None:
@@ -494,8 +527,14 @@ def load_checkpoint(
         got = [0 if f is None else f.order for f in fits]
         if got != history[-1].fit_orders:
             raise ck.fail("fits", f"have orders {got}; history records {history[-1].fit_orders}")
+    return fits
 
-    # --- stopping rule: stale and done recomputed --------------------------------------
+
+def _check_stopping(
+    ck: _Checker, st: dict[str, Any], history: list[Any], total: int, stop_tol: float,
+    patience: int,
+) -> None:  # fmt: skip
+    """``stale`` and ``done`` recomputed from the stopping rule; ``weighted``, ``bound``."""
     stale = 0
     by_rule = False
     for i, h in enumerate(history):
@@ -526,13 +565,17 @@ def load_checkpoint(
             ck.boolean(st[key], key)
     if st.get("bound") is not None:
         ck.number(st["bound"], "bound", lo=0.0, strict=True)
-    gplant = None
-    if st.get("gplant") is not None:
-        if not gplant_allowed:
-            raise ck.fail("gplant", "is set, but the request is not D-G-K")
-        gplant = ck.statespace(st["gplant"], "gplant", *plant_shape)
 
-    # --- best: recomputed from the history; best_K re-measured --------------------------
+
+def _read_best(
+    ck: _Checker,
+    st: dict[str, Any],
+    history: list[Any],
+    controller_shape: tuple[int, int],
+    remeasure: Callable[[control.StateSpace], float],
+) -> control.StateSpace | None:
+    """``best`` recomputed from the history; ``best_K`` of the recorded order, its μ
+    re-measured and compared with the recorded peak."""
     best, best_raw = None, st["best"]
     for i, h in enumerate(history):
         if becomes_best(history[:i], h):
@@ -560,4 +603,4 @@ def load_checkpoint(
             raise ck.fail(
                 "best_K", f"has μ {mu:.6g} on the plant; history[{best}] records {rec:.6g}"
             )
-    return st, history, fits, best_K, gplant
+    return best_K
