@@ -119,6 +119,22 @@ _LOWER_RQI_ITERS = 20  # Rayleigh-quotient / Newton steps per candidate eigenval
 _LOWER_PRUNE = 0.9  # refinement stops for |λ| below this times the best converged one
 
 
+def _rounded_candidates(Qlist: list[np.ndarray], s: BlockStructure) -> np.ndarray:
+    """The candidate Q stack of :func:`_lower` with real blocks: per start, its real
+    scalars rounded to their sign and to their real part, then the vertices ±I."""
+    re_e, n = s.real_entries, s.n
+    cands = []
+    for Q in Qlist:
+        qr = Q[re_e, re_e].real
+        for vals in (np.where(qr >= 0, 1.0, -1.0), qr):
+            Qc = Q.copy()
+            Qc[re_e, re_e] = vals
+            cands.append(Qc)
+    for sign in (1.0, -1.0):
+        cands.append(sign * np.eye(n, dtype=complex))
+    return np.array(cands)
+
+
 def _lower(
     M: np.ndarray,
     Mp: np.ndarray,
@@ -174,19 +190,8 @@ def _lower(
             if r[0] > best[0]:
                 best = r
         return best
-    re_e = s.real_entries
     d0 = np.arange(n)
-    # candidate Q stack: per start, real scalars rounded to their sign and to their real part
-    cands = []
-    for Q in Qlist:
-        qr = Q[re_e, re_e].real
-        for vals in (np.where(qr >= 0, 1.0, -1.0), qr):
-            Qc = Q.copy()
-            Qc[re_e, re_e] = vals
-            cands.append(Qc)
-    for sign in (1.0, -1.0):
-        cands.append(sign * np.eye(n, dtype=complex))
-    Qc = np.array(cands)
+    Qc = _rounded_candidates(Qlist, s)
     C = Qc.shape[0]
     ev, X = np.linalg.eig(Mp @ Qc)
     # starts: the _LOWER_NTOP largest eigenvalues of each M Q, plus its largest (nearly)
@@ -250,14 +255,26 @@ def _lower(
     Qd = Qf / lamr[:, None, None]
     Qd[:, d0[bt.real_e], d0[bt.real_e]] = Qd[:, d0[bt.real_e], d0[bt.real_e]].real
     deltas = Qd[:, s.row_idx][:, :, s.col_idx]
+    return _first_verified(M, s, bt, Qf, lamr, deltas, best)
+
+
+def _first_verified(
+    M: np.ndarray,
+    s: BlockStructure,
+    bt: _Batch,
+    Qf: np.ndarray,
+    lamr: np.ndarray,
+    deltas: np.ndarray,
+    best: tuple[float, np.ndarray | None, np.ndarray | None],
+) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+    """:func:`_lower`'s last step: of the refined candidates (``Qf`` with real eigenvalue
+    ``lamr`` of M Q, perturbations ``deltas``), the first whose bound verifies, in order
+    of the bound it would certify; ``best`` when none does."""
     # candidates ranked by the bound they would certify, |λ| / σ̄(Q) (Q block-diagonal:
     # σ̄ is the largest block norm), then screened in chunks of _LOWER_CHUNK by the stacked
     # check and fully checked (structure included) from the best down: most of the stack
     # never needs its SVDs, since the first chunk almost always holds the winner
-    sq = np.max(np.abs(Qf[:, d0[~bt.full_e], d0[~bt.full_e]]), axis=1, initial=0.0)
-    for i in bt.full_blocks:
-        sl = s.slc(i)
-        sq = np.maximum(sq, np.linalg.norm(Qf[:, sl, sl], 2, axis=(1, 2)))
+    sq = _blockdiag_norm(bt, Qf)
     est = np.abs(lamr) / np.where(sq > 0, sq, np.inf)
     order = np.argsort(-est, kind="stable")
     for c0 in range(0, order.size, _LOWER_CHUNK):
@@ -494,6 +511,45 @@ def _rqi_real(
     return f, lam, conv
 
 
+def _blockdiag_norm(bt: _Batch, X: np.ndarray) -> np.ndarray:
+    """σ̄ of each block-diagonal matrix of the stack ``X`` (structure ``bt.s``): its
+    largest block norm, |x| for the scalar blocks, no SVD of the whole matrix."""
+    s, d0 = bt.s, np.arange(bt.n)
+    sq = np.max(np.abs(X[:, d0[~bt.full_e], d0[~bt.full_e]]), axis=1, initial=0.0)
+    for i in bt.full_blocks:
+        sl = s.slc(i)
+        sq = np.maximum(sq, np.linalg.norm(X[:, sl, sl], 2, axis=(1, 2)))
+    return sq
+
+
+def _distinct_starts(Q: np.ndarray, beta: np.ndarray, m: int, ns: int) -> np.ndarray:
+    """Mask of the rows of ``ns`` stacked start blocks (``m`` frequencies each) whose
+    power iteration did not converge to the same Q and β as an earlier start's."""
+    keep = np.ones(m * ns, bool)
+    for k in range(1, ns):
+        cur = slice(k * m, (k + 1) * m)
+        for j in range(k):
+            prv = slice(j * m, (j + 1) * m)
+            same = np.abs(Q[cur] - Q[prv]).max(axis=(1, 2)) <= 1e-9
+            same &= np.abs(beta[cur] - beta[prv]) <= 1e-9 * beta[prv]
+            keep[cur] &= ~same
+    return keep
+
+
+def _better_neighbours(lb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, their neighbour) for every frequency whose next or previous neighbour has
+    a higher lower bound (relative 1e-6): the neighbour's certificate is a start there."""
+    m = lb.size
+    rows = np.arange(m)
+    rr, ss = [], []
+    for sh in (1, -1):
+        nb_ = np.clip(rows - sh, 0, m - 1)
+        want = (lb[nb_] > lb * (1 + 1e-6)) & (nb_ != rows)
+        rr.append(rows[want])
+        ss.append(nb_[want])
+    return np.concatenate(rr), np.concatenate(ss)
+
+
 def _lower_batch(
     bt: _Batch,
     M: np.ndarray,
@@ -554,10 +610,7 @@ def _lower_batch(
         # σ̄ is its largest block norm), so only each frequency's best is checked
         # (σ_min(I − MΔ)), then the next best where that check fails: the choice of
         # checking them all, with a fraction of the SVDs (~20 % of the lower bound's time)
-        sq = np.max(np.abs(Qd[:, d0[~bt.full_e], d0[~bt.full_e]]), axis=1, initial=0.0)
-        for i in bt.full_blocks:
-            sl = s.slc(i)
-            sq = np.maximum(sq, np.linalg.norm(Qd[:, sl, sl], 2, axis=(1, 2)))
+        sq = _blockdiag_norm(bt, Qd)
         est = np.where(sq > 0, 1.0 / np.where(sq > 0, sq, 1.0), 0.0)
         order = np.lexsort((-est, r))
         left = est[order] > lb[r[order]]
@@ -601,22 +654,8 @@ def _lower_batch(
         # that frequency is the same candidate: refined once (on the benchmark's sweep
         # the random start lands on the singular-vector start's fixed point at 50-100 %
         # of the frequencies; its refinement is ~half the lower bound's time)
-        keep = np.ones(m * ns, bool)
-        for k in range(1, ns):
-            cur = slice(k * m, (k + 1) * m)
-            for j in range(k):
-                prv = slice(j * m, (j + 1) * m)
-                same = np.abs(Q[cur] - Q[prv]).max(axis=(1, 2)) <= 1e-9
-                same &= np.abs(beta[cur] - beta[prv]) <= 1e-9 * beta[prv]
-                keep[cur] &= ~same
-        Qb, qd, a, y0, beta, rows_s = (
-            Qb[keep],
-            qd[keep],
-            a[keep],
-            y0[keep],
-            beta[keep],
-            rows_s[keep],
-        )
+        keep = _distinct_starts(Q, beta, m, ns)
+        Qb, qd, a, y0, beta, rows_s = (x[keep] for x in (Qb, qd, a, y0, beta, rows_s))
         fs = [
             np.where(bt.isreal_b, fr, 1.0).astype(complex)
             for fr in (np.sign(qd.real) + (qd.real == 0), qd.real)
@@ -632,13 +671,7 @@ def _lower_batch(
     # neighbours' certificates as starts (the lower bound is continuous in ω almost
     # everywhere, so a Δ found at one frequency is a good start at the next)
     for _ in range(2):
-        rr, ss = [], []
-        for sh in (1, -1):
-            nb_ = np.clip(rows - sh, 0, m - 1)
-            want = (lb[nb_] > lb * (1 + 1e-6)) & (nb_ != rows)
-            rr.append(rows[want])
-            ss.append(nb_[want])
-        r, src = np.concatenate(rr), np.concatenate(ss)
+        r, src = _better_neighbours(lb)
         if r.size == 0:
             break
         consider(st_Qb[src], st_f[src], st_l[src], st_x[src], st_y[src], r)
