@@ -627,6 +627,53 @@ def _f_batch_z(
     return fval, gz, lam1
 
 
+def _bfgs_direction(
+    H: np.ndarray, idx: np.ndarray, g: np.ndarray, gn: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Quasi-Newton direction −H g of rows ``idx`` and its slope gᵀd; a row whose H gives
+    no descent has H reset to I (in place) and steepest descent instead."""
+    d = -np.einsum("mij,mj->mi", H[idx], g)
+    slope = np.einsum("mi,mi->m", g, d)
+    badd = slope >= 0
+    if badd.any():
+        H[idx[badd]] = np.eye(H.shape[1])
+        d[badd] = -g[badd]
+        slope[badd] = -(gn[badd] ** 2)
+    return d, slope
+
+
+def _trial_steps(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The line search's trial steps from its second round on, _LS_MULTI per row in one
+    stacked call: the points the sequential bisection of (lo, hi) (or doubling, while no
+    upper end is known) would try next if each trial were too long (most rows that get
+    here are backtracking). A row costs ~7 µs, a call ~100-200 µs: on the benchmark's
+    mixed sweep 358 stacked evaluations instead of 495, every bound equal or lower (by up
+    to 5e-4 relative)."""
+    kk = 2.0 ** -np.arange(1, _LS_MULTI + 1)
+    fin = np.isfinite(hi)
+    hij = np.where(fin, hi, 0.0)
+    return np.where(
+        fin[:, None],
+        lo[:, None] + (hij - lo)[:, None] * kk[None, :],
+        np.minimum(lo[:, None] / kk[None, :], 1e3),
+    )
+
+
+def _bfgs_update(
+    H: np.ndarray, gi: np.ndarray, s_: np.ndarray, y_: np.ndarray, rho: np.ndarray
+) -> None:
+    """The BFGS inverse-Hessian update of rows ``gi`` of H (in place), for steps ``s_``,
+    gradient changes ``y_`` and ρ = 1/(sᵀy) > 0."""
+    Hg = H[gi]
+    Hy = np.einsum("mij,mj->mi", Hg, y_)
+    yHy = np.einsum("mi,mi->m", y_, Hy)
+    H[gi] = (
+        Hg
+        - rho[:, None, None] * (s_[:, :, None] * Hy[:, None, :] + Hy[:, :, None] * s_[:, None, :])
+        + (rho * rho * yHy + rho)[:, None, None] * (s_[:, :, None] * s_[:, None, :])
+    )
+
+
 def _bfgs_batch(
     bt: _Batch,
     Mp: np.ndarray,
@@ -663,13 +710,7 @@ def _bfgs_batch(
         g = gx[idx]
         gn = np.linalg.norm(g, axis=1)
         stop = gn <= 1e-13 * np.maximum(1.0, np.abs(fx[idx]))
-        d = -np.einsum("mij,mj->mi", H[idx], g)
-        slope = np.einsum("mi,mi->m", g, d)
-        badd = slope >= 0
-        if badd.any():
-            H[idx[badd]] = eye
-            d[badd] = -g[badd]
-            slope[badd] = -(gn[badd] ** 2)
+        d, slope = _bfgs_direction(H, idx, g, gn)
         tt = np.where(reset[idx], np.minimum(1.0, 1.0 / np.maximum(gn, 1e-300)), 1.0)
         lo = np.zeros(idx.size)
         hi = np.full(idx.size, math.inf)
@@ -685,23 +726,7 @@ def _bfgs_batch(
             j = np.flatnonzero(~done)
             if j.size == 0:
                 break
-            if _ls == 0:
-                tk = tt[j, None]
-            else:
-                # from the second round on, _LS_MULTI trial steps per row in one stacked
-                # call: the points the sequential bisection (or doubling, while no upper
-                # end is known) would try next if each trial were too long (most rows
-                # that get here are backtracking). A row costs ~7 µs, a call ~100-200 µs:
-                # on the benchmark's mixed sweep 358 stacked evaluations instead of 495,
-                # every bound equal or lower (by up to 5e-4 relative).
-                kk = 2.0 ** -np.arange(1, _LS_MULTI + 1)
-                fin = np.isfinite(hi[j])
-                hij = np.where(fin, hi[j], 0.0)
-                tk = np.where(
-                    fin[:, None],
-                    lo[j, None] + (hij - lo[j])[:, None] * kk[None, :],
-                    np.minimum(lo[j, None] / kk[None, :], 1e3),
-                )
+            tk = tt[j, None] if _ls == 0 else _trial_steps(lo[j], hi[j])
             nk = tk.shape[1]
             xk = X[idx[j]][:, None, :] + tk[:, :, None] * d[j][:, None, :]
             fk, gk, lk = _f_batch_z(
@@ -758,18 +783,7 @@ def _bfgs_batch(
             upd & (sy > 0) & (sy > 1e-14 * np.linalg.norm(sk, axis=1) * np.linalg.norm(yk, axis=1))
         )
         if good.any():
-            gi = idx[good]
-            s_, y_ = sk[good], yk[good]
-            rho = 1.0 / sy[good]
-            Hg = H[gi]
-            Hy = np.einsum("mij,mj->mi", Hg, y_)
-            yHy = np.einsum("mi,mi->m", y_, Hy)
-            H[gi] = (
-                Hg
-                - rho[:, None, None]
-                * (s_[:, :, None] * Hy[:, None, :] + Hy[:, :, None] * s_[:, None, :])
-                + (rho * rho * yHy + rho)[:, None, None] * (s_[:, :, None] * s_[:, None, :])
-            )
+            _bfgs_update(H, idx[good], sk[good], yk[good], 1.0 / sy[good])
         small = dec <= rtol * np.maximum(np.abs(ft), 1e-300)
         stall[idx] = np.where(small, stall[idx] + 1, 0)
         act[idx[fail | reached | (upd & (stall[idx] >= 2))]] = False
