@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import _core
+from .. import simulate_link
 from ..ident import FloatArray, LinkParameters, chirp, identify
 
 __all__ = [
@@ -125,7 +125,7 @@ def reproduce_table1(
     _, u = chirp(T, dt, 0.0, w1, amplitude, offset)
     # Start at rest at the static equilibrium of the offset voltage.
     q0 = math.asin(max(-1.0, min(1.0, truth["E"] * offset / truth["Mg"])))
-    sim = _core.simulate_link(
+    sim = simulate_link(
         u,
         dt,
         truth["J"],
@@ -203,7 +203,7 @@ def spring_experiment(
     ad = amplitude * omega**2 * np.cos(omega * t)
     drive = P["J"] * ad + P["D"] * vd + P["Mg"] * np.sin(qd) + P["C"] * np.sign(vd)
     u = (drive + k * (qd - q_rest)) / P["E"]
-    sim = _core.simulate_link(
+    sim = simulate_link(
         u,
         dt,
         P["J"],
