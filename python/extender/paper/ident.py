@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import _core
+from .. import simulate_link
 from ..ident import FloatArray, LinkParameters, chirp, identify
 
 __all__ = [
@@ -34,9 +34,7 @@ DEFAULT_CHIRP = {"amplitude": 0.4, "offset": 0.1, "T": 60.0, "w0": 0.0, "w1": 10
 def _simulate(u: FloatArray, dt: float, link: dict[str, float], **options: Any) -> dict[str, Any]:
     """The simulated link (Eq. 2 with stick-slip) with the parameters ``link`` (Table 1's
     keys J, D, Mg, C, E) driven by the voltage ``u`` (V) at period ``dt`` (s)."""
-    return _core.simulate_link(
-        u, dt, link["J"], link["D"], link["Mg"], link["C"], link["E"], **options
-    )
+    return simulate_link(u, dt, link["J"], link["D"], link["Mg"], link["C"], link["E"], **options)
 
 
 @dataclass(frozen=True)
