@@ -63,23 +63,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _musyn_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The keyword arguments of :func:`extender.robust.musyn` the command line sets.
+def _musyn_options(args: argparse.Namespace) -> Any:
+    """The :class:`~extender.robust.MusynOptions` the command line sets (the rest default).
 
-    One place, so that switching to a ``MusynOptions`` object later is one edit.
+    ``--progress``/``--checkpoint`` are not options of the design (they change how a run
+    is watched and saved, not what it computes) and are passed to ``musyn`` apart.
     """
+    from ..robust import MusynOptions
+
     opts: dict[str, Any] = {
         "iterations": args.iterations,
         "dscale_order": args.dscale_order,
         "omega": omega_grid(args),
         "mixed": args.mixed,
-        "progress": not args.no_progress,
-        "checkpoint": args.checkpoint,
         "dfit_method": args.dfit_method,
     }
     if args.starts is not None:
         opts["starts"] = tuple(args.starts)
-    return opts
+    return MusynOptions(**opts)
 
 
 def _check_args(args: argparse.Namespace) -> None:
@@ -147,7 +148,14 @@ def run(args: argparse.Namespace) -> int:
         )
     P, blk, nmeas, ncon = musyn_arguments(usys, args.nmeas, args.ncon, None)
     inputs, outputs = controller_channels(usys, nmeas, ncon)
-    res = musyn(usys, nmeas, ncon, **_musyn_options(args))
+    res = musyn(
+        usys,
+        nmeas,
+        ncon,
+        options=_musyn_options(args),
+        progress=not args.no_progress,
+        checkpoint=args.checkpoint,
+    )
     K, kind = res.K, res.mu_kind
     reduced = None
     if args.order is not None or args.tol is not None:
