@@ -4,7 +4,6 @@ K.json --plant PLANT.json``, end to end through the 1 kHz runtime binary."""
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import json
 import re
@@ -15,6 +14,7 @@ from typing import Any
 import control
 import numpy as np
 import pytest
+from example_models import own_plant
 
 import extender
 from extender import uncertain as U
@@ -23,15 +23,6 @@ from extender.cli import main
 ROOT = Path(__file__).resolve().parents[1]
 OMEGA = ["--omega", "0.01", "1000", "40"]
 UNITS = {"u": "N", "y": "m", "r": "m"}
-
-
-def own_plant() -> U.UncertainPlant:
-    """The generalized plant of examples/own_plant.py (inputs r, n, u; outputs e_p, e_u, y)."""
-    spec = importlib.util.spec_from_file_location("own_plant", ROOT / "examples" / "own_plant.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.model()  # type: ignore[no-any-return]
 
 
 def _main(argv: list[str]) -> tuple[int, str, str]:

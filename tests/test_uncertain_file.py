@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 from typing import Any
@@ -10,20 +9,12 @@ from typing import Any
 import control
 import numpy as np
 import pytest
+from example_models import own_plant
 
 from extender import uncertain as U
 
 ROOT = Path(__file__).resolve().parents[1]
 OMEGA = np.logspace(-2, 3, 40)
-
-
-def own_plant() -> U.UncertainPlant:
-    """The generalized plant of examples/own_plant.py."""
-    spec = importlib.util.spec_from_file_location("own_plant", ROOT / "examples" / "own_plant.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.model()  # type: ignore[no-any-return]
 
 
 def three_kinds() -> U.UncertainPlant:

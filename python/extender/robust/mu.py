@@ -322,6 +322,17 @@ class MuSweep:
     scalings: list[MuScalings]
     bounds: list[MuBounds] = field(repr=False)
 
+    @classmethod
+    def from_bounds(cls, omega: np.ndarray, bounds: list[MuBounds]) -> MuSweep:
+        """The sweep of per-frequency results ``bounds`` over ``omega`` (rad/s)."""
+        return cls(
+            omega=omega,
+            upper=np.array([b.upper for b in bounds]),
+            lower=np.array([b.lower for b in bounds]),
+            scalings=[b.scalings for b in bounds],
+            bounds=bounds,
+        )
+
     @property
     def peak_upper(self) -> float:
         """Largest upper bound over the grid (dimensionless)."""
@@ -468,13 +479,7 @@ def mu_sweep(
 
             with tqdm(total=om.size, desc="mu sweep", unit="ω") as bar0:
                 bar0.update(om.size)
-        return MuSweep(
-            omega=om,
-            upper=np.array([b.upper for b in res]),
-            lower=np.array([b.lower for b in res]),
-            scalings=[b.scalings for b in res],
-            bounds=res,
-        )
+        return MuSweep.from_bounds(om, res)
 
     def run(idx: np.ndarray, bar: Any) -> list[MuBounds]:
         out: list[MuBounds] = []
@@ -532,10 +537,4 @@ def mu_sweep(
     finally:
         if bar is not None:
             bar.close()
-    return MuSweep(
-        omega=om,
-        upper=np.array([b.upper for b in res]),
-        lower=np.array([b.lower for b in res]),
-        scalings=[b.scalings for b in res],
-        bounds=res,
-    )
+    return MuSweep.from_bounds(om, res)
