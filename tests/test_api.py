@@ -24,17 +24,17 @@ def test_api_names():
 
 
 def test_musyn_signature_matches_api():
+    """musyn(P, blk, nmeas, ncon, *, options=MusynOptions(...), progress, checkpoint, ...)
+    and the options' defaults as docs/api.md gives them."""
     params = inspect.signature(extender.robust.musyn).parameters
-    for kw, default in (
-        ("dscale_order", 5),
-        ("mixed", False),
-        ("omega", None),
-        ("progress", True),
-        ("checkpoint", None),
-    ):
+    for kw, default in (("options", None), ("progress", True), ("checkpoint", None)):
         assert params[kw].default == default, kw
         assert params[kw].kind is inspect.Parameter.KEYWORD_ONLY, kw
-    assert "iterations" in params
+    assert params["keywords"].kind is inspect.Parameter.VAR_KEYWORD  # the options, one by one
+    defaults = {f.name: f.default for f in extender.robust.MusynOptions.describe()}
+    for kw, default in (("dscale_order", 5), ("mixed", False), ("omega", None)):
+        assert defaults[kw] == default, kw
+    assert "iterations" in defaults
 
 
 def test_export_controller_signature_matches_api():
