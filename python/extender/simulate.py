@@ -27,6 +27,7 @@ import numpy.typing as npt
 
 from . import _core
 from .compat import check_extender_controller
+from .fileio import refuse_unknown
 
 __all__ = [
     "FAULT_CODES",
@@ -216,11 +217,7 @@ _SAFETY_KEYS = frozenset(
 def _safety_options(safety: Mapping[str, float | bool] | None) -> dict[str, float | bool]:
     """``safety`` as a dict, refused if it names a key the safety layer does not have."""
     extra = dict(safety or {})
-    if set(extra) - _SAFETY_KEYS:
-        raise ValueError(
-            f"safety has keys {sorted(set(extra) - _SAFETY_KEYS)}; expected some of "
-            f"{sorted(_SAFETY_KEYS)}"
-        )
+    refuse_unknown("safety", extra, _SAFETY_KEYS)
     return extra
 
 
@@ -509,9 +506,7 @@ def simulate(
     spec, table = human_spec(human)
     inj = dict(inject or {})
     allowed = {"nan_at", "silence_from", "drop_prob", "delay", "drop_seed", "bias", "bias_from"}
-    unknown = set(inj) - allowed
-    if unknown:
-        raise ValueError(f"inject has keys {sorted(unknown)}; expected some of {sorted(allowed)}")
+    refuse_unknown("inject", inj, allowed)
     extra = _safety_options(safety)
     A, B, C, D = ctrl.discrete
     limits = [(lo, hi) for _, _, lo, hi in ctrl.output_channels]

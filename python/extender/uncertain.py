@@ -61,6 +61,8 @@ import control
 import numpy as np
 from scipy.linalg import block_diag
 
+from .fileio import atomic_write_text
+
 __all__ = [
     "BlockUse",
     "UComplex",
@@ -610,12 +612,10 @@ class UncertainPlant:
         >>> load(path).elements[0].hi
         3.0
         """
-        from . import fileio
-
         doc = _document(self, name)
         where = f"{os.fspath(path)} (not written)"
         _parse(json.loads(json.dumps(doc, allow_nan=True)), where)
-        return fileio.atomic_write_text(path, _dumps(doc))
+        return atomic_write_text(path, _dumps(doc))
 
     @property
     def nw(self) -> int:
