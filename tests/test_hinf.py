@@ -295,9 +295,21 @@ def test_gamma_hint_saves_attempts(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(slycot, "sb10ad", counting)
     _, _, g0 = hinfsyn(Ps, 1, 1)
     plain = len(calls)
+    # the premise: a hint at which a controller verifies. SB10AD refuses some feasible γ
+    # on this D-scaled plant (1.02 g0 with single-threaded OpenBLAS), so the first of
+    # 2 %, 3 %, 5 % above g0 that verifies is the hint
+    for factor in (1.02, 1.03, 1.05):
+        try:
+            hinfsyn(Ps, 1, 1, gamma=g0 * factor)
+            break
+        except HinfError:
+            continue
+    else:
+        pytest.fail(f"no controller verifies at 2-5 % above gamma_opt = {g0:.6g}")
     calls.clear()
-    hinfsyn(Ps, 1, 1, gamma_hint=g0 * 1.02)
+    _, _, g_hint = hinfsyn(Ps, 1, 1, gamma_hint=g0 * factor)
     assert len(calls) < plain
+    assert g_hint <= g0 * (1 + 1e-3) * factor  # never worse than the hint itself
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf")])

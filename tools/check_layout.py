@@ -39,6 +39,7 @@ LAYERS: dict[str, int] = {
     # 0: leaves: the Rust extension, files, provenance, the version, the moved-path table
     "_core": 0,
     "_version": 0,
+    "blas": 0,
     "fileio": 0,
     "provenance": 0,
     "_moved": 0,

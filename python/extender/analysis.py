@@ -15,6 +15,7 @@ import math
 import control
 import numpy as np
 
+from .blas import single_threaded
 from .export import discretize
 from .robust.systems import lft
 
@@ -34,6 +35,7 @@ def closed_loop_stable(P: control.StateSpace, K: control.StateSpace, nmeas: int,
     return closed_loop_max_real_pole(P, K, nmeas, ncon) < 0
 
 
+@single_threaded
 def closed_loop_max_real_pole(
     P: control.StateSpace, K: control.StateSpace, nmeas: int, ncon: int
 ) -> float:
@@ -54,6 +56,7 @@ def closed_loop_max_real_pole(
     return float(np.max(np.linalg.eigvals(np.asarray(CL.A, float)).real))
 
 
+@single_threaded
 def sampled_loop_spectral_radius(
     P: control.StateSpace, K: control.StateSpace, nmeas: int, ncon: int, dt: float = 1e-3
 ) -> float:

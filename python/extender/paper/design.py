@@ -19,9 +19,9 @@ from typing import Any
 
 import control
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from ..analysis import closed_loop_max_real_pole, closed_loop_stable, sampled_loop_spectral_radius
+from ..blas import single_threaded
 from ..export import export_controller
 from ..fileio import atomic_write_text, strict_json
 from ..provenance import provenance
@@ -109,6 +109,7 @@ def _complexified(blk: np.ndarray) -> np.ndarray:
     return np.column_stack([np.abs(blk[:, 0]), blk[:, 1]])
 
 
+@single_threaded
 def analyze_controller(
     K: control.StateSpace,
     problem: ExtenderProblem | None = None,
@@ -151,10 +152,9 @@ def analyze_controller(
         measurement=measurement, noise=False, disturbance=disturbance
     )
     omega = default_omega() if omega is None else np.asarray(omega, float)
-    with threadpool_limits(limits=1, user_api="blas"):  # small matrices: see robust.dk
-        stable = closed_loop_stable(P, K, nmeas, ncon)
-        CL = lft(P, K, nmeas, ncon)
-        sweep = mu_sweep(CL, blk if mixed else _complexified(blk), omega)
+    stable = closed_loop_stable(P, K, nmeas, ncon)
+    CL = lft(P, K, nmeas, ncon)
+    sweep = mu_sweep(CL, blk if mixed else _complexified(blk), omega)
     return sweep, stable
 
 
@@ -163,6 +163,7 @@ def analyze_controller(
 UNSTABLE_REDUCTION_SCORE = 1e3
 
 
+@single_threaded
 def design(
     problem: ExtenderProblem | None = None,
     *,

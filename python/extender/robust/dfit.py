@@ -47,6 +47,7 @@ import control
 import numpy as np
 from scipy.optimize import least_squares, lsq_linear
 
+from ..blas import single_threaded
 from .reduce import balreal
 
 __all__ = ["METHODS", "DScaleFit", "fit_dscale", "fit_dscales"]
@@ -162,6 +163,7 @@ def _check(omega: object, mag: object, weights: object) -> tuple[np.ndarray, ...
     return w, d, wt / wt.max()
 
 
+@single_threaded
 def fit_dscale(
     omega: np.ndarray,
     mag: np.ndarray,
@@ -403,6 +405,7 @@ def _starts(
     return starts
 
 
+@single_threaded
 def fit_dscales(
     omega: np.ndarray,
     mags: Sequence[np.ndarray],

@@ -13,8 +13,9 @@ Synthesis Toolbox):
    the candidate fits the one whose scaled loop has the lowest continuous-frequency H∞
    norm (an upper bound on the next γ) is kept (:func:`_fit_block_scalings`).
 
-BLAS runs single-threaded inside :func:`musyn` (threadpoolctl): the matrices are small
-and OpenBLAS threads on a loaded 2-core machine slowed SB10AD ~25×.
+BLAS runs single-threaded inside :func:`musyn` (:func:`extender.blas.single_threaded`):
+the matrices are small, OpenBLAS threads on a loaded 2-core machine slowed SB10AD ~25×,
+and a threaded BLAS rounds differently with the number of threads.
 
 Iteration 0 is the plain H∞ design (D = I); ``iterations`` D-K steps follow, so the
 history has ``iterations + 1`` entries, like the paper's "after 4 D-K iterations".
@@ -171,8 +172,8 @@ from typing import Any, NamedTuple, Unpack
 
 import control
 import numpy as np
-from threadpoolctl import threadpool_limits
 
+from ..blas import single_threaded
 from . import hinf as _hinf
 from .dfit import DScaleFit, fit_dscale, fit_dscales
 from .dk_checkpoint import (
@@ -656,6 +657,7 @@ def _gscaled(
     return Pg, mu_sweep(CLg, blk_c, omega), freqresp(CLg, omega)
 
 
+@single_threaded
 def musyn(
     P: Any,
     blk: Any,
@@ -901,10 +903,6 @@ def _run_chains(
         done_bar = sum(min(len(ch.history), probe) for ch in chains)
         bar = tqdm(total=n_bar, initial=done_bar, desc="D-K", unit="iter", leave=True)
 
-    # Single-threaded BLAS: every matrix here is small (<= ~100 states), and OpenBLAS's
-    # threads on a loaded 2-core machine made one SB10AD call on a 3-state plant take
-    # 130 ms instead of 5 ms (spin-waiting). threadpoolctl reaches slycot's own OpenBLAS.
-    limiter = threadpool_limits(limits=1, user_api="blas")
     try:
         for ch in chains:
             _advance(ch, probe, bar, len(chains) > 1)
@@ -913,7 +911,6 @@ def _run_chains(
         summary = [(ch.start, ch.rank(probe)[1]) for ch in chains]
         _advance(chosen, pb.total, bar, len(chains) > 1)
     finally:
-        limiter.restore_original_limits()
         if bar is not None:
             bar.close()
     return chosen, summary
@@ -1124,9 +1121,8 @@ class _Chain:
         if ckpt is not None and ckpt.exists():
             # every field checked before use (dk_checkpoint): best_K's μ is re-measured here
             def remeasure(K: control.StateSpace) -> float:
-                with threadpool_limits(limits=1, user_api="blas"):
-                    CL = lft(pb.P, K, pb.nmeas, pb.ncon)
-                    return mu_sweep(CL, pb.blk_mu, pb.omega).peak_upper
+                CL = lft(pb.P, K, pb.nmeas, pb.ncon)  # (musyn runs on one BLAS thread)
+                return mu_sweep(CL, pb.blk_mu, pb.omega).peak_upper
 
             self.state, self.history, self.fits, self.best_K, _ = load_checkpoint(
                 ckpt,

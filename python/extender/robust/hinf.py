@@ -29,6 +29,7 @@ import control
 import numpy as np
 import slycot
 
+from ..blas import single_threaded
 from .norms import hinfnorm, statespace_data
 from .systems import lft
 
@@ -162,6 +163,7 @@ _SB10AD_INFO = {
 }
 
 
+@single_threaded
 def hinfsyn(
     P: Any,
     nmeas: int,

@@ -58,6 +58,7 @@ from typing import Any
 
 import numpy as np
 
+from ..blas import single_threaded
 from .mu_batch import _POLISH_GAP, _sweep_batch
 from .mu_lower import _lower, _verify
 
@@ -90,6 +91,7 @@ __all__ = ["BlockStructure", "MuBounds", "MuScalings", "MuSweep", "mussv", "mu_s
 # --------------------------------------------------------------------------------------
 # Public API
 # --------------------------------------------------------------------------------------
+@single_threaded
 def mussv(
     M: Any,
     blk: Any,
@@ -385,6 +387,7 @@ def freqresp(sys: Any, omega: np.ndarray) -> np.ndarray:
     return Ch[None] @ X + D[None]
 
 
+@single_threaded
 def mu_sweep(
     sys: Any,
     blk: Any,

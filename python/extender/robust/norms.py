@@ -52,6 +52,8 @@ import scipy.linalg
 import scipy.optimize
 import slycot
 
+from ..blas import single_threaded
+
 __all__ = ["hinfnorm", "statespace_data"]
 
 #: relative agreement required between AB13DD's value and the directly evaluated σ̄, and
@@ -104,6 +106,7 @@ def statespace_data(
     return A, B, C, D, dt
 
 
+@single_threaded
 def hinfnorm(sys: Any, *, tol: float = 1e-10) -> tuple[float, float]:
     """H∞ norm of a stable system and the frequency of its peak, verified.
 

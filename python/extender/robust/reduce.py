@@ -36,6 +36,8 @@ import numpy as np
 import slycot
 from slycot.exceptions import SlycotResultWarning
 
+from ..blas import single_threaded
+
 __all__ = ["balred", "balreal", "hsvd"]
 
 
@@ -86,6 +88,7 @@ def _n_unstable(a: np.ndarray, alpha: float, dico: str = "C") -> int:
     return int(np.sum((np.abs(ev) if dico == "D" else ev.real) >= alpha))
 
 
+@single_threaded
 def hsvd(
     sys: control.StateSpace | control.TransferFunction, *, alpha: float | None = None
 ) -> np.ndarray:
@@ -135,6 +138,7 @@ def hsvd(
     return np.asarray(hsv[:ns], dtype=float)
 
 
+@single_threaded
 def balred(
     sys: control.StateSpace | control.TransferFunction,
     order: int | None = None,
@@ -262,6 +266,7 @@ def balred(
     return control.ss(ar[:nr, :nr], br[:nr, :], cr[:, :nr], dr, dt, **names)
 
 
+@single_threaded
 def balreal(sys: control.StateSpace | control.TransferFunction) -> control.StateSpace:
     """Balanced minimal realisation of a stable system (continuous, or discrete: dt > 0).
 

@@ -39,6 +39,7 @@ from typing import Any
 import control
 import numpy as np
 
+from ..blas import single_threaded
 from ..uncertain import UComplex, ULTIDyn, UncertainPlant, UReal
 from . import mu as _mu
 from . import systems
@@ -345,6 +346,7 @@ def _m11(ucl: UncertainPlant) -> control.StateSpace:
 # --------------------------------------------------------------------------------------
 # robstab
 # --------------------------------------------------------------------------------------
+@single_threaded
 def robstab(ucl: UncertainPlant, omega: Any = None) -> RobstabResult:
     """Robust stability margin of an uncertain closed loop (like MATLAB ``robstab``).
 
@@ -470,6 +472,7 @@ def _gain_with(Mw: np.ndarray, Du: np.ndarray, nw: int, nz: int) -> float:
     return float(np.linalg.norm(M22 + M21 @ X, 2))
 
 
+@single_threaded
 def wcgain(ucl: UncertainPlant, omega: Any = None, *, rtol: float = 1e-3) -> WcgainResult:
     """Worst-case peak gain of an uncertain closed loop (like MATLAB ``wcgain``).
 
