@@ -10,6 +10,7 @@ from .dk import DKIteration, MusynResult, musyn
 from .dk_options import MusynOptions
 from .hinf import HinfError, hinfnorm, hinfsyn
 from .mu import MuBounds, MuScalings, MuSweep, mu_sweep, mussv
+from .mu_floor import MuFloor, mu_floor
 from .reduce import balred, hsvd
 from .robstab import RobstabResult, WcgainResult, robstab, wcgain
 from .systems import UnstableSystemWarning
@@ -19,6 +20,7 @@ __all__ = [
     "DScaleFit",
     "HinfError",
     "MuBounds",
+    "MuFloor",
     "MuScalings",
     "MuSweep",
     "MusynOptions",
@@ -32,6 +34,7 @@ __all__ = [
     "hinfnorm",
     "hinfsyn",
     "hsvd",
+    "mu_floor",
     "mu_sweep",
     "mussv",
     "musyn",
