@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 import scipy.optimize
 
+from ..blas import single_threaded
 from . import systems as _systems
 from .mu import mussv
 from .mu_structure import BlockStructure, MuBounds, parse_blk
@@ -97,6 +98,7 @@ class MuFloor:
         return float(np.max(self.upper))
 
 
+@single_threaded
 def mu_floor(
     P: Any, blk: Any, nmeas: int, ncon: int, omega: Any = None, *, rounds: int = 3
 ) -> MuFloor:
