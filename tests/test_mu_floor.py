@@ -135,15 +135,30 @@ def test_hinfsyn_controller_mu_is_above_the_floor() -> None:
 
 
 def test_scalar_blocks_count_only_where_unreachable() -> None:
-    """A complex scalar block the controller reaches is not bounded (NaN); one it cannot
-    reach (its row of P12 zero) counts with mussv of its P11 entry, |P11_ii|."""
+    """A repeated complex scalar (2 × 2, δI) the controller reaches is not bounded (NaN);
+    one it cannot reach (its rows of P12 zero) counts with mussv of its P11 block."""
     rng = np.random.default_rng(2)
-    R = _cplx(rng, 1, 3, 3)
-    R[0, 0, 2] = 0.0  # block 0's row of P12
-    f = mu_floor(_frd(R, [1.0]), [[1, 0], [1, 0]], 1, 1, [1.0])
-    assert f.block_lower[0, 0] == pytest.approx(abs(R[0, 0, 0]), rel=1e-6)
+    R = _cplx(rng, 1, 5, 5)
+    R[0, 0:2, 4] = 0.0  # block 0's rows of P12
+    f = mu_floor(_frd(R, [1.0]), [[2, 0], [2, 0]], 1, 1, [1.0])
+    ref = mussv(R[0, 0:2, 0:2], [[2, 0]])
+    assert ref.lower <= f.block_lower[0, 0] * (1 + 1e-9) <= ref.upper * (1 + 1e-9)
     assert np.isnan(f.block_lower[0, 1])
     assert f.lower[0] <= f.upper[0] * (1 + 1e-9)
+
+
+def test_a_one_by_one_complex_scalar_is_a_full_block() -> None:
+    """δ (1 × 1, blk [1, 0]) and a 1 × 1 full block (blk [1, 1]) are the same
+    uncertainty: the same floor, by Parrott's value, reachable or not (block 0 is not:
+    its floor is |P11_00|; block 1 is, and a SISO Q can null a 1 × 1 block: 0)."""
+    rng = np.random.default_rng(5)
+    R = _cplx(rng, 1, 3, 3)
+    R[0, 0, 2] = 0.0  # block 0's row of P12
+    scalar = mu_floor(_frd(R, [1.0]), [[1, 0], [1, 0]], 1, 1, [1.0])
+    full = mu_floor(_frd(R, [1.0]), [[1, 1], [1, 1]], 1, 1, [1.0])
+    np.testing.assert_allclose(scalar.block_lower, full.block_lower, rtol=1e-12)
+    assert scalar.lower[0] == pytest.approx(abs(R[0, 0, 0]), rel=1e-12)
+    assert scalar.block_lower[0, 1] == pytest.approx(0.0, abs=1e-12)
 
 
 @pytest.mark.parametrize(

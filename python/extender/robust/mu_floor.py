@@ -284,7 +284,8 @@ def _lower_at(
     per = np.full(s.nblocks, math.nan)
     for i, kind in enumerate(s.kind):
         A, B, C = P11[rs[i], cs[i]], P12[rs[i]], P21[:, cs[i]]
-        if kind == "full":
+        # a 1×1 repeated complex scalar is a 1×1 full block: Parrott's value is exact
+        if kind == "full" or (kind == "complex" and A.shape == (1, 1)):
             per[i] = _parrott(A, B, C)[0]
         elif not np.any(B) or not np.any(C):  # the controller cannot reach this block
             per[i] = _bounds(A, s.blk[i : i + 1]).lower
