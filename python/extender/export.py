@@ -39,6 +39,29 @@ __all__ = [
 METHODS = ("tustin", "tustin-prewarp", "zoh")
 
 
+def _check_number(value: Any, field: str, expected: str) -> float:
+    """``value`` as a float, refused unless it is a finite real number (not a bool).
+
+    Why bools are refused: ``True`` is an ``int`` in Python, so ``dt=True`` would pass an
+    ``isinstance(dt, int | float)`` test and silently mean 1 s. ``expected`` says what the
+    number is (range and unit) for the message.
+
+    Examples
+    --------
+    >>> _check_number(0.001, "dt", "a finite number > 0 (s)")
+    0.001
+    >>> _check_number(True, "dt", "a finite number > 0 (s)")
+    Traceback (most recent call last):
+    ...
+    ValueError: dt is True (a bool); expected a finite number > 0 (s)
+    """
+    if isinstance(value, bool | np.bool_):
+        raise ValueError(f"{field} is {value!r} (a bool); expected {expected}")
+    if not isinstance(value, int | float | np.integer | np.floating) or not math.isfinite(value):
+        raise ValueError(f"{field} is {value!r}; expected {expected}")
+    return float(value)
+
+
 def as_statespace(K: Any, *, field: str = "K") -> control.StateSpace:
     """Return ``K`` (StateSpace, TransferFunction or (A, B, C, D)) as a continuous StateSpace.
 
@@ -56,6 +79,9 @@ def as_statespace(K: Any, *, field: str = "K") -> control.StateSpace:
     ValueError: K_red.C has non-finite entries; expected finite numbers
     """
     if isinstance(K, control.TransferFunction):
+        from .robust import systems
+
+        systems.check_proper(K, field)  # python-control's own error names no argument
         K = control.tf2ss(K)
     elif isinstance(K, tuple) and len(K) == 4:
         K = control.ss(*K)
@@ -91,13 +117,14 @@ def discretize(
     (1.0, 0.001, 0.0005)
     """
     K = as_statespace(K)
-    if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt is {dt!r}; expected a finite number > 0 (s)")
+    dt = _period(dt)
     if method not in METHODS:
         raise ValueError(f"method is {method!r}; expected one of {METHODS}")
     abcd = tuple(np.asarray(getattr(K, n), dtype=float) for n in "ABCD")
     if method == "tustin-prewarp":
         nyquist = math.pi / dt
+        if prewarp is not None:
+            _check_number(prewarp, "prewarp", f"a frequency in (0, {nyquist:.6g}) rad/s")
         if prewarp is None or not (0 < prewarp < nyquist):
             raise ValueError(
                 f"prewarp is {prewarp!r}; expected a frequency in (0, {nyquist:.6g}) rad/s "
@@ -112,6 +139,60 @@ def discretize(
     else:
         Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete(abcd, dt, method="zoh")
     return Ad, Bd, Cd, Dd
+
+
+def _period(dt: Any) -> float:
+    """The sample period ``dt`` (s), refused unless a finite number > 0 (bools too)."""
+    value = _check_number(dt, "dt", "a finite number > 0 (s)")
+    if not value > 0:
+        raise ValueError(f"dt is {dt!r}; expected a finite number > 0 (s)")
+    return value
+
+
+def _limits(
+    limits: Sequence[tuple[float | None, float | None]] | tuple[float, float] | None, m: int
+) -> list[tuple[float | None, float | None]]:
+    """One (min, max) per controller output (V), each a finite number or None, min <= max."""
+    if limits is None:
+        return [(None, None)] * m
+    if len(limits) == 2 and not isinstance(limits[0], tuple | list):
+        lims = [tuple(limits)] * m
+    else:
+        lims = [tuple(lim) for lim in limits]  # type: ignore[arg-type]
+    if len(lims) != m:
+        raise ValueError(f"limits has {len(lims)} entries; expected {m} (K's output count)")
+    out: list[tuple[float | None, float | None]] = []
+    for i, lim in enumerate(lims):
+        if len(lim) != 2:
+            raise ValueError(f"limits[{i}] is {lim!r}; expected a (min, max) pair")
+        lo, hi = (
+            None if v is None else _check_number(v, f"limits[{i}]", "a finite number or None (V)")
+            for v in lim
+        )
+        if lo is not None and hi is not None and lo > hi:
+            raise ValueError(f"limits[{i}] is ({lo}, {hi}); expected min <= max")
+        out.append((lo, hi))
+    return out
+
+
+def _named_channels(given: Sequence[Any], field: str) -> list[tuple[str, str]]:
+    """Controller channels as (name, unit) pairs of strings, each name non-empty.
+
+    The plant loader refuses an empty name (channels are wired by name) but the
+    controller loader takes it; refused here so both files follow one rule."""
+    out: list[tuple[str, str]] = []
+    for i, ch in enumerate(given):
+        if not (
+            isinstance(ch, tuple | list) and len(ch) == 2 and all(isinstance(v, str) for v in ch)
+        ):
+            raise ValueError(f"{field}[{i}] is {ch!r}; expected a (name, unit) pair of strings")
+        if not ch[0]:
+            raise ValueError(
+                f"{field}[{i}].name is the empty string; expected a channel name (the loop "
+                "connects channels by name)"
+            )
+        out.append((ch[0], ch[1]))
+    return out
 
 
 def _rows(M: np.ndarray) -> list[list[float]]:
@@ -190,17 +271,9 @@ def export_controller(
         raise ValueError(f"inputs has {len(inputs)} entries; expected {p} (K's input count)")
     if len(outputs) != m:
         raise ValueError(f"outputs has {len(outputs)} entries; expected {m} (K's output count)")
-    if limits is None:
-        lims: list[tuple[float | None, float | None]] = [(None, None)] * m
-    elif len(limits) == 2 and not isinstance(limits[0], tuple | list):
-        lims = [tuple(limits)] * m  # type: ignore[list-item]
-    else:
-        lims = [(lim[0], lim[1]) for lim in limits]  # type: ignore[index]
-    if len(lims) != m:
-        raise ValueError(f"limits has {len(lims)} entries; expected {m} (K's output count)")
-    for i, (lo, hi) in enumerate(lims):
-        if lo is not None and hi is not None and lo > hi:
-            raise ValueError(f"limits[{i}] is ({lo}, {hi}); expected min <= max")
+    inputs = _named_channels(inputs, "inputs")
+    outputs = _named_channels(outputs, "outputs")
+    lims = _limits(limits, m)
     for nm, M in zip("ABCD", (Ad, Bd, Cd, Dd), strict=True):
         if not np.all(np.isfinite(M)):
             raise ValueError(f"discrete {nm} has non-finite entries after {method}")
@@ -240,7 +313,12 @@ def export_controller(
         },
         "design": design,
     }
-    path = atomic_write_text(path, json.dumps(doc, indent=1))  # a reader never sees half a file
+    text = json.dumps(doc, indent=1)
+    # Validated before anything is written: a refused export must leave the file it
+    # would have replaced as it was. Then written atomically (a reader never sees half
+    # a file) and read back, so what is returned is what the runtime will load.
+    _core.Controller.from_json(text)
+    path = atomic_write_text(path, text)
     return load_controller(path)
 
 
@@ -371,8 +449,7 @@ def export_plant(
     from .robust import systems
 
     Gs = systems.as_system(G, "G", allow_frd=False)
-    if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt is {dt!r}; expected a finite number > 0 (s)")
+    dt = _period(dt)
     cont = None
     if systems.is_discrete(Gs):
         if not math.isclose(float(Gs.dt), float(dt), rel_tol=1e-9, abs_tol=0.0):
@@ -406,6 +483,8 @@ def export_plant(
         "D": _rows(Dd),
     }
     if x0 is not None:
+        if np.asarray(x0).dtype == bool:  # True would silently be 1.0
+            raise ValueError(f"x0 is {x0!r} (bools); expected {n} finite numbers (the order)")
         x = np.asarray(x0, dtype=float).ravel()
         if x.size != n or not np.all(np.isfinite(x)):
             raise ValueError(f"x0 has {x.size} entries; expected {n} finite numbers (the order)")
@@ -425,7 +504,11 @@ def export_plant(
         "provenance": provenance(),
         **_jsonable(metadata),
     }
-    out = atomic_write_text(path, json.dumps(doc, indent=1))
+    text = json.dumps(doc, indent=1)
+    # Validated first (the same Rust loader, on the text): a refused export (duplicate
+    # or empty channel names, an order above the cap, ...) leaves the old file intact.
+    _core.LtiPlant.from_json(text)
+    out = atomic_write_text(path, text)
     plant = load_plant(out)
     for w in plant.warnings:
         warnings.warn(f"export_plant: {w}", systems.UnstableSystemWarning, stacklevel=2)

@@ -33,6 +33,7 @@ __all__ = [
     "UnstableSystemWarning",
     "as_matrix",
     "as_system",
+    "check_proper",
     "default_grid",
     "freqresp",
     "is_discrete",
@@ -62,6 +63,45 @@ def _finite_matrices(sys: control.StateSpace, name: str) -> control.StateSpace:
     return sys
 
 
+def _degree(poly: Any) -> int:
+    """Degree of a polynomial given by its coefficients, highest power first (leading
+    zeros ignored; the zero polynomial has degree -1)."""
+    c = np.trim_zeros(np.atleast_1d(np.asarray(poly, dtype=complex)), "f")
+    return c.size - 1
+
+
+def check_proper(tf: control.TransferFunction, name: str = "sys") -> None:
+    """Refuse an improper transfer function (numerator degree above the denominator's).
+
+    python-control's ``ss(tf)`` raises "transfer function is non-proper" without saying
+    which argument or which entry; this names both, so the caller knows what to fix.
+
+    Raises
+    ------
+    ValueError
+        ``"{name} is an improper transfer function: from input j to output i the
+        numerator has degree a > b, the denominator's; expected a proper one ..."``.
+
+    Examples
+    --------
+    >>> check_proper(control.tf([1.0, 2.0], [1.0, 1.0]), "K")
+    >>> check_proper(control.tf([1.0, 2.0, 3.0], [1.0, 1.0]), "K")
+    Traceback (most recent call last):
+    ...
+    ValueError: K is an improper transfer function: from input 0 to output 0 the numerator has degree 2 > 1, the denominator's; expected a proper one (numerator degree <= denominator degree), which has a state-space realisation
+    """  # noqa: E501
+    for i, (nums, dens) in enumerate(zip(tf.num, tf.den, strict=True)):
+        for j, (num, den) in enumerate(zip(nums, dens, strict=True)):
+            a, b = _degree(num), _degree(den)
+            if a > b:
+                raise ValueError(
+                    f"{name} is an improper transfer function: from input {j} to output {i} "
+                    f"the numerator has degree {a} > {b}, the denominator's; expected a "
+                    "proper one (numerator degree <= denominator degree), which has a "
+                    "state-space realisation"
+                )
+
+
 def as_system(sys: Any, name: str = "sys", *, allow_frd: bool = True) -> Any:
     """``sys`` as a checked ``control.StateSpace`` (or the FRD itself, if allowed).
 
@@ -75,7 +115,8 @@ def as_system(sys: Any, name: str = "sys", *, allow_frd: bool = True) -> Any:
     TypeError
         For any other type, naming ``name`` and the accepted ones.
     ValueError
-        Non-finite matrices or data, or dt = True.
+        Non-finite matrices or data, dt = True, or an improper transfer function
+        (:func:`check_proper`).
 
     Examples
     --------
@@ -100,6 +141,7 @@ def as_system(sys: Any, name: str = "sys", *, allow_frd: bool = True) -> Any:
             raise ValueError(f"{name} (FRD) has non-finite response data; expected finite values")
         return sys
     if isinstance(sys, control.TransferFunction):
+        check_proper(sys, name)
         sys = control.ss(sys)
     elif isinstance(sys, tuple) and len(sys) == 4:
         try:
