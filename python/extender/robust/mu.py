@@ -190,11 +190,32 @@ def mussv(
             "StateSpace, TransferFunction, (A, B, C, D) or FrequencyResponseData with omega"
         )
     M = _systems.as_matrix(M, "M")  # a static StateSpace/tf is its D (robust/systems.py)
-    s = parse_blk(blk)
+    # blk's sizes are checked against M's shape before parse_blk allocates anything
+    s = parse_blk(blk, shape=_matrix_shape(M))
     Mc = _check_matrix(M, s)
     if not (isinstance(restarts, int | np.integer) and restarts >= 0):
         raise ValueError(f"restarts = {restarts!r}; expected an integer >= 0")
+    _check_rtol(rtol)
     return _mussv(Mc, s, restarts=int(restarts), init=init, maxiter=maxiter, rtol=rtol, seed=seed)
+
+
+def _matrix_shape(M: Any) -> tuple[int, int]:
+    """The (rows, columns) of the matrix ``M`` (a scalar is 1 × 1), without converting it."""
+    shape = np.shape(M)
+    if len(shape) == 0:
+        return (1, 1)
+    if len(shape) != 2:
+        raise ValueError(f"M has {len(shape)} dimensions; expected a 2-D matrix")
+    return (int(shape[0]), int(shape[1]))
+
+
+def _check_rtol(rtol: Any) -> None:
+    """Refuse an ``rtol`` that is not a finite number > 0 (NaN would never stop the
+    iteration's tests from failing, and ``True`` would silently mean 1)."""
+    if isinstance(rtol, bool | np.bool_) or not isinstance(rtol, int | float | np.floating):
+        raise ValueError(f"rtol is {rtol!r}; expected a finite relative tolerance > 0")
+    if not (math.isfinite(rtol) and rtol > 0):
+        raise ValueError(f"rtol is {rtol!r}; expected a finite relative tolerance > 0")
 
 
 def _is_system(M: Any) -> bool:
@@ -237,7 +258,105 @@ def _balanced_norm(Mc: np.ndarray, s: BlockStructure) -> float:
     return float(np.linalg.norm(Mt, 2)) if np.all(np.isfinite(Mt)) else math.nan
 
 
+#: Entries of M up to this size (in magnitude, and down to its inverse) are used as
+#: given; outside, M is first divided by a power of two near its largest entry. Why:
+#: the bounds square M (Mᴴ M, |M|² in the power iteration), so beyond ~1e154 the
+#: squares overflow (M × 1e300 gave upper = inf) and below ~1e-154 they underflow (M ×
+#: 1e-300 gave upper = 0, × 1e-310 a LinAlgError inside numpy). 2**128 ≈ 3.4e38 keeps
+#: every square far from both ends; inside it, results are bit for bit as before.
+_SAFE_SCALE = 2.0**128
+
+
+def _power_of_two_exponent(Mc: np.ndarray) -> int:
+    """0 if M's largest entry is within [1/_SAFE_SCALE, _SAFE_SCALE], else the exponent e
+    of the power of two 2**e nearest to it."""
+    big = float(np.max(np.abs(Mc))) if Mc.size else 0.0
+    if big == 0.0 or 1.0 / _SAFE_SCALE <= big <= _SAFE_SCALE:
+        return 0
+    return math.frexp(big)[1]
+
+
+def _ldexp(a: Any, e: int) -> Any:
+    """a · 2**e, exactly (real and imaginary parts apart), for e beyond float range too:
+    2**-1028 is subnormal and 2**1028 overflows, so neither can be a factor. Overflow
+    gives inf, checked by the caller."""
+    with np.errstate(over="ignore", under="ignore"):
+        a = np.asarray(a)
+        if np.iscomplexobj(a):
+            out = np.empty(a.shape, complex)  # parts set apart: 1j * inf would be NaN
+            out.real, out.imag = np.ldexp(a.real, e), np.ldexp(a.imag, e)
+            return out
+        return np.ldexp(a, e)
+
+
 def _mussv(
+    Mc: np.ndarray,
+    s: BlockStructure,
+    *,
+    restarts: int,
+    init: MuScalings | MuBounds | None,
+    maxiter: int,
+    rtol: float,
+    seed: int | None,
+    iters: int = 100,
+) -> MuBounds:
+    """μ bounds of ``Mc`` (:func:`mussv` after its checks), computed on a well-scaled copy.
+
+    μ is homogeneous, μ(cM) = |c| μ(M): an M far from 1 in size is multiplied by 2**-e
+    (:func:`_power_of_two_exponent`; exact), bounded, and the bounds and certificates
+    scaled back (upper, lower and G by 2**e, Δ by 2**-e).
+
+    Raises
+    ------
+    ValueError
+        The bounds or the certificate scaled back do not fit in float64 (μ above ~1e308,
+        or a destabilising Δ ~ 1/μ above it), naming M's largest entry.
+    """
+    e = _power_of_two_exponent(Mc)
+    kw: dict[str, Any] = dict(restarts=restarts, maxiter=maxiter, rtol=rtol, seed=seed, iters=iters)
+    if e == 0:
+        return _mussv_scaled(Mc, s, init=init, **kw)
+    if isinstance(init, MuBounds | MuScalings):
+        sc0 = init.scalings if isinstance(init, MuBounds) else init
+        init = _rescaled_init(init, _rescaled(sc0, -e, s))
+    b = _mussv_scaled(_ldexp(Mc, -e), s, init=init, **kw)
+    upper, lower = float(_ldexp(b.upper, e)), float(_ldexp(b.lower, e))
+    delta = None if b.delta is None else _ldexp(b.delta, -e)
+    sc = _rescaled(b.scalings, e, s)
+    ok = math.isfinite(upper) and (delta is None or bool(np.all(np.isfinite(delta))))
+    if not ok or not np.all(np.isfinite(sc.G_hat)):
+        big = float(np.max(np.abs(Mc)))
+        raise ValueError(
+            f"M's largest entry is {big:.3g}: its μ bounds (upper {b.upper:.6g} × 2**{e}) or "
+            "their certificate (Δ ~ 1/μ) do not fit in float64; expected M whose scale keeps "
+            "μ and 1/μ within ~1e308 (scale M: μ(cM) = |c| μ(M))"
+        )
+    return MuBounds(upper=upper, lower=lower, delta=delta, scalings=sc, q=b.q, hess=b.hess)
+
+
+def _rescaled(sc: MuScalings, e: int, s: BlockStructure) -> MuScalings:
+    """The scalings of M for 2**e · M: D is dimensionless (unchanged), G is in M's units."""
+    gm = _g_mask(_UpperProblem(_pad(np.zeros((int(s.cols.sum()), int(s.rows.sum()))), s), s))
+    x = np.asarray(sc.x, float).copy()
+    if x.size == gm.size:
+        x[gm] = _ldexp(x[gm], e)
+    return MuScalings(
+        d=sc.d, g=_ldexp(sc.g, e), D_left=sc.D_left, D_right=sc.D_right,
+        G_hat=_ldexp(sc.G_hat, e), x=x,
+    )  # fmt: skip
+
+
+def _rescaled_init(init: MuScalings | MuBounds, sc: MuScalings) -> MuScalings | MuBounds:
+    """``init`` with its scalings replaced by ``sc`` (the warm start of a scaled M)."""
+    if isinstance(init, MuScalings):
+        return sc
+    return MuBounds(
+        upper=init.upper, lower=init.lower, delta=init.delta, scalings=sc, q=init.q,
+        hess=init.hess,
+    )  # fmt: skip
+
+
+def _mussv_scaled(
     Mc: np.ndarray,
     s: BlockStructure,
     *,
@@ -447,7 +566,8 @@ def mu_sweep(
     >>> bool(abs(sw.peak_upper - 2.0) < 1e-3 and sw.omega_peak < 0.02)
     True
     """
-    s = parse_blk(blk)
+    s = parse_blk(blk)  # sizes above MAX_BLK_SIZE refused before any allocation
+    _check_rtol(rtol)
     om = np.asarray(omega, float).ravel()
     if om.size == 0 or not np.all(np.isfinite(om)) or np.any(om < 0):
         raise ValueError(

@@ -16,6 +16,12 @@ import scipy.linalg.lapack
 
 _EPS = np.finfo(float).eps
 
+#: Largest padded size Σ max(r_i, c_i) that :func:`parse_blk` accepts. The index maps
+#: it builds are O(n) but every bound then works on n × n complex matrices: 100 000 is
+#: already 160 GB per matrix, so anything above is a typo (``[[1e12, 0]]`` once asked
+#: for 7.28 TiB of index arrays) and is refused before any allocation.
+MAX_BLK_SIZE = 100_000
+
 
 def _eigh(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """All eigenvalues (ascending) and eigenvectors of a small Hermitian matrix.
@@ -79,15 +85,28 @@ class BlockStructure:
         return slice(int(self.start[i]), int(self.start[i] + self.size[i]))
 
 
-def parse_blk(blk: Any) -> BlockStructure:
+def parse_blk(blk: Any, shape: tuple[int, ...] | None = None) -> BlockStructure:
     """Validate ``blk`` and build the index maps; ``ValueError`` names what is wrong.
+
+    ``shape``, when given, is the shape of the M that ``blk`` must fit (Σ columns of
+    the blocks × Σ rows): checked on the block sizes before any index array is built, so
+    a ``blk`` whose sizes are huge is refused at once, naming ``blk`` and M's shape. A
+    padded size above :data:`MAX_BLK_SIZE` is refused in any case.
 
     Examples
     --------
     >>> s = parse_blk([[-1, 0], [2, 0], [1, 2]])
     >>> s.kind, int(s.rows.sum()), int(s.cols.sum())
     (('real', 'complex', 'full'), 4, 5)
-    """
+    >>> parse_blk([[1e12, 0]], shape=(2, 2))
+    Traceback (most recent call last):
+    ...
+    ValueError: blk = [[1000000000000.0, 0.0]] has a block size above 100000 but M has shape (2, 2); expected block sizes that add up to M's dimensions, each at most 100000 (an n x n problem of that size does not fit in memory)
+    >>> parse_blk([[3, 0]], shape=(2, 2))
+    Traceback (most recent call last):
+    ...
+    ValueError: blk = [[3, 0]] needs M of shape (3, 3) but M has shape (2, 2); expected block sizes that add up to M's dimensions
+    """  # noqa: E501
     a = np.asarray(blk)
     if a.ndim == 1 and a.size == 2:
         a = a.reshape(1, 2)
@@ -97,6 +116,15 @@ def parse_blk(blk: Any) -> BlockStructure:
         )
     if not np.all(np.isfinite(a.astype(float))) or not np.all(np.asarray(a, float) == np.round(a)):
         raise ValueError(f"blk = {a.tolist()} has non-integer entries; expected integers")
+    if np.any(np.abs(a.astype(float)) > MAX_BLK_SIZE):
+        # before the cast to int64 (which would wrap 1e30 around to a negative size)
+        # and before any index array is allocated
+        fits = f" but M has shape {tuple(shape)}" if shape is not None else ""
+        raise ValueError(
+            f"blk = {a.tolist()} has a block size above {MAX_BLK_SIZE}{fits}; expected "
+            f"block sizes that add up to M's dimensions, each at most {MAX_BLK_SIZE} (an "
+            "n x n problem of that size does not fit in memory)"
+        )
     a = a.astype(int)
     rows, cols, kinds = [], [], []
     for i, (r, c) in enumerate(a):
@@ -118,6 +146,19 @@ def parse_blk(blk: Any) -> BlockStructure:
                 "repeated scalar), [n, 0] (complex repeated scalar) or [r, c] with r, c > 0 "
                 "(full complex block)"
             )
+    # sizes checked on Python ints, before the O(n) index arrays are allocated
+    want = (sum(int(c) for c in cols), sum(int(r) for r in rows))
+    if shape is not None and tuple(int(v) for v in shape) != want:
+        raise ValueError(
+            f"blk = {a.tolist()} needs M of shape {want} but M has shape {tuple(shape)}; "
+            "expected block sizes that add up to M's dimensions"
+        )
+    n_padded = sum(max(int(r), int(c)) for r, c in zip(rows, cols, strict=True))
+    if n_padded > MAX_BLK_SIZE:
+        raise ValueError(
+            f"blk = {a.tolist()} has padded size {n_padded}; expected at most "
+            f"{MAX_BLK_SIZE} (an n x n problem of that size does not fit in memory)"
+        )
     rows_a, cols_a = np.array(rows), np.array(cols)
     size = np.maximum(rows_a, cols_a)
     start = np.concatenate([[0], np.cumsum(size)[:-1]]).astype(int)
