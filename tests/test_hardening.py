@@ -170,3 +170,98 @@ def test_an_improper_transfer_function_is_refused_naming_the_argument() -> None:
         assert "numerator has degree 2 > 1, the denominator's; expected a proper one" in str(
             info.value
         )
+
+
+# --- simulate() ----------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def pi(tmp_path_factory: pytest.TempPathFactory) -> extender.Controller:
+    """A PI from the tracking error e (m) to the force f (N) of :func:`_msd`."""
+    s = control.tf("s")
+    path = tmp_path_factory.mktemp("pi") / "pi.json"
+    return extender.export_controller(
+        100 * (s + 4) / s, path, inputs=[("e", "m")], outputs=[("f", "N")], limits=(-20, 20)
+    )
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> extender.Controller:
+    from extender.simulate import demo_controller
+
+    return demo_controller(tmp_path_factory.mktemp("demo") / "k.json")
+
+
+def test_a_run_too_long_to_record_is_refused_with_its_size(pi, demo) -> None:
+    from extender.simulate import MAX_LOG_BYTES
+
+    assert MAX_LOG_BYTES == 2 * 1024**3
+    with pytest.raises(
+        ValueError, match=r"duration is 10000000.0 s: 10000000000 samples x 17"
+    ) as info:
+        extender.simulate(demo, duration=1e7)
+    assert "GiB of record; expected at most 2 GiB (MAX_LOG_BYTES)" in str(info.value)
+    # the LTI loop's record: t, 2 outputs, 2 inputs, 1 command, the fault code
+    with pytest.raises(ValueError, match=r"10000000000 samples x 7 channels x 8 bytes = 521.5 GiB"):
+        extender.simulate(pi, plant=_msd(), duration=1e7)
+
+
+@pytest.mark.parametrize("plant", [None, "msd"])
+def test_a_bool_duration_is_refused(pi, demo, plant) -> None:
+    with pytest.raises(
+        ValueError, match=r"duration is True \(a bool\); expected a finite time > 0 s"
+    ):
+        if plant is None:
+            extender.simulate(demo, duration=True)
+        else:
+            extender.simulate(pi, plant=_msd(), duration=True)
+
+
+def test_inputs_that_are_not_a_mapping_are_refused(pi) -> None:
+    with pytest.raises(
+        ValueError, match=r"inputs is a list \(\['step:0.01'\]\); expected a mapping"
+    ):
+        extender.simulate(pi, plant=_msd(), inputs=["step:0.01"], duration=0.1)
+
+
+def test_an_algebraic_loop_is_named_so(pi, tmp_path: Path) -> None:
+    G = _msd()
+    G = control.ss(G.A, G.B, G.C, [[0.5, 1.0], [0.0, 0.0]], inputs=["f", "r"], outputs=["e", "x"])
+    with pytest.raises(extender.LoopMismatchError, match="algebraic loop") as info:
+        extender.simulate(pi, plant=G, duration=0.1)
+    assert "plant D from input `f`" in str(info.value) and "is 0.5; expected 0" in str(info.value)
+    # the uncertain-system algebra's own interconnection
+    from extender.uncertain import _connect
+
+    a = control.ss([], [], [], [[1.0]], inputs=["v"], outputs=["w"])
+    b = control.ss([], [], [], [[1.0]], inputs=["w"], outputs=["v"])
+    with pytest.raises(ValueError, match="has an algebraic loop that is not well posed"):
+        _connect([a, b], [], ["w"])
+
+
+def test_a_refused_sensor_frame_is_nan_at_the_trip(demo) -> None:
+    r = extender.simulate(demo, duration=0.6, inject={"nan_at": 500})
+    assert (r.latched, r.latched_at) == ("sensor_invalid", 500)
+    # before: the held last good frame, a plausible finite value at the very trip
+    assert np.isnan(r.q_meas[500]) and np.isnan(r.f_h_meas[500])
+    assert np.all(np.isfinite(r.q_meas[:500])) and np.all(np.isfinite(r.f_h_meas[:500]))
+    assert np.all(r.u[500:] == 0.0)
+
+
+def test_an_overflowing_plant_output_is_nan_with_the_trip(tmp_path: Path) -> None:
+    k = extender.export_controller(
+        control.tf([1.0], [1.0]), tmp_path / "k.json", inputs=[("e", "m")], outputs=[("f", "N")]
+    )
+    G = control.ss([[1.9]], [[0.0, 1.0]], [[1.0]], [[0.0, 0.0]], dt=1e-3)
+    G = control.ss(G.A, G.B, G.C, G.D, dt=1e-3, inputs=["f", "r"], outputs=["e"])
+    from extender.robust.systems import UnstableSystemWarning
+
+    with pytest.warns(UnstableSystemWarning):
+        r = extender.simulate(
+            k, plant=G, inputs={"r": "step:1e300"}, duration=0.04, u_max=1e308,
+            safety={"growth_factor": float("inf"), "sat_fraction": 2.0},
+        )  # fmt: skip
+    assert r.latched == "sensor_invalid"
+    k0 = r.latched_at
+    assert np.all(np.isfinite(r.y[:k0])) and np.all(np.isnan(r.y[k0:]))
+    assert not np.any(np.isinf(r.y)) and not np.any(np.isinf(r.u))

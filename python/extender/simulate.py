@@ -47,6 +47,16 @@ TABLE1_LINK = (4.48, 23.2, 35.01, 14.54, 118.0, 1.2 * 14.54)
 
 Array = npt.NDArray[np.float64]
 
+#: Largest per-sample record a run may allocate, bytes (2 GiB): samples × logged
+#: channels × 8. ``duration=1e7`` asked the runtime for 74.5 GiB and died in a
+#: MemoryError (or the OOM killer) after the allocation started; refused up front.
+MAX_LOG_BYTES = 2 * 1024**3
+
+#: Float64 columns of the extender loop's record (t, q, f_h_meas, f_h_filt, f_ex_hat,
+#: f_e_hat, y, u_cmd, u, q_true, qd_true, f_h, f_e, u_n, u_motor, and the fault and
+#: fresh flags counted as one column each, rounding up).
+_EXTENDER_COLUMNS = 17
+
 
 @dataclass(frozen=True)
 class SimResult:
@@ -159,6 +169,39 @@ class LtiSimResult:
         return self.u[:, _index(self.input_names, name, "input")]
 
 
+def _samples(duration: Any, dt: float, columns: int) -> int:
+    """Samples of a run of ``duration`` s at period ``dt`` s, checked against
+    :data:`MAX_LOG_BYTES` for a record of ``columns`` float64 columns.
+
+    Raises
+    ------
+    ValueError
+        ``duration`` is a bool (``True`` is an int: it would silently mean 1 s), not a
+        finite number > 0, or the record would exceed :data:`MAX_LOG_BYTES`; the message
+        names the value and the size.
+    """
+    if isinstance(duration, bool | np.bool_):
+        raise ValueError(f"duration is {duration!r} (a bool); expected a finite time > 0 s")
+    if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration is {duration!r}; expected a finite time > 0 s")
+    samples = max(1, int(round(duration / dt)))
+    size = samples * columns * 8
+    if size > MAX_LOG_BYTES:
+        raise ValueError(
+            f"duration is {duration!r} s: {samples} samples x {columns} channels x 8 bytes "
+            f"= {size / 1024**3:.1f} GiB of record; expected at most "
+            f"{MAX_LOG_BYTES / 1024**3:.0f} GiB (MAX_LOG_BYTES): simulate a shorter run"
+        )
+    return samples
+
+
+def _nan_where_not_finite(a: Array) -> Array:
+    """``a`` with ±inf as NaN: a value that overflowed is not a measurement (the trip
+    that follows it says what happened)."""
+    a = np.asarray(a, dtype=np.float64)
+    return np.where(np.isfinite(a), a, np.nan) if not np.all(np.isfinite(a)) else a
+
+
 def _index(names: tuple[str, ...], name: str, what: str) -> int:
     if name not in names:
         raise KeyError(f"{name!r} is not a plant {what}; the plant's {what}s are {list(names)}")
@@ -232,20 +275,29 @@ def _simulate_lti(
 ) -> LtiSimResult:
     import tempfile
 
-    if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
-        raise ValueError(f"duration is {duration!r}; expected a finite time > 0 s")
+    if inputs is not None and not isinstance(inputs, Mapping):
+        raise ValueError(
+            f"inputs is a {type(inputs).__name__} ({inputs!r:.80}); expected a mapping of "
+            "input name -> signal (a spec string, a constant, one value per sample or a "
+            "callable of t), e.g. {'r': 'step:0.01'}"
+        )
     extra = _safety_options(safety)
-    samples = max(1, int(round(duration / ctrl.dt)))
-    t = np.arange(samples, dtype=np.float64) * ctrl.dt
     with tempfile.TemporaryDirectory() as tmp:
         g = _plant(plant, ctrl, tmp)
+    # t, outputs, inputs, commands and the fault code: one float64 column each
+    columns = 2 + g.outputs + g.inputs + len(ctrl.output_channels)
+    samples = _samples(duration, ctrl.dt, columns)
+    t = np.arange(samples, dtype=np.float64) * ctrl.dt
     sig = [(str(k), _signal(str(k), v, t)) for k, v in (inputs or {}).items()]
     out = _core.simulate_lti(
         ctrl, g, samples=samples, inputs=sig, u_max=u_max, slew=slew,
         **extra,  # type: ignore[arg-type]  # keys checked above
     )  # fmt: skip
+    # The runtime logs a plant output that overflowed as ±inf (and trips sensor_invalid):
+    # reported as NaN, so no consumer mistakes it for a value.
     return LtiSimResult(
-        t=out["t"], y=out["y"], u=out["u"], u_cmd=out["u_cmd"], faults=out["fault"],
+        t=out["t"], y=_nan_where_not_finite(out["y"]), u=_nan_where_not_finite(out["u"]),
+        u_cmd=out["u_cmd"], faults=out["fault"],
         output_names=tuple(n for n, _ in g.output_channels),
         input_names=tuple(n for n, _ in g.input_channels),
         command_names=tuple(c[0] for c in ctrl.output_channels),
@@ -487,8 +539,7 @@ def simulate(
     if not isinstance(alpha, int | float):
         raise ValueError(f"alpha is {alpha!r}; expected a force feedback ratio 0 < alpha <= 1")
     _core.check_alpha(float(alpha))  # the one α rule (extender-core): 0 < α ≤ 1
-    if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
-        raise ValueError(f"duration is {duration!r}; expected a finite time > 0 s")
+    samples = _samples(duration, ctrl.dt, _EXTENDER_COLUMNS)
     if len(link) != 6:
         raise ValueError(f"link has {len(link)} entries; expected (J, D, Mg, C, E, fs_max)")
     lk = [float(v) for v in link]
@@ -512,7 +563,7 @@ def simulate(
     limits = [(lo, hi) for _, _, lo, hi in ctrl.output_channels]
     out = _core.simulate_closed_loop(
         A, B, C, D, ctrl.dt, limits,
-        samples=int(round(duration / ctrl.dt)),
+        samples=samples,
         env=env_spec(env), human=spec, human_table=table, alpha=float(alpha),
         seed=int(seed), noise_std=float(noise_std), hm=hm, hd=hd, hk=hk,
         link=link6, est_link=est, counts_per_rev=int(counts_per_rev),
@@ -521,13 +572,32 @@ def simulate(
         watchdog_samples=int(watchdog_samples), dead_zone=str(dead_zone), **inj,
         **extra,  # type: ignore[arg-type]  # keys and values checked above
     )  # fmt: skip
+    q_meas, f_h_meas = _refused_frame(out)
     return SimResult(
         t=out["t"], f_h=out["f_h"], f_e=out["f_e"], f_e_hat=out["f_e_hat"], u=out["u"],
-        q=out["q_true"], faults=out["fault"], q_meas=out["q"], f_h_meas=out["f_h_meas"],
+        q=out["q_true"], faults=out["fault"], q_meas=q_meas, f_h_meas=f_h_meas,
         f_h_filt=out["f_h_filt"], f_ex_hat=out["f_ex_hat"], y=out["y"], u_cmd=out["u_cmd"],
         u_n=out["u_n"], qd=out["qd_true"], fresh=out["fresh"], events=dict(out["faults"]),
         latched=out["latched"], latched_at=out["latched_at"], wall_s=out["wall_s"],
     )  # fmt: skip
+
+
+def _refused_frame(out: Mapping[str, Any]) -> tuple[Array, Array]:
+    """The measured angle and force (rad, N) with NaN in the sample whose frame tripped
+    ``sensor_invalid``.
+
+    Why: the runtime never lets a bad value reach its filters: it trips and keeps the
+    last good measurement, and that held value is what its record holds for the sample.
+    Reported as is, a NaN (or out-of-range) frame would read as a finite, plausible
+    measurement at the very sample of the trip; the frame was refused, so it is NaN here.
+    """
+    q = np.array(out["q"], dtype=np.float64)
+    f_h = np.array(out["f_h_meas"], dtype=np.float64)
+    k = out.get("latched_at")
+    if out.get("latched") == "sensor_invalid" and k is not None and 0 <= k < q.size:
+        q[k] = np.nan
+        f_h[k] = np.nan
+    return q, f_h
 
 
 def demo_controller(path: str | os.PathLike[str]) -> _core.Controller:

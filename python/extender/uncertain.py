@@ -1038,7 +1038,13 @@ def _connect(
         raise ValueError(f"output(s) {missing} are not outputs of any part")
     L = np.eye(len(ynames)) - D @ M
     if np.linalg.cond(L) > 1e12:
-        raise ValueError("the interconnection is not well posed (I - D M is singular)")
+        # say what it is in the user's terms: feedthrough around a loop of the parts
+        raise ValueError(
+            f"the interconnection has an algebraic loop that is not well posed: I - D M is "
+            f"singular (condition number {np.linalg.cond(L):.3g}); expected the parts' "
+            "feedthrough (D) around every loop to leave I - D M invertible (add dynamics "
+            "or remove a direct path)"
+        )
     Cy = np.linalg.solve(L, C)
     Dy = np.linalg.solve(L, D @ N)
     S = np.zeros((len(outputs), len(ynames)))
