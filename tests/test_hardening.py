@@ -265,3 +265,89 @@ def test_an_overflowing_plant_output_is_nan_with_the_trip(tmp_path: Path) -> Non
     k0 = r.latched_at
     assert np.all(np.isfinite(r.y[:k0])) and np.all(np.isnan(r.y[k0:]))
     assert not np.any(np.isinf(r.y)) and not np.any(np.isinf(r.u))
+
+
+# --- the sweep store -----------------------------------------------------------------
+
+ECHO = 'point = "extender.sweeps.point:echo"\n[axes]\nx = [1.0, 2.0]\n'
+
+
+def test_swapped_results_are_recomputed_never_wrong_rows(tmp_path: Path) -> None:
+    import json
+
+    from extender.sweeps import sweep
+    from extender.sweeps.runner import StoredResultWarning
+
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(ECHO)
+    out = tmp_path / "out"
+    first = sweep(cfg, out, workers=1, progress=False)
+    a, b = (out / "points" / r["key"] / "result.json" for r in first.rows)
+    ta, tb = a.read_text(), b.read_text()
+    a.write_text(tb)
+    b.write_text(ta)
+    with pytest.warns(StoredResultWarning) as record:
+        again = sweep(cfg, out, workers=1, progress=False)
+    messages = sorted(str(w.message) for w in record)
+    assert len(messages) == 2 and all("field 'row.key' is" in m for m in messages)
+    assert any(str(a) in m for m in messages) and any(str(b) in m for m in messages)
+    assert (again.computed, again.reused) == (2, 0)
+    assert [(r["x"], r["key"]) for r in again.rows] == [(r["x"], r["key"]) for r in first.rows]
+    assert json.loads(a.read_text())["row"]["key"] == a.parent.name  # rewritten
+
+
+@pytest.mark.parametrize(
+    ("text", "named"),
+    [
+        ("{}", "field 'row' is 'missing'; expected a JSON object"),
+        ("[1, 2]", "is a JSON list; expected an object with 'row' and 'detail'"),
+        ('{"row": null, "detail": {}}', "field 'row' is None; expected a JSON object"),
+        ('{"row": {}, "detail": 3}', "field 'detail' is 3; expected a JSON object"),
+        ("garbage", "is not readable JSON (JSONDecodeError"),
+        ('{"row": {"key": "K", "status": 5}, "detail": {}}', "field 'row.status' is 5"),
+        ('{"row": {"key": "K", "status": "ok", "seconds": "x"}, "detail": {}}', "row.seconds"),
+        ('{"row": {"key": "K", "status": "ok", "mu": {"a": 1}}, "detail": {}}', "'row.mu' is"),
+        ('{"row": {"key": "other", "status": "ok"}, "detail": {}}', "expected 'K', the key of"),
+    ],
+)
+def test_a_bad_stored_result_is_not_done_with_a_warning_naming_file_and_field(
+    tmp_path: Path, text: str, named: str
+) -> None:
+    from extender.sweeps.runner import StoredResultWarning, _load_done
+
+    pdir = tmp_path / "K"
+    pdir.mkdir()
+    (pdir / "result.json").write_text(text)
+    with pytest.warns(StoredResultWarning) as record:
+        assert _load_done(pdir, retry_failed=False) is None
+    (w,) = record
+    assert str(pdir / "result.json") in str(w.message) and named in str(w.message)
+    # a good one is done
+    (pdir / "result.json").write_text('{"row": {"key": "K", "status": "ok"}, "detail": {}}')
+    assert _load_done(pdir, retry_failed=False) == {
+        "row": {"key": "K", "status": "ok"},
+        "detail": {},
+    }
+
+
+@pytest.mark.parametrize("text", ["", 'point = "extender.sweeps.point:echo"\n'])
+def test_an_empty_sweep_file_is_refused(tmp_path: Path, text: str) -> None:
+    from extender.sweeps import load_spec
+
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=r"s.toml: no \[base\] and no \[axes\] table; expected"):
+        load_spec(path)
+
+
+def test_a_huge_grid_is_refused_with_its_size() -> None:
+    from extender.sweeps.spec import MAX_POINTS, spec_from_dict
+
+    axes = {n: list(range(1000)) for n in ("a", "b", "c")}
+    with pytest.raises(ValueError) as info:
+        spec_from_dict({"point": "extender.sweeps.point:echo", "axes": axes}, "s.toml")
+    assert MAX_POINTS == 100_000
+    assert "s.toml: [axes] make 1000000000 points (a (1000) x b (1000) x c (1000))" in str(
+        info.value
+    )
+    assert "expected at most 100000 (MAX_POINTS)" in str(info.value)

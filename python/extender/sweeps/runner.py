@@ -21,6 +21,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +31,13 @@ from ..fileio import atomic_write_text
 from .output import write_tables
 from .spec import Point, SweepSpec, _version, load_spec
 
-__all__ = ["SweepResult", "sweep", "BLAS_ENV"]
+__all__ = ["SweepResult", "StoredResultWarning", "sweep", "BLAS_ENV"]
+
+
+class StoredResultWarning(UserWarning):
+    """A stored ``result.json`` was refused (unreadable, malformed, or another point's):
+    the point is recomputed; the message names the file and the field."""
+
 
 #: Environment of the local workers: one BLAS/OpenMP thread each (one worker process per
 #: core; a point's matrices are small, and threads only contend on a busy machine).
@@ -76,16 +83,71 @@ def _task(spec: SweepSpec, point: Point) -> dict[str, Any]:
 
 
 def _load_done(pdir: Path, retry_failed: bool) -> dict[str, Any] | None:
+    """The stored result of the point whose directory is ``pdir``, or None to compute it.
+
+    Why every field is checked: the rows are built from these files, so a file edited,
+    truncated, swapped with another point's or written by another tool must never give a
+    traceback or a wrong row. A refused file is treated as not done (recomputed, and
+    overwritten) with a :class:`StoredResultWarning` naming the file and the field.
+    """
     path = pdir / "result.json"
     if not path.exists():
         return None
     try:
         stored = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None  # unreadable: recompute
-    if retry_failed and stored.get("row", {}).get("status") != "ok":
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        return _refused(path, f"is not readable JSON ({type(err).__name__}: {err})")
+    problem = _stored_problem(stored, pdir.name)
+    if problem is not None:
+        return _refused(path, problem)
+    if retry_failed and stored["row"]["status"] != "ok":
         return None
     return stored
+
+
+def _refused(path: Path, problem: str) -> None:
+    warnings.warn(f"{path}: {problem}; recomputing the point", StoredResultWarning, stacklevel=3)
+    return None
+
+
+def _stored_problem(stored: Any, key: str) -> str | None:
+    """What is wrong with a parsed result.json of the point ``key`` (None: nothing)."""
+    if not isinstance(stored, dict):
+        return f"is a JSON {type(stored).__name__}; expected an object with 'row' and 'detail'"
+    for name in ("row", "detail"):
+        if not isinstance(stored.get(name), dict):
+            value = stored.get(name, "missing")
+            return f"field {name!r} is {value!r:.80}; expected a JSON object"
+    row = stored["row"]
+    if row.get("key") != key:
+        # the stored key overrode the directory's in the rows: a swapped file gave
+        # another point's results under this point's parameters
+        return (
+            f"field 'row.key' is {row.get('key')!r:.80}; expected {key!r}, the key of its "
+            "directory (the file belongs to another point)"
+        )
+    if not isinstance(row.get("status"), str):
+        return f"field 'row.status' is {row.get('status', 'missing')!r:.80}; expected a string"
+    if not isinstance(row.get("reason", ""), str):
+        return f"field 'row.reason' is {row['reason']!r:.80}; expected a string"
+    for name in ("seconds", "cpu_seconds"):
+        v = row.get(name)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)):
+            return f"field 'row.{name}' is {v!r:.80}; expected a number of seconds or null"
+    for name, v in row.items():
+        if not _cell(v):
+            return f"field 'row.{name}' is {v!r:.80}; expected a number, a string, a bool or null"
+    return None
+
+
+def _cell(v: Any) -> bool:
+    """A value a results.csv cell can hold: a JSON scalar, or a list of them (a tuple
+    parameter)."""
+    if v is None or isinstance(v, str | int | float | bool):
+        return True
+    return isinstance(v, list) and all(
+        x is None or isinstance(x, str | int | float | bool) for x in v
+    )
 
 
 def _store(pdir: Path, result: dict[str, Any]) -> None:
@@ -221,6 +283,7 @@ def _rows(spec: SweepSpec, points: list[Point], stored: dict[str, dict[str, Any]
     constants = spec.columns()
     for pt in points:
         r = dict(stored[pt.key]["row"])
+        # the stored key equals the directory's (checked on load), so it cannot override
         rows.append({"index": pt.index, "key": pt.key, **constants, **pt.axes, **r})
     return rows
 

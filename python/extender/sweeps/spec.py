@@ -22,6 +22,7 @@ import hashlib
 import importlib
 import itertools
 import json
+import math
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -46,6 +47,11 @@ __all__ = [
 #: frontier, docs/sweep.md), so the files written before ``point`` existed run as before.
 #: A name, imported only when such a file is read: the engine imports no paper module.
 DEFAULT_POINT = "extender.paper.sweep:evaluate_point"
+
+#: Most points a sweep may have (the product of its axis lengths). Why a cap: every
+#: point is keyed, stored and submitted up front, so a typo such as 1e9 points hung the
+#: client building the grid instead of being refused with its size.
+MAX_POINTS = 100_000
 
 #: Tables the engine reads itself; every other one belongs to the point function.
 ENGINE_TABLES = ("base", "axes")
@@ -156,9 +162,11 @@ class SweepSpec:
         Raises
         ------
         ValueError
-            A point's parameters are refused by the module's ``params`` hook; the
+            More than :data:`MAX_POINTS` points (naming the size, before any is built),
+            or a point's parameters are refused by the module's ``params`` hook; the
             message names the file and the point's axis values.
         """
+        _check_grid_size(self.axes, self.source)
         names = list(self.axes)
         version = _version()
         out = []
@@ -178,6 +186,17 @@ class SweepSpec:
     def columns(self) -> dict[str, Any]:
         """The columns with one value for the whole sweep (the ``columns`` hook)."""
         return {} if self.hooks.columns is None else dict(self.hooks.columns(self.options))
+
+
+def _check_grid_size(axes: Mapping[str, list[Any]], source: str) -> None:
+    """Refuse a grid of more than :data:`MAX_POINTS` points, from the axis lengths alone."""
+    size = math.prod(len(v) for v in axes.values())
+    if size > MAX_POINTS:
+        lengths = " x ".join(f"{n} ({len(v)})" for n, v in axes.items())
+        raise ValueError(
+            f"{source}: [axes] make {size} points ({lengths}); expected at most {MAX_POINTS} "
+            "(MAX_POINTS): split the sweep into several files"
+        )
 
 
 def _version() -> str:
@@ -321,6 +340,14 @@ def spec_from_dict(
     options: dict[str, Any] = tables
     if hooks.validate is not None:
         base, axes, options = hooks.validate(base, axes, options, source)
+    if "base" not in data and "axes" not in data:
+        # an empty file (or one with option tables only) would run the point module's
+        # whole default grid: almost certainly not what was meant
+        raise ValueError(
+            f"{source}: no [base] and no [axes] table; expected at least one of them (the "
+            "parameters every point shares, the axes of the grid), e.g. [axes] alpha = [0.1]"
+        )
+    _check_grid_size(axes, source)  # before the distinct-values check walks each axis
     for name, values in axes.items():
         if len(set(map(repr, values))) != len(values):
             raise ValueError(f"{source}: [axes] {name} = {values!r}: expected distinct values")
