@@ -96,10 +96,12 @@ def _load_done(pdir: Path, retry_failed: bool) -> dict[str, Any] | None:
     try:
         stored = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        return _refused(path, f"is not readable JSON ({type(err).__name__}: {err})")
+        _refused(path, f"is not readable JSON ({type(err).__name__}: {err})")
+        return None
     problem = _stored_problem(stored, pdir.name)
     if problem is not None:
-        return _refused(path, problem)
+        _refused(path, problem)
+        return None
     if retry_failed and stored["row"]["status"] != "ok":
         return None
     return stored
@@ -107,7 +109,6 @@ def _load_done(pdir: Path, retry_failed: bool) -> dict[str, Any] | None:
 
 def _refused(path: Path, problem: str) -> None:
     warnings.warn(f"{path}: {problem}; recomputing the point", StoredResultWarning, stacklevel=3)
-    return None
 
 
 def _stored_problem(stored: Any, key: str) -> str | None:
