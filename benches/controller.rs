@@ -3,29 +3,18 @@
 //! the choice of plain slices in `controller.rs` is backed by a same-run ratio.
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
-use extender_core::format::{Matrix, StateSpaceMatrices};
+use extender_core::format::StateSpaceMatrices;
+use extender_core::testing::{stable_scale, Lcg, CONTROLLER_SEED};
 use extender_core::Controller;
 
 /// A stable random-ish controller (deterministic LCG, spectral radius < 1).
 fn system(n: usize, p: usize) -> StateSpaceMatrices {
-    let mut seed = 0x2545_f491_4f6c_dd1du64;
-    let mut rnd = move || {
-        seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    };
-    let scale = 0.9 / (n as f64).sqrt();
-    let mut m = |r: usize, c: usize, s: f64| Matrix {
-        rows: r,
-        cols: c,
-        data: (0..r * c).map(|_| rnd() * s).collect(),
-    };
+    let mut rng = Lcg::new(CONTROLLER_SEED);
     StateSpaceMatrices {
-        a: m(n, n, scale),
-        b: m(n, p, 1.0),
-        c: m(1, n, 1.0),
-        d: m(1, p, 1.0),
+        a: rng.matrix(n, n, stable_scale(n)),
+        b: rng.matrix(n, p, 1.0),
+        c: rng.matrix(1, n, 1.0),
+        d: rng.matrix(1, p, 1.0),
     }
 }
 

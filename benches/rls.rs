@@ -4,18 +4,20 @@
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use extender_core::rls::{ConventionalRls, DynPotterRls, PotterRls};
+use extender_core::testing::Lcg;
 use nalgebra::SVector;
 
 fn rows() -> Vec<SVector<f64, 4>> {
-    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-    let mut rnd = move || {
-        seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    };
+    let mut rng = Lcg::new(0x9e37_79b9_7f4a_7c15);
     (0..1024)
-        .map(|_| SVector::<f64, 4>::new(rnd(), rnd(), rnd(), rnd()))
+        .map(|_| {
+            SVector::<f64, 4>::new(
+                rng.centered(),
+                rng.centered(),
+                rng.centered(),
+                rng.centered(),
+            )
+        })
         .collect()
 }
 

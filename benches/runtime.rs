@@ -8,9 +8,11 @@
 use criterion::{black_box, criterion_group, BenchmarkId, Criterion};
 use extender_core::estimator::{DeadZone, EstimatorConfig};
 use extender_core::format::{Matrix, StateSpaceMatrices};
+use extender_core::io::{PlantIo, SensorFrame};
 use extender_core::plant::LinkParams;
-use extender_core::runtime::{LinkEstimator, Pipeline, PipelineConfig, PlantIo, SensorFrame};
-use extender_core::sim::{Environment, ExtenderSimConfig, HumanProfile, SimIo, Simulator};
+use extender_core::runtime::{LinkEstimator, Pipeline, PipelineConfig};
+use extender_core::sim::{ExtenderSimConfig, SimIo, Simulator};
+use extender_core::testing::{spring_sine, stable_scale, Lcg, CONTROLLER_SEED};
 use extender_core::Controller;
 use std::time::Instant;
 
@@ -18,23 +20,11 @@ use std::time::Instant;
 /// output gain, so the closed loop stays well-behaved for as long as the bench runs
 /// (a diverging loop would trip the safety layer and skip the controller).
 fn controller(n: usize) -> Controller {
-    let mut seed = 0x2545_f491_4f6c_dd1du64;
-    let mut rnd = move || {
-        seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    };
-    let scale = 0.9 / (n as f64).sqrt();
-    let mut m = |r: usize, c: usize, s: f64| Matrix {
-        rows: r,
-        cols: c,
-        data: (0..r * c).map(|_| rnd() * s).collect(),
-    };
+    let mut rng = Lcg::new(CONTROLLER_SEED);
     let ss = StateSpaceMatrices {
-        a: m(n, n, scale),
-        b: m(n, 1, 1.0),
-        c: m(1, n, 1e-3),
+        a: rng.matrix(n, n, stable_scale(n)),
+        b: rng.matrix(n, 1, 1.0),
+        c: rng.matrix(1, n, 1e-3),
         d: Matrix {
             rows: 1,
             cols: 1,
@@ -46,18 +36,8 @@ fn controller(n: usize) -> Controller {
 
 fn plant() -> ExtenderSimConfig {
     ExtenderSimConfig {
-        env: Environment::Spring {
-            k: 4000.0,
-            c: 0.0,
-            x0: 0.0,
-        },
-        profile: HumanProfile::Sine {
-            amp: 20.0,
-            omega: 6.0,
-        },
-        noise_std: 0.2,
         substeps: 4,
-        ..Default::default()
+        ..spring_sine(20.0, 0.2)
     }
 }
 

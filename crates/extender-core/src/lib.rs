@@ -18,11 +18,13 @@
 //! contract between the two halves.
 
 pub mod bounded_read;
+pub mod closed_loop;
 pub mod controller;
 pub mod estimator;
 pub mod filters;
 pub mod format;
 pub mod integrate;
+pub mod io;
 pub mod lti_loop;
 pub mod lti_plant;
 pub mod plant;
@@ -31,6 +33,8 @@ pub mod runtime;
 pub mod safety;
 pub mod sim;
 pub mod strict_json;
+#[cfg(any(test, feature = "testing"))]
+pub mod testing;
 pub mod timing;
 pub mod udp;
 

@@ -32,64 +32,7 @@ use crate::Controller;
 use std::sync::atomic::{AtomicBool, Ordering};
 use thiserror::Error;
 
-/// One frame from the sensors (encoder and human-force sensor).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SensorFrame {
-    /// Sequence number, increasing by one per plant period.
-    pub seq: u64,
-    /// Plant-side timestamp, ns.
-    pub t_ns: u64,
-    /// Measured link angle = grip position (lever arm 1), rad.
-    pub q: f64,
-    /// Measured human force at the grip (raw sensor), N.
-    pub f_h: f64,
-}
-
-/// Ground truth a simulated plant can report for logs (never used by the pipeline).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Truth {
-    /// Grip position, m (= rad).
-    pub q: f64,
-    /// Grip velocity, m/s.
-    pub qd: f64,
-    /// Human force on the grip, N.
-    pub f_h: f64,
-    /// Environment force on the grip, N (positive resists positive motion).
-    pub f_e: f64,
-    /// The human's intentional force u_n, N.
-    pub u_n: f64,
-    /// Voltage the motor actually received after the amplifier's saturation, V.
-    pub u_motor: f64,
-}
-
-/// Errors of the I/O layer.
-#[derive(Debug, Error)]
-pub enum IoError {
-    /// A socket operation failed.
-    #[error("{op} failed: {source}")]
-    Socket {
-        /// What was being done, e.g. "send to 127.0.0.1:9000".
-        op: String,
-        /// The OS error.
-        source: std::io::Error,
-    },
-    /// The plant reported a fault or stopped answering (UDP bridge): the loop
-    /// trips on it like on any I/O error.
-    #[error(transparent)]
-    Plant(#[from] crate::udp::PlantFailure),
-}
-
-/// The plant as the loop sees it: frames in, voltages out.
-pub trait PlantIo {
-    /// The newest sensor frame that arrived since the last call, or `None`.
-    fn read(&mut self) -> Result<Option<SensorFrame>, IoError>;
-    /// Writes the motor voltage `u` (V) computed for the frame `seq`.
-    fn write(&mut self, u: f64, seq: u64) -> Result<(), IoError>;
-    /// Simulation ground truth for the log, if the plant knows it.
-    fn truth(&self) -> Option<Truth> {
-        None
-    }
-}
+pub use crate::io::{IoError, PlantIo, SensorFrame, Truth};
 
 /// What the estimator stage returns, both for the same instant and through the
 /// same filter Ef, so that their sum is the environment-force estimate.

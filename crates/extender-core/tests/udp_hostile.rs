@@ -10,7 +10,8 @@ use extender_core::runtime::{
     run_loop, IoError, LoopConfig, NoEstimator, Pipeline, PipelineConfig, PlantIo, SensorFrame,
 };
 use extender_core::safety::Fault;
-use extender_core::sim::{Environment, ExtenderSimConfig, HumanProfile, Simulator};
+use extender_core::sim::Simulator;
+use extender_core::testing::spring_sine;
 use extender_core::udp::{
     bind_server, serve, Auth, ConnectError, Packet, PlantFailure, ServeOptions, ServeStats,
     UdpConfig, UdpIo, PACKET_LEN, STATUS_FAULT,
@@ -24,27 +25,11 @@ use std::time::{Duration, Instant};
 
 const KEY: &[u8] = b"0123456789abcdef0123456789abcdef";
 
-fn sim_cfg() -> ExtenderSimConfig {
-    ExtenderSimConfig {
-        env: Environment::Spring {
-            k: 4000.0,
-            c: 0.0,
-            x0: 0.0,
-        },
-        profile: HumanProfile::Sine {
-            amp: 10.0,
-            omega: 6.0,
-        },
-        noise_std: 0.5,
-        ..Default::default()
-    }
-}
-
 fn start_server(opts: ServeOptions) -> (SocketAddr, Arc<AtomicBool>, JoinHandle<ServeStats>) {
     let (sock, addr) = bind_server("127.0.0.1:0".parse().unwrap(), false).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let s2 = stop.clone();
-    let h = std::thread::spawn(move || serve(&sock, &sim_cfg(), &opts, &s2).unwrap());
+    let h = std::thread::spawn(move || serve(&sock, &spring_sine(10.0, 0.5), &opts, &s2).unwrap());
     (addr, stop, h)
 }
 
@@ -102,7 +87,7 @@ fn attack_the_server(keyed: bool) {
     host.send(&Packet::Hello { session }.encode(&auth)).unwrap();
     let (s, mut f, _) = recv_frame(&host, &auth);
     assert_eq!(s, session);
-    let mut reference = Simulator::new(sim_cfg()).unwrap();
+    let mut reference = Simulator::new(spring_sine(10.0, 0.5)).unwrap();
     let mut sent = Vec::new();
     for k in 0..200u64 {
         assert_eq!(f, reference.frame(), "sample {k}");
@@ -486,7 +471,7 @@ fn a_restarted_host_gets_back_in_by_retrying_the_hello() {
     let mut new = UdpIo::connect(addr, cfg()).unwrap();
     let took = t0.elapsed();
     let f = new.read().unwrap().expect("frame 0 of the new session");
-    assert_eq!(f, Simulator::new(sim_cfg()).unwrap().frame());
+    assert_eq!(f, Simulator::new(spring_sine(10.0, 0.5)).unwrap().frame());
     let hellos = new.stats().hellos;
     assert!((4..=20).contains(&hellos), "{hellos} hellos");
     assert!(

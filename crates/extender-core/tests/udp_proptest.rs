@@ -2,8 +2,9 @@
 //! a plant server under a random stream of attacker datagrams (127.0.0.1 only).
 //! Case counts keep the file to about a second.
 
-use extender_core::runtime::SensorFrame;
-use extender_core::sim::{Environment, ExtenderSimConfig, HumanProfile, Simulator};
+use extender_core::io::SensorFrame;
+use extender_core::sim::Simulator;
+use extender_core::testing::spring_sine;
 use extender_core::udp::{
     bind_server, serve, Auth, Packet, SeqVerdict, SeqWindow, ServeOptions, PACKET_LEN,
 };
@@ -96,22 +97,6 @@ proptest! {
     }
 }
 
-fn sim_cfg() -> ExtenderSimConfig {
-    ExtenderSimConfig {
-        env: Environment::Spring {
-            k: 4000.0,
-            c: 0.0,
-            x0: 0.0,
-        },
-        profile: HumanProfile::Sine {
-            amp: 10.0,
-            omega: 6.0,
-        },
-        noise_std: 0.5,
-        ..Default::default()
-    }
-}
-
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(12))]
 
@@ -129,7 +114,7 @@ proptest! {
         let stop = Arc::new(AtomicBool::new(false));
         let (s2, a2) = (stop.clone(), auth.clone());
         let server = std::thread::spawn(move || {
-            serve(&sock, &sim_cfg(), &ServeOptions { once: true, auth: a2, ..Default::default() }, &s2)
+            serve(&sock, &spring_sine(10.0, 0.5), &ServeOptions { once: true, auth: a2, ..Default::default() }, &s2)
                 .unwrap()
         });
         let host = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -149,7 +134,7 @@ proptest! {
         };
         host.send(&Packet::Hello { session }.encode(&auth)).unwrap();
         let mut f = recv();
-        let mut reference = Simulator::new(sim_cfg()).unwrap();
+        let mut reference = Simulator::new(spring_sine(10.0, 0.5)).unwrap();
         for k in 0..40u64 {
             prop_assert_eq!(f, reference.frame(), "sample {}", k);
             for (_, p) in attacks.iter().filter(|(at, _)| *at == k) {

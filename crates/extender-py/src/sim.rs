@@ -2,14 +2,13 @@
 //! through the runtime's pipeline at full speed). Conversions only.
 
 use crate::errors::bad_arg;
+use extender_core::closed_loop;
 use extender_core::estimator::EstimatorConfig;
 use extender_core::format::{Matrix, StateSpaceMatrices};
 use extender_core::plant::{Encoder, LinkParams};
 use extender_core::runtime::{LogRecord, PipelineConfig};
 use extender_core::safety::SafetyConfig;
-use extender_core::sim::{
-    self, Environment, ExtenderSimConfig, HumanParams, HumanProfile, Injection,
-};
+use extender_core::sim::{Environment, ExtenderSimConfig, HumanParams, HumanProfile, Injection};
 use numpy::{PyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -117,7 +116,8 @@ fn simulate_closed_loop<'py>(
         c: matrix("C", &c)?,
         d: matrix("D", &d)?,
     };
-    let controller = sim::controller_from_matrices(&ss, dt, &limits).map_err(value_error)?;
+    let controller =
+        closed_loop::controller_from_matrices(&ss, dt, &limits).map_err(value_error)?;
     let profile = match human_table {
         Some((t, u)) => {
             let p = HumanProfile::Table { t, u };
@@ -182,14 +182,14 @@ fn simulate_closed_loop<'py>(
     };
     let dead_zone = crate::estimator::dead_zone(dead_zone)?;
     let n = non_negative("samples", samples)?;
-    let estimator = sim::EstimatorSetup {
+    let estimator = closed_loop::EstimatorSetup {
         link: to_link(est_link.unwrap_or(link)),
         cfg: est_cfg,
         dead_zone,
     };
     let (log, stats) = py
         .allow_threads(|| {
-            sim::simulate_closed_loop(controller, pipeline, plant, estimator, injection, n)
+            closed_loop::simulate_closed_loop(controller, pipeline, plant, estimator, injection, n)
         })
         .map_err(value_error)?;
     let out = PyDict::new(py);

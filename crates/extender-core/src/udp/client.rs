@@ -1,0 +1,326 @@
+//! The host side of the bridge: [`UdpIo`], the runtime's [`PlantIo`] over UDP.
+
+use super::protocol::*;
+use super::socket::{sock_err, wait_readable};
+use crate::io::{IoError, PlantFailure, PlantIo, SensorFrame};
+use crate::timing::now_ns;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::Duration;
+use thiserror::Error;
+
+/// Why the host could not start a session.
+#[derive(Debug, Error)]
+pub enum ConnectError {
+    /// Off loopback without a key.
+    #[error("--plant is {0}, not a loopback address; expected --key FILE (HMAC-SHA256 authentication is required off loopback)")]
+    Unauthenticated(SocketAddr),
+    /// No answer to the hellos.
+    #[error("the plant at {peer} did not answer {attempts} hello(s) within {waited_ms} ms ({bad} datagrams rejected; check the address, that plant-server runs, and that both sides use the same --key)")]
+    NoAnswer {
+        /// The plant address.
+        peer: SocketAddr,
+        /// Hellos sent.
+        attempts: u32,
+        /// Total wait, ms.
+        waited_ms: u64,
+        /// Datagrams rejected meanwhile.
+        bad: u64,
+    },
+    /// The session id could not be drawn from the OS.
+    #[error("cannot draw a random session id from the OS: {0}")]
+    Random(String),
+    /// A socket operation failed.
+    #[error(transparent)]
+    Io(#[from] IoError),
+}
+
+/// A random non-zero session id from the OS CSPRNG.
+pub fn random_session_id() -> Result<u64, ConnectError> {
+    loop {
+        let id = getrandom::u64().map_err(|e| ConnectError::Random(e.to_string()))?;
+        if id != 0 {
+            return Ok(id);
+        }
+    }
+}
+
+/// Settings of the host side.
+#[derive(Debug, Clone)]
+pub struct UdpConfig {
+    /// How long [`PlantIo::read`] waits for a new frame (zero: never wait; use
+    /// that in real-time mode).
+    pub wait: Duration,
+    /// Authentication (required when the plant is not on loopback).
+    pub auth: Auth,
+    /// Interval between hello retries.
+    pub hello_interval: Duration,
+    /// Hellos sent before giving up.
+    pub hello_attempts: u32,
+    /// A plant silent for this long is dead: reads fail at once from then on.
+    pub dead_after: Duration,
+    /// Largest accepted forward jump of the frame sequence number.
+    pub max_seq_jump: u64,
+}
+
+impl Default for UdpConfig {
+    fn default() -> Self {
+        UdpConfig {
+            wait: Duration::ZERO,
+            auth: Auth::none(),
+            hello_interval: Duration::from_millis(100),
+            // 2 s of retries: longer than the server's default 1 s session
+            // timeout, so a host restarted after a crash (no bye) gets back in.
+            hello_attempts: 20,
+            dead_after: Duration::from_secs(1),
+            max_seq_jump: MAX_SEQ_JUMP,
+        }
+    }
+}
+
+/// What the host side saw (reported in `extender-rt`'s summary).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct UdpStats {
+    /// Datagrams that failed to decode (length, magic, kind) or were not sensor frames.
+    pub bad_datagrams: u64,
+    /// Datagrams whose authentication tag did not verify.
+    pub bad_auth: u64,
+    /// Authentic frames of another session.
+    pub wrong_session: u64,
+    /// Frames not newer than the last accepted (duplicates, reordering, replays).
+    pub stale: u64,
+    /// Frames whose sequence number jumped beyond the window (ignored).
+    pub out_of_window: u64,
+    /// Resyncs after a run of frames beyond the window.
+    pub resyncs: u64,
+    /// Hellos sent (1 + retries).
+    pub hellos: u64,
+    /// Frames with the status fault bit.
+    pub plant_fault_frames: u64,
+    /// Valid frames accepted.
+    pub frames: u64,
+}
+
+/// The host side: the runtime's [`PlantIo`] over UDP.
+#[derive(Debug)]
+pub struct UdpIo {
+    sock: UdpSocket,
+    peer: SocketAddr,
+    cfg: UdpConfig,
+    session: u64,
+    window: SeqWindow,
+    cmd_seq: u64,
+    pending: Option<SensorFrame>,
+    last_frame_ns: u64,
+    failure: Option<PlantFailure>,
+    stats: UdpStats,
+}
+
+impl UdpIo {
+    /// Connects to the plant at `peer`, draws a session id and says hello,
+    /// retrying up to `cfg.hello_attempts` times; returns once the plant's
+    /// first frame of this session has arrived (the first [`PlantIo::read`]
+    /// returns it). Off loopback a key is required.
+    pub fn connect(peer: SocketAddr, cfg: UdpConfig) -> Result<Self, ConnectError> {
+        if !peer.ip().is_loopback() && !cfg.auth.is_keyed() {
+            return Err(ConnectError::Unauthenticated(peer));
+        }
+        let bind: SocketAddr = if peer.is_ipv4() {
+            SocketAddr::from(([0, 0, 0, 0], 0))
+        } else {
+            SocketAddr::from(([0u16; 8], 0))
+        };
+        let sock = UdpSocket::bind(bind).map_err(sock_err("bind UDP socket"))?;
+        // connect(): the kernel drops datagrams from any other source address.
+        sock.connect(peer)
+            .map_err(sock_err(format!("connect to {peer}")))?;
+        sock.set_nonblocking(true)
+            .map_err(sock_err("set non-blocking"))?;
+        let mut io = UdpIo {
+            sock,
+            peer,
+            window: SeqWindow::new(cfg.max_seq_jump),
+            cfg,
+            session: random_session_id()?,
+            cmd_seq: 0,
+            pending: None,
+            last_frame_ns: 0,
+            failure: None,
+            stats: UdpStats::default(),
+        };
+        io.handshake()?;
+        Ok(io)
+    }
+
+    fn handshake(&mut self) -> Result<(), ConnectError> {
+        let t0 = now_ns();
+        let interval = self.cfg.hello_interval.as_nanos().max(1) as u64;
+        for _ in 0..self.cfg.hello_attempts.max(1) {
+            self.send(&Packet::Hello {
+                session: self.session,
+            })?;
+            self.stats.hellos += 1;
+            let deadline = now_ns() + interval;
+            loop {
+                if let Some(f) = self.drain()? {
+                    self.pending = Some(f);
+                    return Ok(());
+                }
+                let now = now_ns();
+                if now >= deadline || !wait_readable(&self.sock, deadline - now) {
+                    break;
+                }
+            }
+        }
+        let s = &self.stats;
+        Err(ConnectError::NoAnswer {
+            peer: self.peer,
+            attempts: self.cfg.hello_attempts.max(1),
+            waited_ms: (now_ns() - t0) / 1_000_000,
+            bad: s.bad_datagrams + s.bad_auth + s.wrong_session,
+        })
+    }
+
+    /// The session id of this connection.
+    pub fn session(&self) -> u64 {
+        self.session
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> &UdpStats {
+        &self.stats
+    }
+
+    /// The latched plant failure, if any.
+    pub fn failure(&self) -> Option<PlantFailure> {
+        self.failure
+    }
+
+    fn send(&self, p: &Packet) -> Result<(), IoError> {
+        match self.sock.send(&p.encode(&self.cfg.auth)) {
+            Ok(_) => Ok(()),
+            // Nothing listening yet (ICMP port unreachable) is not fatal on UDP:
+            // the hello retries and the watchdog notice missing frames.
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => Ok(()),
+            Err(e) => Err(sock_err(format!("send to {}", self.peer))(e)),
+        }
+    }
+
+    /// Drains the socket; returns the newest accepted frame, if any.
+    fn drain(&mut self) -> Result<Option<SensorFrame>, IoError> {
+        let mut buf = [0u8; 128];
+        let mut newest: Option<SensorFrame> = None;
+        loop {
+            let n = match self.sock.recv(&mut buf) {
+                Ok(n) => n,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => break,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(sock_err(format!("receive from {}", self.peer))(e)),
+            };
+            match Packet::decode(&buf[..n], &self.cfg.auth) {
+                Ok(Packet::Sensor {
+                    session,
+                    frame,
+                    status,
+                }) => {
+                    if session != self.session {
+                        self.stats.wrong_session += 1;
+                        continue;
+                    }
+                    match self.window.check(frame.seq) {
+                        SeqVerdict::Stale => {
+                            self.stats.stale += 1;
+                            continue;
+                        }
+                        SeqVerdict::OutOfWindow => {
+                            self.stats.out_of_window += 1;
+                            continue;
+                        }
+                        SeqVerdict::Resync => self.stats.resyncs += 1,
+                        SeqVerdict::Fresh => {}
+                    }
+                    self.stats.frames += 1;
+                    self.last_frame_ns = now_ns();
+                    if status & STATUS_FAULT != 0 {
+                        self.stats.plant_fault_frames += 1;
+                        if self.failure.is_none() {
+                            self.failure = Some(PlantFailure::StatusFault {
+                                status,
+                                seq: frame.seq,
+                            });
+                        }
+                    }
+                    // The window only accepts increasing numbers: the last accepted is the newest.
+                    newest = Some(frame);
+                }
+                Err(DecodeError::BadTag) => self.stats.bad_auth += 1,
+                _ => self.stats.bad_datagrams += 1,
+            }
+        }
+        Ok(newest)
+    }
+
+    fn check_alive(&mut self) -> Result<(), IoError> {
+        if self.failure.is_none() {
+            let silent = now_ns().saturating_sub(self.last_frame_ns);
+            let bound = self.cfg.dead_after.as_nanos().min(u64::MAX as u128) as u64;
+            if silent > bound {
+                self.failure = Some(PlantFailure::Silent {
+                    silent_ms: silent / 1_000_000,
+                    bound_ms: bound / 1_000_000,
+                });
+            }
+        }
+        match self.failure {
+            Some(f) => Err(IoError::Plant(f)),
+            None => Ok(()),
+        }
+    }
+}
+
+impl PlantIo for UdpIo {
+    fn read(&mut self) -> Result<Option<SensorFrame>, IoError> {
+        if let Some(f) = self.failure {
+            return Err(IoError::Plant(f));
+        }
+        // The handshake's frame, unless newer ones arrived since (the window only
+        // accepts increasing numbers, so a drained frame is always the newer).
+        let drained = self.drain()?;
+        let mut f = drained.or(self.pending.take());
+        self.pending = None;
+        let wait_ns = self.cfg.wait.as_nanos().min(u64::MAX as u128) as u64;
+        if f.is_none() && wait_ns > 0 {
+            let deadline = now_ns() + wait_ns;
+            while f.is_none() && self.failure.is_none() {
+                let now = now_ns();
+                if now >= deadline || !wait_readable(&self.sock, deadline - now) {
+                    break;
+                }
+                f = self.drain()?;
+            }
+        }
+        self.check_alive()?;
+        Ok(f)
+    }
+
+    fn write(&mut self, u: f64, seq: u64) -> Result<(), IoError> {
+        let p = Packet::Command {
+            session: self.session,
+            seq,
+            t_ns: now_ns(),
+            u,
+            cmd_seq: self.cmd_seq,
+            flags: 1,
+        };
+        self.cmd_seq += 1;
+        self.send(&p)
+    }
+}
+
+impl Drop for UdpIo {
+    fn drop(&mut self) {
+        let _ = self.send(&Packet::Bye {
+            session: self.session,
+        });
+    }
+}

@@ -1,0 +1,392 @@
+//! The datagrams of protocol version 2 (fixed 88 bytes, little-endian), their
+//! HMAC-SHA256 seal and the sequence window that rejects replays
+//! (`docs/udp-protocol.md`). Pure data: no sockets here.
+
+use crate::bounded_read::{read_capped, ReadError};
+use crate::io::SensorFrame;
+use hmac::{Hmac, Mac};
+use sha2::Sha256;
+use std::path::Path;
+use thiserror::Error;
+
+/// Size of every datagram, bytes.
+pub const PACKET_LEN: usize = 88;
+/// Bytes covered by the tag (everything before it).
+pub const SEALED_LEN: usize = 56;
+/// HMAC-SHA256 tag length, bytes.
+pub const TAG_LEN: usize = 32;
+/// Magic at offset 0 of every datagram: `EXT` and the protocol version.
+pub const MAGIC: [u8; 4] = *b"EXT2";
+/// Protocol version (the last byte of [`MAGIC`]).
+pub const PROTOCOL_VERSION: u8 = 2;
+/// Status bit 0 of a sensor frame: the plant reports a fault.
+pub const STATUS_FAULT: u32 = 1;
+/// Shortest accepted key, bytes (256 bits: HMAC-SHA256's full strength).
+pub const MIN_KEY_BYTES: usize = 32;
+/// Longest accepted key file, bytes.
+pub const MAX_KEY_BYTES: u64 = 4096;
+/// Largest forward jump of a sequence number accepted at once (1 s of frames at 1 kHz).
+pub const MAX_SEQ_JUMP: u64 = 1000;
+/// Consecutive in-order datagrams beyond the window after which the receiver resyncs.
+pub const RESYNC_RUN: u32 = 3;
+
+/// Datagram kinds (byte 4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Kind {
+    /// Plant → host: a sensor frame.
+    Sensor = 1,
+    /// Host → plant: a voltage command.
+    Command = 2,
+    /// Host → plant: start a session (the server resets and sends frame 0).
+    Hello = 3,
+    /// Host → plant: end of session (the server outputs 0 V).
+    Bye = 4,
+}
+
+/// A decoded datagram. `session` is the host's random session id.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Packet {
+    /// Sensor frame; `status` bit 0 ([`STATUS_FAULT`]) = plant-side fault.
+    Sensor {
+        /// Session id.
+        session: u64,
+        /// The frame.
+        frame: SensorFrame,
+        /// Plant status bits.
+        status: u32,
+    },
+    /// Command: voltage `u` (V) for sensor frame `seq`, host sample `cmd_seq`, host time `t_ns`.
+    Command {
+        /// Session id.
+        session: u64,
+        /// Sequence number of the frame this command answers.
+        seq: u64,
+        /// Host clock at send, ns.
+        t_ns: u64,
+        /// Voltage, V.
+        u: f64,
+        /// Host command counter (strictly increasing within a session).
+        cmd_seq: u64,
+        /// Bit 0: output enabled (0 → the plant outputs 0 V).
+        flags: u8,
+    },
+    /// Session start.
+    Hello {
+        /// Session id chosen by the host.
+        session: u64,
+    },
+    /// Session end.
+    Bye {
+        /// Session id.
+        session: u64,
+    },
+}
+
+/// Why a datagram was rejected.
+#[derive(Debug, Error, PartialEq)]
+pub enum DecodeError {
+    /// Wrong size.
+    #[error("datagram is {0} bytes; expected {PACKET_LEN}")]
+    Length(usize),
+    /// Wrong magic (another protocol, or another version of this one).
+    #[error("datagram magic is {0:?}; expected {MAGIC:?} (protocol version {PROTOCOL_VERSION})")]
+    Magic([u8; 4]),
+    /// The tag does not verify (wrong key, tampered or forged datagram).
+    #[error("datagram authentication tag does not verify (wrong key or forged datagram)")]
+    BadTag,
+    /// Unknown kind.
+    #[error("datagram kind is {0}; expected 1 (sensor), 2 (command), 3 (hello) or 4 (bye)")]
+    Kind(u8),
+}
+
+/// Authentication of datagrams: HMAC-SHA256 with a pre-shared key, or none.
+///
+/// Without a key the tag field must be all zeros: a keyed peer talking to an
+/// unkeyed one is then rejected (counted) instead of half-working.
+#[derive(Clone)]
+pub struct Auth {
+    // The keyed state, computed once; cloned per datagram (a stack copy, no
+    // allocation) so the hot path never re-hashes the key.
+    mac: Option<Hmac<Sha256>>,
+}
+
+impl std::fmt::Debug for Auth {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // Never print key material.
+        f.write_str(if self.mac.is_some() {
+            "Auth(HMAC-SHA256)"
+        } else {
+            "Auth(none)"
+        })
+    }
+}
+
+/// Why a key could not be loaded.
+#[derive(Debug, Error)]
+pub enum KeyError {
+    /// The key file could not be read (missing, not a regular file, too large).
+    #[error("--key: {0}")]
+    Read(#[from] ReadError),
+    /// Too short to be a real key.
+    #[error("--key `{path}` holds {len} bytes after trimming whitespace; expected at least {MIN_KEY_BYTES} (e.g. `head -c 32 /dev/urandom | xxd -p -c 64 > {path}`)")]
+    Short {
+        /// The path given.
+        path: String,
+        /// Key length found, bytes.
+        len: usize,
+    },
+}
+
+impl Auth {
+    /// No authentication (loopback only).
+    pub fn none() -> Self {
+        Auth { mac: None }
+    }
+
+    /// HMAC-SHA256 with `key` (at least [`MIN_KEY_BYTES`] bytes).
+    pub fn with_key(key: &[u8]) -> Result<Self, KeyError> {
+        if key.len() < MIN_KEY_BYTES {
+            return Err(KeyError::Short {
+                path: "(in memory)".into(),
+                len: key.len(),
+            });
+        }
+        // HMAC takes keys of any length; the error branch cannot happen.
+        let mac = Hmac::<Sha256>::new_from_slice(key).map_err(|_| KeyError::Short {
+            path: "(in memory)".into(),
+            len: key.len(),
+        })?;
+        Ok(Auth { mac: Some(mac) })
+    }
+
+    /// The key in file `path`: its bytes, surrounding ASCII whitespace trimmed
+    /// (a hex line written by `xxd -p` works as is).
+    pub fn from_file(path: &Path) -> Result<Self, KeyError> {
+        let bytes = read_capped(path, MAX_KEY_BYTES)?;
+        if let Ok(m) = std::fs::metadata(path) {
+            use std::os::unix::fs::PermissionsExt as _;
+            if m.permissions().mode() & 0o077 != 0 {
+                // Not refused (a CI secret may arrive with loose modes), but said.
+                eprintln!(
+                    "extender-rt: warning: --key `{}` is readable by other users (mode {:o}); expected chmod 600",
+                    path.display(),
+                    m.permissions().mode() & 0o777
+                );
+            }
+        }
+        let key = bytes.trim_ascii();
+        if key.len() < MIN_KEY_BYTES {
+            return Err(KeyError::Short {
+                path: path.display().to_string(),
+                len: key.len(),
+            });
+        }
+        Self::with_key(key)
+    }
+
+    /// Whether datagrams are authenticated.
+    pub fn is_keyed(&self) -> bool {
+        self.mac.is_some()
+    }
+
+    fn seal(&self, b: &mut [u8; PACKET_LEN]) {
+        match &self.mac {
+            Some(mac) => {
+                let tag = mac.clone().chain_update(&b[..SEALED_LEN]).finalize();
+                b[SEALED_LEN..].copy_from_slice(&tag.into_bytes());
+            }
+            None => b[SEALED_LEN..].fill(0),
+        }
+    }
+
+    fn verify(&self, b: &[u8]) -> Result<(), DecodeError> {
+        match &self.mac {
+            // verify_slice compares in constant time (subtle).
+            Some(mac) => mac
+                .clone()
+                .chain_update(&b[..SEALED_LEN])
+                .verify_slice(&b[SEALED_LEN..PACKET_LEN])
+                .map_err(|_| DecodeError::BadTag),
+            None if b[SEALED_LEN..PACKET_LEN].iter().all(|x| *x == 0) => Ok(()),
+            None => Err(DecodeError::BadTag),
+        }
+    }
+}
+
+fn put_u64(b: &mut [u8; PACKET_LEN], at: usize, v: u64) {
+    b[at..at + 8].copy_from_slice(&v.to_le_bytes());
+}
+fn put_f64(b: &mut [u8; PACKET_LEN], at: usize, v: f64) {
+    b[at..at + 8].copy_from_slice(&v.to_le_bytes());
+}
+fn get_u64(b: &[u8], at: usize) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[at..at + 8]);
+    u64::from_le_bytes(a)
+}
+fn get_f64(b: &[u8], at: usize) -> f64 {
+    f64::from_bits(get_u64(b, at))
+}
+
+impl Packet {
+    /// Encodes and seals into an 88-byte datagram (f64 bit patterns are sent as
+    /// is, so NaN travels and is caught by the safety layer on the host).
+    pub fn encode(&self, auth: &Auth) -> [u8; PACKET_LEN] {
+        let mut b = [0u8; PACKET_LEN];
+        b[..4].copy_from_slice(&MAGIC);
+        match *self {
+            Packet::Sensor {
+                session,
+                frame,
+                status,
+            } => {
+                b[4] = Kind::Sensor as u8;
+                put_u64(&mut b, 8, session);
+                put_u64(&mut b, 16, frame.seq);
+                put_u64(&mut b, 24, frame.t_ns);
+                put_f64(&mut b, 32, frame.q);
+                put_f64(&mut b, 40, frame.f_h);
+                b[48..52].copy_from_slice(&status.to_le_bytes());
+            }
+            Packet::Command {
+                session,
+                seq,
+                t_ns,
+                u,
+                cmd_seq,
+                flags,
+            } => {
+                b[4] = Kind::Command as u8;
+                b[5] = flags;
+                put_u64(&mut b, 8, session);
+                put_u64(&mut b, 16, seq);
+                put_u64(&mut b, 24, t_ns);
+                put_f64(&mut b, 32, u);
+                put_u64(&mut b, 40, cmd_seq);
+            }
+            Packet::Hello { session } => {
+                b[4] = Kind::Hello as u8;
+                put_u64(&mut b, 8, session);
+            }
+            Packet::Bye { session } => {
+                b[4] = Kind::Bye as u8;
+                put_u64(&mut b, 8, session);
+            }
+        }
+        auth.seal(&mut b);
+        b
+    }
+
+    /// Verifies and decodes a datagram (the tag is checked before any field is read).
+    pub fn decode(b: &[u8], auth: &Auth) -> Result<Packet, DecodeError> {
+        if b.len() != PACKET_LEN {
+            return Err(DecodeError::Length(b.len()));
+        }
+        let magic = [b[0], b[1], b[2], b[3]];
+        if magic != MAGIC {
+            return Err(DecodeError::Magic(magic));
+        }
+        auth.verify(b)?;
+        let session = get_u64(b, 8);
+        Ok(match b[4] {
+            1 => Packet::Sensor {
+                session,
+                frame: SensorFrame {
+                    seq: get_u64(b, 16),
+                    t_ns: get_u64(b, 24),
+                    q: get_f64(b, 32),
+                    f_h: get_f64(b, 40),
+                },
+                status: u32::from_le_bytes([b[48], b[49], b[50], b[51]]),
+            },
+            2 => Packet::Command {
+                session,
+                seq: get_u64(b, 16),
+                t_ns: get_u64(b, 24),
+                u: get_f64(b, 32),
+                cmd_seq: get_u64(b, 40),
+                flags: b[5],
+            },
+            3 => Packet::Hello { session },
+            4 => Packet::Bye { session },
+            k => return Err(DecodeError::Kind(k)),
+        })
+    }
+}
+
+/// What a [`SeqWindow`] says about one sequence number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SeqVerdict {
+    /// Newer than the last accepted, within the window: accept.
+    Fresh,
+    /// Not newer than the last accepted (duplicate, reordered or replayed): ignore.
+    Stale,
+    /// Beyond the allowed jump: ignore (a forged or corrupted number).
+    OutOfWindow,
+    /// The [`RESYNC_RUN`]-th consecutive in-order number beyond the window: accept
+    /// and continue from it (the sender really did jump, e.g. after a long outage).
+    Resync,
+}
+
+/// Replay protection for one direction of a session: sequence numbers must
+/// increase by at most `max_jump` at a time. A run of [`RESYNC_RUN`]
+/// consecutive numbers beyond the window resyncs, so one bad number (seq
+/// 2^64−1) never locks the receiver out. Only forward: a backward resync would
+/// let a recorded run of old datagrams be replayed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SeqWindow {
+    last: Option<u64>,
+    max_jump: u64,
+    run: Option<(u64, u32)>,
+}
+
+impl SeqWindow {
+    /// A window accepting jumps of at most `max_jump` (≥ 1).
+    pub fn new(max_jump: u64) -> Self {
+        SeqWindow {
+            last: None,
+            max_jump: max_jump.max(1),
+            run: None,
+        }
+    }
+
+    /// The last accepted number.
+    pub fn last(&self) -> Option<u64> {
+        self.last
+    }
+
+    /// Whether `seq` would be accepted, without changing the window.
+    pub fn peek(&self, seq: u64) -> SeqVerdict {
+        match self.last {
+            None => SeqVerdict::Fresh,
+            Some(l) if seq <= l => SeqVerdict::Stale,
+            Some(l) if seq - l <= self.max_jump => SeqVerdict::Fresh,
+            Some(_) => match self.run {
+                Some((prev, n)) if seq == prev.wrapping_add(1) && n + 1 >= RESYNC_RUN => {
+                    SeqVerdict::Resync
+                }
+                _ => SeqVerdict::OutOfWindow,
+            },
+        }
+    }
+
+    /// Classifies `seq` and updates the window (accepting Fresh and Resync).
+    pub fn check(&mut self, seq: u64) -> SeqVerdict {
+        let v = self.peek(seq);
+        match v {
+            SeqVerdict::Fresh | SeqVerdict::Resync => {
+                self.last = Some(seq);
+                self.run = None;
+            }
+            SeqVerdict::OutOfWindow => {
+                self.run = match self.run {
+                    Some((prev, n)) if seq == prev.wrapping_add(1) => Some((seq, n + 1)),
+                    _ => Some((seq, 1)),
+                };
+            }
+            SeqVerdict::Stale => {}
+        }
+        v
+    }
+}
