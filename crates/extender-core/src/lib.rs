@@ -21,6 +21,7 @@ pub mod bounded_read;
 pub mod closed_loop;
 pub mod controller;
 pub mod estimator;
+pub mod file_envelope;
 pub mod filters;
 pub mod format;
 pub mod integrate;

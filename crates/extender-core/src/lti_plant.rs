@@ -15,10 +15,11 @@
 //! is allocated in [`LtiPlant::new`]; [`LtiPlant::output`] and
 //! [`LtiPlant::advance`] allocate nothing.
 
-use crate::format::{
-    channels, continuous, describe, known_keys, parse_json_bytes, read_json_path, req,
-    spectral_radius, state_space, Channel, FileKind, FormatError, StateSpaceMatrices,
+use crate::file_envelope::{
+    channels, describe, parse_json_bytes, read_json_path, Envelope, EnvelopeSpec,
 };
+use crate::format::{Channel, FileKind, FormatError, StateSpaceMatrices};
+use serde_json::Map;
 use serde_json::Value;
 use std::path::Path;
 use thiserror::Error;
@@ -44,6 +45,23 @@ pub const PLANT_ROOT_KEYS: &[&str] = &[
     "continuous",
     "design",
 ];
+
+/// The plant file's header: checked `discretization` before `dt`, and a
+/// controller file given as a plant (the likely mistake) is named as such.
+const PLANT_ENVELOPE: EnvelopeSpec = EnvelopeSpec {
+    tag: PLANT_FORMAT_TAG,
+    versions: PLANT_SUPPORTED_VERSIONS,
+    root_keys: PLANT_ROOT_KEYS,
+    default_name: "plant",
+    format_hint: |format| {
+        if format.as_str() == Some(crate::format::FORMAT_TAG) {
+            " (this is a controller file; a plant file is written by extender.export_plant)"
+        } else {
+            ""
+        }
+    },
+    dt_first: false,
+};
 
 /// A validated plant file.
 #[derive(Debug, Clone)]
@@ -93,128 +111,87 @@ impl PlantFile {
 
     /// Validates an already parsed JSON tree.
     pub fn from_value(value: &Value) -> Result<Self, FormatError> {
-        let root = value
-            .as_object()
-            .ok_or_else(|| FormatError::invalid("(root)", describe(value), "a JSON object"))?;
-        known_keys(root, "", PLANT_ROOT_KEYS)?;
-        let format = req(root, "format")?;
-        if format.as_str() != Some(PLANT_FORMAT_TAG) {
-            // A controller file given as a plant is the likely mistake: say so.
-            let hint = if format.as_str() == Some(crate::format::FORMAT_TAG) {
-                " (this is a controller file; a plant file is written by extender.export_plant)"
-            } else {
-                ""
-            };
-            return Err(FormatError::invalid(
-                "format",
-                format!("{}{hint}", describe(format)),
-                format!("\"{PLANT_FORMAT_TAG}\""),
+        let env = Envelope::read(value, &PLANT_ENVELOPE)?;
+        let (n, m, p) = (
+            env.discrete.order(),
+            env.discrete.inputs(),
+            env.discrete.outputs(),
+        );
+        let inputs = channels(env.root, "inputs", m, "u", false)?;
+        let outputs = channels(env.root, "outputs", p, "y", false)?;
+        unique_names(&inputs, &outputs)?;
+        let x0 = initial_state(env.root, n)?;
+        let mut warnings = Vec::new();
+        if let Some(rho) = env.unstable_radius() {
+            warnings.push(format!(
+                "A has spectral radius {rho:.9} >= 1: the plant is not stable in open loop \
+                 (allowed; the closed loop must be, and the safety layer watches it)"
             ));
         }
-        let version_value = req(root, "version")?;
-        let version = version_value
-            .as_u64()
-            .filter(|v| PLANT_SUPPORTED_VERSIONS.contains(v))
-            .ok_or_else(|| {
-                FormatError::invalid(
-                    "version",
-                    describe(version_value),
-                    format!("one of the supported versions {PLANT_SUPPORTED_VERSIONS:?}"),
-                )
-            })?;
-        let text = |key: &str, default: &str| -> Result<String, FormatError> {
-            match root.get(key) {
-                None => Ok(default.to_owned()),
-                Some(v) => v
-                    .as_str()
-                    .map(str::to_owned)
-                    .ok_or_else(|| FormatError::invalid(key, describe(v), "a string")),
-            }
-        };
-        let name = text("name", "plant")?;
-        let discretization = text("discretization", "unknown")?;
-        let dt_value = req(root, "dt")?;
-        let dt = dt_value
-            .as_f64()
-            .filter(|dt| dt.is_finite() && *dt > 0.0)
-            .ok_or_else(|| {
-                FormatError::invalid("dt", describe(dt_value), "a finite number > 0 (s)")
-            })?;
-        let discrete = state_space(root, "")?;
-        let (n, m, p) = (discrete.order(), discrete.inputs(), discrete.outputs());
-        let continuous = continuous(root, n, m, p)?;
-        let inputs = channels(root, "inputs", m, "u", false)?;
-        let outputs = channels(root, "outputs", p, "y", false)?;
-        // Names are how the loop wires the plant: two channels of one name are ambiguous.
-        for (key, list) in [("inputs", &inputs), ("outputs", &outputs)] {
-            for (i, c) in list.iter().enumerate() {
-                if c.name.is_empty() {
-                    return Err(FormatError::invalid(
-                        format!("{key}[{i}].name"),
-                        "the empty string",
-                        "a channel name (the loop connects channels by name)",
-                    ));
-                }
-                if let Some(j) = list[..i].iter().position(|d| d.name == c.name) {
-                    return Err(FormatError::invalid(
-                        format!("{key}[{i}].name"),
-                        format!("\"{}\", the name of {key}[{j}] too", c.name),
-                        "unique channel names (the loop connects channels by name)",
-                    ));
-                }
-            }
-        }
-        let x0 = match root.get("x0") {
-            None | Some(Value::Null) => vec![0.0; n],
-            Some(v) => {
-                let list = v.as_array().ok_or_else(|| {
-                    FormatError::invalid("x0", describe(v), format!("a list of {n} numbers"))
-                })?;
-                if list.len() != n {
-                    return Err(FormatError::invalid(
-                        "x0",
-                        format!("a list of {} numbers", list.len()),
-                        format!("{n} numbers (the plant's order)"),
-                    ));
-                }
-                list.iter()
-                    .enumerate()
-                    .map(|(i, x)| {
-                        x.as_f64().filter(|v| v.is_finite()).ok_or_else(|| {
-                            FormatError::invalid(format!("x0[{i}]"), describe(x), "a finite number")
-                        })
-                    })
-                    .collect::<Result<Vec<_>, _>>()?
-            }
-        };
-        let design_json = root
-            .get("design")
-            .map(|v| v.to_string())
-            .unwrap_or_else(|| String::from("{}"));
-        let mut warnings = Vec::new();
-        if n > 0 {
-            let rho = spectral_radius(&discrete.a);
-            if rho >= 1.0 {
-                warnings.push(format!(
-                    "A has spectral radius {rho:.9} >= 1: the plant is not stable in open loop \
-                     (allowed; the closed loop must be, and the safety layer watches it)"
-                ));
-            }
-        }
         Ok(PlantFile {
-            version,
-            name,
-            dt,
-            discretization,
+            version: env.version,
+            name: env.name,
+            dt: env.dt,
+            discretization: env.discretization,
             inputs,
             outputs,
-            discrete,
+            discrete: env.discrete,
             x0,
-            continuous,
-            design_json,
+            continuous: env.continuous,
+            design_json: env.design_json,
             warnings,
         })
     }
+}
+
+/// Names are how the loop wires the plant: two channels of one name are ambiguous.
+fn unique_names(inputs: &[Channel], outputs: &[Channel]) -> Result<(), FormatError> {
+    for (key, list) in [("inputs", inputs), ("outputs", outputs)] {
+        for (i, c) in list.iter().enumerate() {
+            if c.name.is_empty() {
+                return Err(FormatError::invalid(
+                    format!("{key}[{i}].name"),
+                    "the empty string",
+                    "a channel name (the loop connects channels by name)",
+                ));
+            }
+            if let Some(j) = list[..i].iter().position(|d| d.name == c.name) {
+                return Err(FormatError::invalid(
+                    format!("{key}[{i}].name"),
+                    format!("\"{}\", the name of {key}[{j}] too", c.name),
+                    "unique channel names (the loop connects channels by name)",
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The optional `x0`: n finite numbers, zeros when absent.
+fn initial_state(root: &Map<String, Value>, n: usize) -> Result<Vec<f64>, FormatError> {
+    Ok(match root.get("x0") {
+        None | Some(Value::Null) => vec![0.0; n],
+        Some(v) => {
+            let list = v.as_array().ok_or_else(|| {
+                FormatError::invalid("x0", describe(v), format!("a list of {n} numbers"))
+            })?;
+            if list.len() != n {
+                return Err(FormatError::invalid(
+                    "x0",
+                    format!("a list of {} numbers", list.len()),
+                    format!("{n} numbers (the plant's order)"),
+                ));
+            }
+            list.iter()
+                .enumerate()
+                .map(|(i, x)| {
+                    x.as_f64().filter(|v| v.is_finite()).ok_or_else(|| {
+                        FormatError::invalid(format!("x0[{i}]"), describe(x), "a finite number")
+                    })
+                })
+                .collect::<Result<Vec<_>, _>>()?
+        }
+    })
 }
 
 /// Errors from stepping an [`LtiPlant`].

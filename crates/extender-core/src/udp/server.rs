@@ -120,45 +120,10 @@ pub fn serve(
     opts: &ServeOptions,
     stop: &AtomicBool,
 ) -> Result<ServeStats, ServeError> {
-    let mut sim = Simulator::new(cfg.clone())?;
-    let mut rng = XorShift64::new(opts.seed);
-    let mut session: Option<Session> = None;
-    let mut stats = ServeStats::default();
-    // (send at ns, datagram): preallocated for a second of frames in flight.
-    let mut queue: VecDeque<(u64, [u8; PACKET_LEN])> = VecDeque::with_capacity(1024);
+    let mut server = Server::new(cfg, opts)?;
     let mut buf = [0u8; 128];
-    let mut enqueue = |sim: &Simulator,
-                       s: &Session,
-                       queue: &mut VecDeque<(u64, [u8; PACKET_LEN])>,
-                       stats: &mut ServeStats| {
-        if opts.drop_prob > 0.0 && rng.uniform() < opts.drop_prob {
-            stats.dropped += 1;
-            return;
-        }
-        let faulted = opts.fault_after.is_some_and(|n| s.applied >= n);
-        let p = Packet::Sensor {
-            session: s.id,
-            frame: sim.frame(),
-            status: if faulted { STATUS_FAULT } else { 0 },
-        };
-        queue.push_back((now_ns() + opts.delay_ns, p.encode(&opts.auth)));
-    };
     while !stop.load(Ordering::Relaxed) {
-        // Send what is due.
-        let now = now_ns();
-        while let Some((at, _)) = queue.front() {
-            if *at > now {
-                break;
-            }
-            if let (Some((_, d)), Some(s)) = (queue.pop_front(), session) {
-                if sock.send_to(&d, s.addr).is_ok() {
-                    stats.sent += 1;
-                }
-            }
-        }
-        let timeout = queue
-            .front()
-            .map_or(1_000_000, |(at, _)| at.saturating_sub(now).min(1_000_000));
+        let timeout = server.send_due(sock);
         if !wait_readable(sock, timeout.max(1)) {
             continue;
         }
@@ -170,91 +135,182 @@ pub fn serve(
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => break,
                 Err(e) => return Err(sock_err("receive")(e).into()),
             };
-            let now = now_ns();
-            let packet = match Packet::decode(&buf[..n], &opts.auth) {
-                Ok(p) => p,
-                Err(DecodeError::BadTag) => {
-                    stats.bad_auth += 1;
-                    continue;
-                }
-                Err(_) => {
-                    stats.bad += 1;
-                    continue;
-                }
-            };
-            // Is this datagram from the live session (same id, same address)?
-            let ours = |id: u64| session.is_some_and(|s| s.id == id && s.addr == from);
-            match packet {
-                Packet::Hello { session: id } => {
-                    if ours(id) {
-                        // A retried hello (the answer was lost): answer again
-                        // while nothing has been applied; never reset a live run.
-                        let Some(s) = session else { continue };
-                        if s.applied == 0 {
-                            queue.clear();
-                            enqueue(&sim, &s, &mut queue, &mut stats);
-                        }
-                        continue;
-                    }
-                    let live = session
-                        .is_some_and(|s| now.saturating_sub(s.heard_ns) < opts.session_timeout_ns);
-                    if live {
-                        stats.hello_refused += 1;
-                        continue;
-                    }
-                    sim = Simulator::new(cfg.clone())?;
-                    let s = Session {
-                        id,
-                        addr: from,
-                        cmds: SeqWindow::new(opts.max_seq_jump),
-                        applied: 0,
-                        heard_ns: now,
-                    };
-                    session = Some(s);
-                    queue.clear();
-                    stats.sessions += 1;
-                    enqueue(&sim, &s, &mut queue, &mut stats);
-                }
-                Packet::Command {
-                    session: id,
-                    u,
-                    cmd_seq,
-                    flags,
-                    ..
-                } if ours(id) => {
-                    let Some(s) = session.as_mut() else { continue };
-                    match s.cmds.check(cmd_seq) {
-                        SeqVerdict::Stale => {
-                            stats.stale += 1;
-                            continue;
-                        }
-                        SeqVerdict::OutOfWindow => {
-                            stats.out_of_window += 1;
-                            continue;
-                        }
-                        SeqVerdict::Fresh | SeqVerdict::Resync => {}
-                    }
-                    s.heard_ns = now;
-                    if opts.silence_after.is_some_and(|n| s.applied >= n) {
-                        continue;
-                    }
-                    sim.step(if flags & 1 == 1 { u } else { 0.0 });
-                    s.applied += 1;
-                    stats.commands += 1;
-                    let s = *s;
-                    enqueue(&sim, &s, &mut queue, &mut stats);
-                }
-                Packet::Bye { session: id } if ours(id) => {
-                    session = None;
-                    queue.clear();
-                    if opts.once {
-                        return Ok(stats);
-                    }
-                }
-                Packet::Command { .. } | Packet::Bye { .. } => stats.wrong_session += 1,
-                Packet::Sensor { .. } => stats.bad += 1,
+            if server.on_datagram(&buf[..n], from)? == Flow::Done {
+                return Ok(server.stats);
             }
         }
     }
-    Ok(stats)
+    Ok(server.stats)
+}
+
+/// Whether the server goes on after a datagram.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Flow {
+    Continue,
+    /// The session ended with `once` set.
+    Done,
+}
+
+/// The state of a server run: the simulator, the live session and the frames
+/// waiting for their send time.
+struct Server<'a> {
+    cfg: &'a ExtenderSimConfig,
+    opts: &'a ServeOptions,
+    sim: Simulator,
+    rng: XorShift64,
+    session: Option<Session>,
+    stats: ServeStats,
+    /// (send at ns, datagram): preallocated for a second of frames in flight.
+    queue: VecDeque<(u64, [u8; PACKET_LEN])>,
+}
+
+impl<'a> Server<'a> {
+    fn new(cfg: &'a ExtenderSimConfig, opts: &'a ServeOptions) -> Result<Self, ServeError> {
+        Ok(Server {
+            cfg,
+            opts,
+            sim: Simulator::new(cfg.clone())?,
+            rng: XorShift64::new(opts.seed),
+            session: None,
+            stats: ServeStats::default(),
+            queue: VecDeque::with_capacity(1024),
+        })
+    }
+
+    /// Sends the frames that are due; returns how long to wait for a datagram, ns
+    /// (until the next frame is due, at most 1 ms).
+    fn send_due(&mut self, sock: &UdpSocket) -> u64 {
+        let now = now_ns();
+        while let Some((at, _)) = self.queue.front() {
+            if *at > now {
+                break;
+            }
+            if let (Some((_, d)), Some(s)) = (self.queue.pop_front(), self.session) {
+                if sock.send_to(&d, s.addr).is_ok() {
+                    self.stats.sent += 1;
+                }
+            }
+        }
+        self.queue
+            .front()
+            .map_or(1_000_000, |(at, _)| at.saturating_sub(now).min(1_000_000))
+    }
+
+    /// Queues the current frame for session `s` (or drops it, by the drop rate).
+    fn enqueue(&mut self, s: &Session) {
+        let opts = self.opts;
+        if opts.drop_prob > 0.0 && self.rng.uniform() < opts.drop_prob {
+            self.stats.dropped += 1;
+            return;
+        }
+        let faulted = opts.fault_after.is_some_and(|n| s.applied >= n);
+        let p = Packet::Sensor {
+            session: s.id,
+            frame: self.sim.frame(),
+            status: if faulted { STATUS_FAULT } else { 0 },
+        };
+        self.queue
+            .push_back((now_ns() + opts.delay_ns, p.encode(&opts.auth)));
+    }
+
+    /// Is this datagram from the live session (same id, same address)?
+    fn ours(&self, id: u64, from: SocketAddr) -> bool {
+        self.session.is_some_and(|s| s.id == id && s.addr == from)
+    }
+
+    fn on_datagram(&mut self, datagram: &[u8], from: SocketAddr) -> Result<Flow, ServeError> {
+        let now = now_ns();
+        let packet = match Packet::decode(datagram, &self.opts.auth) {
+            Ok(p) => p,
+            Err(DecodeError::BadTag) => {
+                self.stats.bad_auth += 1;
+                return Ok(Flow::Continue);
+            }
+            Err(_) => {
+                self.stats.bad += 1;
+                return Ok(Flow::Continue);
+            }
+        };
+        match packet {
+            Packet::Hello { session: id } => self.on_hello(id, from, now)?,
+            Packet::Command {
+                session: id,
+                u,
+                cmd_seq,
+                flags,
+                ..
+            } if self.ours(id, from) => self.on_command(u, cmd_seq, flags, now),
+            Packet::Bye { session: id } if self.ours(id, from) => {
+                self.session = None;
+                self.queue.clear();
+                if self.opts.once {
+                    return Ok(Flow::Done);
+                }
+            }
+            Packet::Command { .. } | Packet::Bye { .. } => self.stats.wrong_session += 1,
+            Packet::Sensor { .. } => self.stats.bad += 1,
+        }
+        Ok(Flow::Continue)
+    }
+
+    fn on_hello(&mut self, id: u64, from: SocketAddr, now: u64) -> Result<(), ServeError> {
+        if self.ours(id, from) {
+            // A retried hello (the answer was lost): answer again
+            // while nothing has been applied; never reset a live run.
+            let Some(s) = self.session else {
+                return Ok(());
+            };
+            if s.applied == 0 {
+                self.queue.clear();
+                self.enqueue(&s);
+            }
+            return Ok(());
+        }
+        let live = self
+            .session
+            .is_some_and(|s| now.saturating_sub(s.heard_ns) < self.opts.session_timeout_ns);
+        if live {
+            self.stats.hello_refused += 1;
+            return Ok(());
+        }
+        self.sim = Simulator::new(self.cfg.clone())?;
+        let s = Session {
+            id,
+            addr: from,
+            cmds: SeqWindow::new(self.opts.max_seq_jump),
+            applied: 0,
+            heard_ns: now,
+        };
+        self.session = Some(s);
+        self.queue.clear();
+        self.stats.sessions += 1;
+        self.enqueue(&s);
+        Ok(())
+    }
+
+    fn on_command(&mut self, u: f64, cmd_seq: u64, flags: u8, now: u64) {
+        let Some(s) = self.session.as_mut() else {
+            return;
+        };
+        match s.cmds.check(cmd_seq) {
+            SeqVerdict::Stale => {
+                self.stats.stale += 1;
+                return;
+            }
+            SeqVerdict::OutOfWindow => {
+                self.stats.out_of_window += 1;
+                return;
+            }
+            SeqVerdict::Fresh | SeqVerdict::Resync => {}
+        }
+        s.heard_ns = now;
+        if self.opts.silence_after.is_some_and(|n| s.applied >= n) {
+            return;
+        }
+        self.sim.step(if flags & 1 == 1 { u } else { 0.0 });
+        s.applied += 1;
+        self.stats.commands += 1;
+        let s = *s;
+        self.enqueue(&s);
+    }
 }
