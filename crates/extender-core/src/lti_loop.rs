@@ -352,6 +352,128 @@ pub struct LtiLoop {
     k: u64,
 }
 
+/// The algebraic-loop rule: no plant output the controller reads may depend
+/// directly (through D) on a plant input the controller drives.
+fn no_algebraic_loop(
+    lti: &LtiPlant,
+    plant: &PlantFile,
+    feed: &[usize],
+    drive: &[usize],
+) -> Result<(), LtiLoopError> {
+    for &o in feed {
+        for &i in drive {
+            let d = lti.feedthrough(o, i);
+            if d != 0.0 {
+                return Err(LtiLoopError::AlgebraicLoop {
+                    input: plant.inputs[i].name.clone(),
+                    output: plant.outputs[o].name.clone(),
+                    value: d,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The plant inputs the controller does not drive, each with its signal (zero
+/// unless `signals` names it); every given signal must name one of them.
+fn exogenous_signals(
+    plant: &PlantFile,
+    drive: &[usize],
+    signals: Vec<(String, Signal)>,
+) -> Result<Vec<(usize, Signal)>, LtiLoopError> {
+    let exo_idx: Vec<usize> = (0..plant.inputs.len())
+        .filter(|i| !drive.contains(i))
+        .collect();
+    let exo_channels: Vec<Channel> = exo_idx.iter().map(|&i| plant.inputs[i].clone()).collect();
+    let mut exo: Vec<(usize, Signal)> = exo_idx.iter().map(|&i| (i, Signal::Zero)).collect();
+    let mut given: Vec<String> = Vec::new();
+    for (name, sig) in signals {
+        let why = if given.contains(&name) {
+            Some("given twice".to_string())
+        } else if drive.iter().any(|&i| plant.inputs[i].name == name) {
+            Some("driven by the controller (its output of that name)".to_string())
+        } else if !plant.inputs.iter().any(|c| c.name == name) {
+            Some(format!("not an input of plant `{}`", plant.name))
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            return Err(LtiLoopError::NotExogenous {
+                name,
+                why,
+                exogenous: list(&exo_channels),
+            });
+        }
+        if let Signal::Samples(v) = &sig {
+            if let Some((k, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+                return Err(LtiLoopError::BadSignal {
+                    name,
+                    value: format!("{x} at sample {k}"),
+                    expected: "finite values".into(),
+                });
+            }
+            if v.is_empty() {
+                return Err(LtiLoopError::BadSignal {
+                    name,
+                    value: "an empty array".into(),
+                    expected: "one value per sample".into(),
+                });
+            }
+        }
+        let slot = exo
+            .iter_mut()
+            .find(|(i, _)| plant.inputs[*i].name == name)
+            .expect("checked above: an exogenous input");
+        slot.1 = sig;
+        given.push(name);
+    }
+    Ok(exo)
+}
+
+/// One safety layer per controller output, bounded by `u_max` or else by the
+/// output's limits in the controller file.
+fn output_safety(
+    controller: &ControllerFile,
+    plant: &PlantFile,
+    opts: &LtiOptions,
+) -> Result<Vec<Safety>, LtiLoopError> {
+    if let Some(u) = opts.u_max {
+        if !(u > 0.0 && u.is_finite()) {
+            return Err(LtiLoopError::Setting {
+                field: "u_max",
+                value: u,
+                expected: "a finite bound > 0, in the controller output's unit",
+            });
+        }
+    }
+    let mut safety = Vec::with_capacity(controller.outputs.len());
+    for c in &controller.outputs {
+        let file_bound = match (c.min, c.max) {
+            (None, None) => None,
+            (lo, hi) => Some(lo.unwrap_or(0.0).abs().max(hi.unwrap_or(0.0).abs())),
+        };
+        let u_max = opts
+            .u_max
+            .or(file_bound.filter(|b| *b > 0.0))
+            .ok_or_else(|| LtiLoopError::NoBound {
+                channel: c.name.clone(),
+                unit: c.unit.clone(),
+            })?;
+        let cfg = SafetyConfig {
+            u_max,
+            ..opts.safety
+        };
+        cfg.validate().map_err(|e| LtiLoopError::Setting {
+            field: e.field,
+            value: e.value,
+            expected: e.expected,
+        })?;
+        safety.push(Safety::new(cfg, plant.dt));
+    }
+    Ok(safety)
+}
+
 impl LtiLoop {
     /// Wires `controller` to `plant` and checks everything the run needs: names,
     /// units, periods, the algebraic-loop rule, the signals (by plant input name)
@@ -383,97 +505,9 @@ impl LtiLoop {
             .map(|c| find(c, &plant.inputs, "output", &plant.name))
             .collect::<Result<Vec<_>, _>>()?;
         let lti = LtiPlant::from_file(plant);
-        for &o in &feed {
-            for &i in &drive {
-                let d = lti.feedthrough(o, i);
-                if d != 0.0 {
-                    return Err(LtiLoopError::AlgebraicLoop {
-                        input: plant.inputs[i].name.clone(),
-                        output: plant.outputs[o].name.clone(),
-                        value: d,
-                    });
-                }
-            }
-        }
-        let exo_idx: Vec<usize> = (0..plant.inputs.len())
-            .filter(|i| !drive.contains(i))
-            .collect();
-        let exo_channels: Vec<Channel> = exo_idx.iter().map(|&i| plant.inputs[i].clone()).collect();
-        let mut exo: Vec<(usize, Signal)> = exo_idx.iter().map(|&i| (i, Signal::Zero)).collect();
-        let mut given: Vec<String> = Vec::new();
-        for (name, sig) in signals {
-            let why = if given.contains(&name) {
-                Some("given twice".to_string())
-            } else if drive.iter().any(|&i| plant.inputs[i].name == name) {
-                Some("driven by the controller (its output of that name)".to_string())
-            } else if !plant.inputs.iter().any(|c| c.name == name) {
-                Some(format!("not an input of plant `{}`", plant.name))
-            } else {
-                None
-            };
-            if let Some(why) = why {
-                return Err(LtiLoopError::NotExogenous {
-                    name,
-                    why,
-                    exogenous: list(&exo_channels),
-                });
-            }
-            if let Signal::Samples(v) = &sig {
-                if let Some((k, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
-                    return Err(LtiLoopError::BadSignal {
-                        name,
-                        value: format!("{x} at sample {k}"),
-                        expected: "finite values".into(),
-                    });
-                }
-                if v.is_empty() {
-                    return Err(LtiLoopError::BadSignal {
-                        name,
-                        value: "an empty array".into(),
-                        expected: "one value per sample".into(),
-                    });
-                }
-            }
-            let slot = exo
-                .iter_mut()
-                .find(|(i, _)| plant.inputs[*i].name == name)
-                .expect("checked above: an exogenous input");
-            slot.1 = sig;
-            given.push(name);
-        }
-        if let Some(u) = opts.u_max {
-            if !(u > 0.0 && u.is_finite()) {
-                return Err(LtiLoopError::Setting {
-                    field: "u_max",
-                    value: u,
-                    expected: "a finite bound > 0, in the controller output's unit",
-                });
-            }
-        }
-        let mut safety = Vec::with_capacity(drive.len());
-        for c in &controller.outputs {
-            let file_bound = match (c.min, c.max) {
-                (None, None) => None,
-                (lo, hi) => Some(lo.unwrap_or(0.0).abs().max(hi.unwrap_or(0.0).abs())),
-            };
-            let u_max = opts
-                .u_max
-                .or(file_bound.filter(|b| *b > 0.0))
-                .ok_or_else(|| LtiLoopError::NoBound {
-                    channel: c.name.clone(),
-                    unit: c.unit.clone(),
-                })?;
-            let cfg = SafetyConfig {
-                u_max,
-                ..opts.safety
-            };
-            cfg.validate().map_err(|e| LtiLoopError::Setting {
-                field: e.field,
-                value: e.value,
-                expected: e.expected,
-            })?;
-            safety.push(Safety::new(cfg, plant.dt));
-        }
+        no_algebraic_loop(&lti, plant, &feed, &drive)?;
+        let exo = exogenous_signals(plant, &drive, signals)?;
+        let safety = output_safety(controller, plant, opts)?;
         let (p, m) = (plant.outputs.len(), plant.inputs.len());
         Ok(LtiLoop {
             controller: Controller::from_file(controller),
