@@ -7,7 +7,7 @@
 use pyo3::prelude::*;
 
 #[allow(dead_code)] // its `main` is the binary's entry point, unused here
-#[path = "../../extender-core/src/bin/extender-rt.rs"]
+#[path = "../../extender-core/src/bin/extender-rt/main.rs"]
 mod cli;
 
 /// Run the `extender-rt` command line with `argv` (program name first); returns the exit

@@ -1,0 +1,146 @@
+//! The run report: one JSON object (`--json`) or the text summary.
+
+use extender_core::runtime::RunStats;
+use extender_core::timing::{BaselineStats, Percentiles, Setup};
+use extender_core::udp::UdpStats;
+use std::io::Write as _;
+
+pub(super) fn pct_json(p: &Percentiles, with_tails: bool) -> serde_json::Value {
+    if with_tails {
+        serde_json::json!({"p50": p.p50, "p99": p.p99, "p999": p.p999, "max": p.max, "mean": p.mean})
+    } else {
+        serde_json::json!({"p50": p.p50, "p99": p.p99, "max": p.max, "mean": p.mean})
+    }
+}
+
+pub(super) fn json_summary(
+    s: &RunStats,
+    b: Option<&BaselineStats>,
+    setup: &[(&'static str, Setup)],
+    realtime: bool,
+    udp: Option<&(UdpStats, Option<String>)>,
+) -> serde_json::Value {
+    let mut faults = serde_json::Map::new();
+    faults.insert("latched".into(), s.latched.map(|(f, _)| f.name()).into());
+    faults.insert("latched_at_sample".into(), s.latched.map(|(_, k)| k).into());
+    faults.insert("reason".into(), s.latched.map(|(f, _)| f.describe()).into());
+    for (k, v) in s.faults.entries() {
+        faults.insert(k.into(), v.into());
+    }
+    // What the OS granted, item by item (--realtime asks for all of them).
+    let granted: serde_json::Map<String, serde_json::Value> = setup
+        .iter()
+        .map(|(k, st)| (k.to_string(), matches!(st, Setup::Ok(_)).into()))
+        .collect();
+    let mut v = serde_json::json!({
+        "samples": s.samples,
+        "overruns": s.overruns,
+        "realtime": realtime,
+        "wall_s": s.wall_s,
+        "jitter_us": pct_json(&s.jitter.percentiles(), true),
+        "compute_us": pct_json(&s.compute.percentiles(), false),
+        "faults": faults,
+        "stopped": s.stopped,
+        "setup": setup.iter().map(|(_, x)| x.to_string()).collect::<Vec<_>>(),
+        "setup_granted": granted,
+    });
+    if let Some((u, failure)) = udp {
+        v["udp"] = serde_json::json!({
+            "frames": u.frames,
+            "bad_datagrams": u.bad_datagrams,
+            "bad_auth": u.bad_auth,
+            "wrong_session": u.wrong_session,
+            "stale": u.stale,
+            "out_of_window": u.out_of_window,
+            "resyncs": u.resyncs,
+            "hellos": u.hellos,
+            "plant_fault_frames": u.plant_fault_frames,
+            "plant_failure": failure,
+        });
+    }
+    if let Some(b) = b {
+        v["baseline_sleep"] = serde_json::json!({
+            "cycles": b.cycles,
+            "period_error_us": pct_json(&b.period_error_us, true),
+            "drift_ms": b.drift_ms,
+            "missed": b.missed,
+        });
+    }
+    v
+}
+
+pub(super) fn print_summary(
+    s: &RunStats,
+    b: Option<&BaselineStats>,
+    setup: &[(&'static str, Setup)],
+    realtime: bool,
+    udp: Option<&(UdpStats, Option<String>)>,
+    dt: f64,
+) {
+    let j = s.jitter.percentiles();
+    let c = s.compute.percentiles();
+    let mut o = std::io::stdout().lock();
+    for (k, st) in setup {
+        let _ = writeln!(o, "setup {k:<11}{st}");
+    }
+    let _ = writeln!(
+        o,
+        "samples        {}{}",
+        s.samples,
+        if s.stopped {
+            " (stopped by signal)"
+        } else {
+            ""
+        }
+    );
+    let _ = writeln!(
+        o,
+        "wall time      {:.3} s ({:.0}x real time)",
+        s.wall_s,
+        s.samples as f64 * dt / s.wall_s.max(1e-12)
+    );
+    if realtime {
+        let _ = writeln!(o, "overruns       {}", s.overruns);
+        let _ = writeln!(
+            o,
+            "jitter (µs)    p50 {:.0}  p99 {:.0}  p99.9 {:.0}  max {:.1}",
+            j.p50, j.p99, j.p999, j.max
+        );
+    } else {
+        let _ = writeln!(o, "overruns       - (not real time)");
+    }
+    let _ = writeln!(
+        o,
+        "compute (µs)   p50 {:.0}  p99 {:.0}  max {:.1}",
+        c.p50, c.p99, c.max
+    );
+    let latched = s.latched.map_or("none".to_string(), |(f, k)| {
+        format!("{} at sample {k}: {}", f.name(), f.describe())
+    });
+    let _ = writeln!(o, "fault latched  {latched}");
+    let events: Vec<String> = s
+        .faults
+        .entries()
+        .iter()
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
+    let _ = writeln!(o, "events         {}", events.join(" "));
+    if let Some((u, failure)) = udp {
+        let _ = writeln!(
+            o,
+            "udp            frames {} bad_datagrams {} bad_auth {} wrong_session {} stale {} out_of_window {} resyncs {} hellos {} plant_fault_frames {}",
+            u.frames, u.bad_datagrams, u.bad_auth, u.wrong_session, u.stale, u.out_of_window, u.resyncs, u.hellos, u.plant_fault_frames
+        );
+        if let Some(why) = failure {
+            let _ = writeln!(o, "plant failure  {why}");
+        }
+    }
+    if let Some(b) = b {
+        let p = b.period_error_us;
+        let _ = writeln!(
+            o,
+            "baseline sleep {} cycles: period error (µs) p50 {:.0} p99 {:.0} p99.9 {:.0} max {:.1}; drift {:.1} ms ({} deadlines)",
+            b.cycles, p.p50, p.p99, p.p999, p.max, b.drift_ms, b.missed
+        );
+    }
+}
