@@ -6,12 +6,17 @@
 
 use crate::estimator::{DeadZone, EstimatorConfig};
 use crate::format::StateSpaceMatrices;
+use crate::plant::Encoder;
 use crate::plant::{LinkParams, PlantError};
 use crate::runtime::{
     run_loop, LinkEstimator, LogRecord, LoopConfig, Pipeline, PipelineConfig, PipelineError,
     RunStats,
 };
-use crate::sim::{invalid, ExtenderSimConfig, Injection, SimError, SimIo, Simulator};
+use crate::safety::SafetyConfig;
+use crate::sim::{
+    invalid, Environment, ExtenderSimConfig, HumanParams, HumanProfile, Injection, SimError, SimIo,
+    Simulator,
+};
 use crate::Controller;
 use std::sync::atomic::AtomicBool;
 use thiserror::Error;
@@ -28,6 +33,16 @@ pub enum ClosedLoopError {
     /// Estimator settings.
     #[error(transparent)]
     Estimator(#[from] PlantError),
+    /// An integer or a name of [`ClosedLoopSettings`] outside its range.
+    #[error("{field} is {value}; expected {expected}")]
+    Argument {
+        /// The setting, as the Python keyword names it.
+        field: &'static str,
+        /// The value given.
+        value: String,
+        /// What is accepted.
+        expected: &'static str,
+    },
 }
 
 /// The estimator of a closed-loop run: the link it assumes (the identified X̂; the
@@ -109,4 +124,140 @@ pub fn controller_from_matrices(
         }
     }
     Ok(Controller::new(ss, dt, limits))
+}
+
+/// Everything a closed-loop run takes, as `extender._core.simulate_closed_loop`
+/// receives it: raw matrices, spec strings (`env`, `human`, `dead_zone`) and
+/// integers not yet range-checked. [`ClosedLoopSettings::run`] checks them in
+/// the binding's historical order (so a call with several bad arguments reports
+/// the same one) and runs the loop.
+#[derive(Debug, Clone)]
+pub struct ClosedLoopSettings {
+    /// The controller's discrete matrices.
+    pub ss: StateSpaceMatrices,
+    /// Sample period of the controller, the plant and the pipeline, s.
+    pub dt: f64,
+    /// Saturation limits (min, max) of each controller output.
+    pub limits: Vec<(Option<f64>, Option<f64>)>,
+    /// Number of samples to run.
+    pub samples: i64,
+    /// Environment spec ([`Environment::parse`]).
+    pub env: String,
+    /// Human profile spec ([`HumanProfile::parse`]), unless `human_table` is given.
+    pub human: String,
+    /// A human profile as a table (t, u_n), in place of `human`.
+    pub human_table: Option<(Vec<f64>, Vec<f64>)>,
+    /// Force feedback ratio α.
+    pub alpha: f64,
+    /// Seed of the sensor noise.
+    pub seed: u64,
+    /// Standard deviation of the force-sensor noise, N.
+    pub noise_std: f64,
+    /// The human arm of Eq. 1.
+    pub human_params: HumanParams,
+    /// The plant's link.
+    pub link: LinkParams,
+    /// The link the estimator assumes; the plant's own when `None`.
+    pub est_link: Option<LinkParams>,
+    /// Encoder counts per revolution (0: no quantisation).
+    pub counts_per_rev: i64,
+    /// RK4 substeps per sample.
+    pub substeps: i64,
+    /// Amplifier saturation, V.
+    pub u_sat: f64,
+    /// Cut-off of a band-limited force sensor, if any.
+    pub sensor_cutoff: Option<f64>,
+    /// Initial angle, rad.
+    pub q0: f64,
+    /// Safety limits of the pipeline.
+    pub safety: SafetyConfig,
+    /// Cut-off of the Fs/Ef filters, rad/s.
+    pub fs_cutoff: f64,
+    /// Look-ahead of the estimator, samples.
+    pub lookahead: usize,
+    /// sω band of the estimator.
+    pub delta: f64,
+    /// Dead-zone name ([`DeadZone::from_name`]).
+    pub dead_zone: String,
+    /// Faults injected between the simulator and the pipeline.
+    pub injection: Injection,
+    /// Anti-windup on the controller.
+    pub anti_windup: bool,
+}
+
+impl ClosedLoopSettings {
+    /// Checks the settings and runs the loop ([`simulate_closed_loop`]).
+    pub fn run(self) -> Result<(Vec<LogRecord>, RunStats), ClosedLoopError> {
+        let controller = controller_from_matrices(&self.ss, self.dt, &self.limits)?;
+        let profile = match self.human_table {
+            Some((t, u)) => {
+                let p = HumanProfile::Table { t, u };
+                p.validate()?;
+                p
+            }
+            None => HumanProfile::parse(&self.human)?,
+        };
+        let plant = ExtenderSimConfig {
+            link: self.link,
+            human: self.human_params,
+            profile,
+            env: Environment::parse(&self.env)?,
+            encoder: Encoder {
+                counts_per_rev: integer("counts_per_rev", self.counts_per_rev, "an integer >= 0")?,
+            },
+            noise_std: self.noise_std,
+            sensor_cutoff: self.sensor_cutoff,
+            seed: self.seed,
+            u_sat: self.u_sat,
+            dt: self.dt,
+            substeps: integer("substeps", self.substeps, "an integer >= 1")?,
+            q0: self.q0,
+            ..Default::default()
+        };
+        let pipeline = PipelineConfig {
+            alpha: self.alpha,
+            dt: self.dt,
+            fs_cutoff: self.fs_cutoff,
+            safety: self.safety,
+            anti_windup: self.anti_windup,
+        };
+        let dead_zone =
+            DeadZone::from_name(&self.dead_zone).ok_or_else(|| ClosedLoopError::Argument {
+                field: "dead_zone",
+                value: format!("{:?}", self.dead_zone),
+                expected: DeadZone::EXPECTED,
+            })?;
+        let samples = integer("samples", self.samples, "an integer >= 0")?;
+        let estimator = EstimatorSetup {
+            link: self.est_link.unwrap_or(self.link),
+            cfg: EstimatorConfig {
+                dt: self.dt,
+                lookahead: self.lookahead,
+                delta: self.delta,
+                ..Default::default()
+            },
+            dead_zone,
+        };
+        simulate_closed_loop(
+            controller,
+            pipeline,
+            plant,
+            estimator,
+            self.injection,
+            samples,
+        )
+    }
+}
+
+/// A non-negative integer setting in the type the run needs.
+fn integer<T: TryFrom<i64>>(
+    field: &'static str,
+    value: i64,
+    expected: &'static str,
+) -> Result<T, ClosedLoopError> {
+    T::try_from(value).map_err(|_| ClosedLoopError::Argument {
+        field,
+        value: value.to_string(),
+        expected,
+    })
 }

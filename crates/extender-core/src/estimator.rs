@@ -160,6 +160,20 @@ pub enum DeadZone {
     Continuous,
 }
 
+impl DeadZone {
+    /// The names [`DeadZone::from_name`] accepts, for error messages.
+    pub const EXPECTED: &'static str = "'paper' or 'continuous'";
+
+    /// The dead zone of a setting (`"paper"` or `"continuous"`).
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "paper" => Some(DeadZone::Paper),
+            "continuous" => Some(DeadZone::Continuous),
+            _ => None,
+        }
+    }
+}
+
 /// Settings shared by the estimator and the batch regressors.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EstimatorConfig {
@@ -377,6 +391,12 @@ impl ForceEstimator {
                 DeadZone::Continuous => f - self.fs_max * f.signum(),
             }
         }
+    }
+
+    /// [`ForceEstimator::update`] over a batch of samples (u and q of one length;
+    /// finite, as for `update`): F̂_ex per sample.
+    pub fn run(&mut self, u: &[f64], q: &[f64]) -> Vec<f64> {
+        u.iter().zip(q).map(|(&a, &b)| self.update(a, b)).collect()
     }
 
     /// The filtered sample behind the last estimate.

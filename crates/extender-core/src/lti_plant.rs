@@ -372,6 +372,16 @@ impl LtiPlant {
         Ok(&self.y)
     }
 
+    /// [`LtiPlant::step`] over a batch: `us` holds one row of m inputs a sample
+    /// (row-major), `ys` receives one row of p outputs a sample.
+    pub fn run(&mut self, us: &[f64], ys: &mut [f64]) -> Result<(), LtiPlantError> {
+        let (m, p) = (self.inputs(), self.outputs());
+        for (u, y) in us.chunks_exact(m.max(1)).zip(ys.chunks_exact_mut(p)) {
+            y.copy_from_slice(self.step(u)?);
+        }
+        Ok(())
+    }
+
     fn check(&self, u: &[f64]) -> Result<(), LtiPlantError> {
         if u.len() == self.m {
             Ok(())

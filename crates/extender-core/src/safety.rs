@@ -63,6 +63,42 @@ pub struct SafetyConfig {
     pub growth_samples: u32,
 }
 
+/// The loop-behaviour detectors' settings a caller may leave out (`None`: the
+/// documented default of the base configuration), for the Python bindings.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DetectorSettings {
+    /// [`SafetyConfig::sat_window_s`].
+    pub sat_window_s: Option<f64>,
+    /// [`SafetyConfig::sat_fraction`].
+    pub sat_fraction: Option<f64>,
+    /// [`SafetyConfig::osc_cutoff_hz`].
+    pub osc_cutoff_hz: Option<f64>,
+    /// [`SafetyConfig::osc_window_s`].
+    pub osc_window_s: Option<f64>,
+    /// [`SafetyConfig::osc_rms_fraction`].
+    pub osc_rms_fraction: Option<f64>,
+    /// [`SafetyConfig::growth_factor`].
+    pub growth_factor: Option<f64>,
+    /// [`SafetyConfig::growth_samples`].
+    pub growth_samples: Option<u32>,
+}
+
+impl DetectorSettings {
+    /// `base` with the settings given here in place of its own.
+    pub fn apply(&self, base: SafetyConfig) -> SafetyConfig {
+        SafetyConfig {
+            sat_window_s: self.sat_window_s.unwrap_or(base.sat_window_s),
+            sat_fraction: self.sat_fraction.unwrap_or(base.sat_fraction),
+            osc_cutoff_hz: self.osc_cutoff_hz.unwrap_or(base.osc_cutoff_hz),
+            osc_window_s: self.osc_window_s.unwrap_or(base.osc_window_s),
+            osc_rms_fraction: self.osc_rms_fraction.unwrap_or(base.osc_rms_fraction),
+            growth_factor: self.growth_factor.unwrap_or(base.growth_factor),
+            growth_samples: self.growth_samples.unwrap_or(base.growth_samples),
+            ..base
+        }
+    }
+}
+
 impl Default for SafetyConfig {
     fn default() -> Self {
         SafetyConfig {

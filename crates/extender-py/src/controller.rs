@@ -1,6 +1,7 @@
 //! Binds `extender_core::controller` and the controller file loader.
 
-use crate::errors::{bad_arg, CoreError};
+use crate::convert::{batch_rows, floats};
+use crate::errors::CoreError;
 use extender_core::format::{ControllerFile, Matrix, StateSpaceMatrices};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -70,19 +71,7 @@ impl Controller {
         py: Python<'py>,
         y: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let y: Vec<f64> = match y.extract::<f64>() {
-            Ok(v) => vec![v],
-            Err(_) => y.extract().map_err(|_| {
-                bad_arg(
-                    "y",
-                    y.get_type()
-                        .name()
-                        .map(|n| n.to_string())
-                        .unwrap_or_default(),
-                    "a float or a sequence of floats",
-                )
-            })?,
-        };
+        let y = floats("y", y)?;
         let u = self.inner.step(&y).map_err(CoreError::from)?;
         Ok(PyArray1::from_slice(py, u))
     }
@@ -95,18 +84,7 @@ impl Controller {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let p = self.inner.inputs();
         let m = self.inner.outputs();
-        let shape = ys.shape().to_vec();
-        let samples = match shape.as_slice() {
-            [n] if p == 1 => *n,
-            [n, cols] if *cols == p => *n,
-            _ => {
-                return Err(bad_arg(
-                    "Y.shape",
-                    format!("{shape:?}"),
-                    &format!("(N, {p}){}", if p == 1 { " or (N,)" } else { "" }),
-                ))
-            }
-        };
+        let samples = batch_rows("Y", ys.shape(), p)?;
         // Borrow a C-contiguous array as is; copy any other layout once.
         let owned: Vec<f64>;
         let ys = match ys.as_slice() {
@@ -127,20 +105,7 @@ impl Controller {
     /// clamp downstream), to condition the state on (Hanus, or conditional
     /// integration; see `anti_windup`). A no-op after a faulted step.
     fn condition(&mut self, u_applied: &Bound<'_, PyAny>) -> PyResult<()> {
-        let u: Vec<f64> = match u_applied.extract::<f64>() {
-            Ok(v) => vec![v],
-            Err(_) => u_applied.extract().map_err(|_| {
-                bad_arg(
-                    "u_applied",
-                    u_applied
-                        .get_type()
-                        .name()
-                        .map(|n| n.to_string())
-                        .unwrap_or_default(),
-                    "a float or a sequence of floats",
-                )
-            })?,
-        };
+        let u = floats("u_applied", u_applied)?;
         self.inner.condition(&u).map_err(CoreError::from)?;
         Ok(())
     }

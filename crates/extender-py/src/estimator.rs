@@ -1,16 +1,16 @@
 //! Binds `extender_core::estimator` (force estimator of Eqs. 4-8, batch regressors).
 
+use crate::convert::value_error;
 use crate::errors::bad_arg;
 use crate::rls::contiguous;
 use extender_core::estimator::{self, DeadZone, EstimatorConfig};
 use extender_core::plant::PlantError;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 pub(crate) fn plant_error(e: PlantError) -> PyErr {
-    PyValueError::new_err(e.to_string())
+    value_error(e)
 }
 
 fn lookahead(l: i64) -> PyResult<usize> {
@@ -18,15 +18,8 @@ fn lookahead(l: i64) -> PyResult<usize> {
 }
 
 pub(crate) fn dead_zone(name: &str) -> PyResult<DeadZone> {
-    match name {
-        "paper" => Ok(DeadZone::Paper),
-        "continuous" => Ok(DeadZone::Continuous),
-        other => Err(bad_arg(
-            "dead_zone",
-            format!("{other:?}"),
-            "'paper' or 'continuous'",
-        )),
-    }
+    DeadZone::from_name(name)
+        .ok_or_else(|| bad_arg("dead_zone", format!("{name:?}"), DeadZone::EXPECTED))
 }
 
 /// 1-D float data of a numpy array, named for errors.
@@ -120,12 +113,7 @@ impl ForceEstimator {
             }
         }
         let inner = &mut self.inner;
-        let out: Vec<f64> = py.allow_threads(|| {
-            u.iter()
-                .zip(&q)
-                .map(|(&a, &b)| inner.update(a, b))
-                .collect()
-        });
+        let out = py.allow_threads(|| inner.run(&u, &q));
         Ok(PyArray1::from_vec(py, out))
     }
 

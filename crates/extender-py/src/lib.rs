@@ -6,6 +6,7 @@
 use pyo3::prelude::*;
 
 mod controller;
+mod convert;
 mod errors;
 mod estimator;
 mod lti;

@@ -2,18 +2,19 @@
 //! `extender_core::lti_loop::simulate_lti` (a controller against it). Conversions only.
 
 use crate::controller::{ss_to_py, Abcd, Controller};
+use crate::convert::{batch_rows, floats, put_run_summary, value_error};
 use crate::errors::{bad_arg, CoreError, LoopMismatchError};
 use extender_core::format::FileKind;
 use extender_core::lti_loop::{self, LtiLoopError, LtiOptions, Signal};
 use extender_core::lti_plant::{LtiPlantError, PlantFile};
-use extender_core::safety::SafetyConfig;
+use extender_core::safety::{DetectorSettings, SafetyConfig};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 fn plant_error(e: LtiPlantError) -> PyErr {
-    PyValueError::new_err(e.to_string())
+    value_error(e)
 }
 
 /// A discrete LTI plant loaded from a plant file (format 1).
@@ -30,22 +31,6 @@ impl LtiPlant {
             inner: extender_core::lti_plant::LtiPlant::from_file(&file),
             file,
         }
-    }
-}
-
-fn vector(name: &str, v: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
-    match v.extract::<f64>() {
-        Ok(x) => Ok(vec![x]),
-        Err(_) => v.extract().map_err(|_| {
-            bad_arg(
-                name,
-                v.get_type()
-                    .name()
-                    .map(|n| n.to_string())
-                    .unwrap_or_default(),
-                "a float or a sequence of floats",
-            )
-        }),
     }
 }
 
@@ -74,7 +59,7 @@ impl LtiPlant {
         py: Python<'py>,
         u: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let u = vector("u", u)?;
+        let u = floats("u", u)?;
         let y = self.inner.step(&u).map_err(plant_error)?;
         Ok(PyArray1::from_slice(py, y))
     }
@@ -86,28 +71,12 @@ impl LtiPlant {
         us: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let (m, p) = (self.inner.inputs(), self.inner.outputs());
-        let shape = us.shape().to_vec();
-        let samples = match shape.as_slice() {
-            [n] if m == 1 => *n,
-            [n, cols] if *cols == m => *n,
-            _ => {
-                return Err(bad_arg(
-                    "U.shape",
-                    format!("{shape:?}"),
-                    &format!("(N, {m}){}", if m == 1 { " or (N,)" } else { "" }),
-                ))
-            }
-        };
+        let samples = batch_rows("U", us.shape(), m)?;
         let us: Vec<f64> = us.as_array().iter().copied().collect();
         let mut ys = vec![0.0; samples * p];
         let inner = &mut self.inner;
-        py.allow_threads(|| -> Result<(), LtiPlantError> {
-            for (u, y) in us.chunks_exact(m.max(1)).zip(ys.chunks_exact_mut(p)) {
-                y.copy_from_slice(inner.step(u)?);
-            }
-            Ok(())
-        })
-        .map_err(plant_error)?;
+        py.allow_threads(|| inner.run(&us, &mut ys))
+            .map_err(plant_error)?;
         PyArray1::from_vec(py, ys).reshape([samples, p])
     }
 
@@ -268,18 +237,20 @@ fn simulate_lti<'py>(
     }
     // None keeps the core's documented defaults (one place: LtiOptions / SafetyConfig).
     let d = LtiOptions::default();
+    let detectors = DetectorSettings {
+        sat_window_s,
+        sat_fraction,
+        osc_cutoff_hz,
+        osc_window_s,
+        osc_rms_fraction,
+        growth_factor,
+        growth_samples,
+    };
     let opts = LtiOptions {
         u_max,
         safety: SafetyConfig {
             slew_v_per_s: slew.unwrap_or(d.safety.slew_v_per_s),
-            sat_window_s: sat_window_s.unwrap_or(d.safety.sat_window_s),
-            sat_fraction: sat_fraction.unwrap_or(d.safety.sat_fraction),
-            osc_cutoff_hz: osc_cutoff_hz.unwrap_or(d.safety.osc_cutoff_hz),
-            osc_window_s: osc_window_s.unwrap_or(d.safety.osc_window_s),
-            osc_rms_fraction: osc_rms_fraction.unwrap_or(d.safety.osc_rms_fraction),
-            growth_factor: growth_factor.unwrap_or(d.safety.growth_factor),
-            growth_samples: growth_samples.unwrap_or(d.safety.growth_samples),
-            ..d.safety
+            ..detectors.apply(d.safety)
         },
         anti_windup,
     };
@@ -304,14 +275,7 @@ fn simulate_lti<'py>(
         PyArray1::from_slice(py, &log.commands).reshape([rows, mc])?,
     )?;
     out.set_item("fault", PyArray1::from_slice(py, &log.fault))?;
-    let faults = PyDict::new(py);
-    for (k, v) in stats.faults.entries() {
-        faults.set_item(k, v)?;
-    }
-    out.set_item("faults", faults)?;
-    out.set_item("latched", stats.latched.map(|(f, _)| f.name()))?;
-    out.set_item("latched_at", stats.latched.map(|(_, k)| k))?;
-    out.set_item("wall_s", stats.wall_s)?;
+    put_run_summary(&out, &stats)?;
     let c = stats.compute.percentiles();
     let timing = PyDict::new(py);
     timing.set_item("p50", c.p50)?;

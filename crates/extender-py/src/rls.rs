@@ -1,14 +1,10 @@
 //! Binds `extender_core::rls` (Potter square-root RLS, sized at run time).
 
+use crate::convert::value_error;
 use crate::errors::bad_arg;
-use extender_core::rls::{DynPotterRls, RlsError, N_MAX};
+use extender_core::rls::{DynPotterRls, N_MAX};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-
-fn value_error(e: RlsError) -> PyErr {
-    PyValueError::new_err(e.to_string())
-}
 
 /// Contiguous f64 data of a numpy array (copied only when not C-contiguous).
 pub(crate) fn contiguous(a: &PyReadonlyArrayDyn<'_, f64>) -> Vec<f64> {
@@ -19,6 +15,16 @@ pub(crate) fn contiguous(a: &PyReadonlyArrayDyn<'_, f64>) -> Vec<f64> {
 }
 
 /// Recursive least squares with Potter's square-root covariance update.
+/// An n × n array from its entries `at(i, j)`, row by row.
+fn row_major<'py>(
+    py: Python<'py>,
+    n: usize,
+    at: impl Fn(usize, usize) -> f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let rows: Vec<f64> = (0..n * n).map(|k| at(k / n, k % n)).collect();
+    PyArray1::from_vec(py, rows).reshape([n, n])
+}
+
 #[derive(Debug)]
 #[pyclass(module = "extender._core")]
 pub struct PotterRls {
@@ -104,20 +110,16 @@ impl PotterRls {
     /// Covariance P = W W^T, shape (n, n).
     #[getter]
     fn covariance<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let n = self.inner.n();
         let p = self.inner.covariance();
         // nalgebra is column-major; P is symmetric but transpose anyway for exactness.
-        let rows: Vec<f64> = (0..n * n).map(|k| p[(k / n, k % n)]).collect();
-        PyArray1::from_vec(py, rows).reshape([n, n])
+        row_major(py, self.inner.n(), |i, j| p[(i, j)])
     }
 
     /// Square-root factor W (P = W W^T), shape (n, n).
     #[getter]
     fn factor<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let n = self.inner.n();
         let w = self.inner.factor();
-        let rows: Vec<f64> = (0..n * n).map(|k| w[(k / n, k % n)]).collect();
-        PyArray1::from_vec(py, rows).reshape([n, n])
+        row_major(py, self.inner.n(), |i, j| w[(i, j)])
     }
 
     /// Number of parameters.

@@ -1,20 +1,23 @@
-//! Binds `extender_core::sim::simulate_closed_loop` (the extender simulator run
-//! through the runtime's pipeline at full speed). Conversions only.
+//! Binds `extender_core::closed_loop` (the extender simulator run through the
+//! runtime's pipeline at full speed). Conversions only.
 
+use crate::convert::{put_run_summary, value_error};
 use crate::errors::bad_arg;
-use extender_core::closed_loop;
-use extender_core::estimator::EstimatorConfig;
+use extender_core::closed_loop::ClosedLoopSettings;
 use extender_core::format::{Matrix, StateSpaceMatrices};
-use extender_core::plant::{Encoder, LinkParams};
-use extender_core::runtime::{LogRecord, PipelineConfig};
-use extender_core::safety::SafetyConfig;
-use extender_core::sim::{Environment, ExtenderSimConfig, HumanParams, HumanProfile, Injection};
+use extender_core::io::Truth;
+use extender_core::plant::LinkParams;
+use extender_core::runtime::LogRecord;
+use extender_core::safety::{DetectorSettings, SafetyConfig};
+use extender_core::sim::{HumanParams, Injection};
 use numpy::{PyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 type Link = (f64, f64, f64, f64, f64, f64);
+
+/// A float column of the output dict: its name and how to read it off a record.
+type Column<R> = (&'static str, fn(&R) -> f64);
 
 fn matrix(name: &str, m: &PyReadonlyArray2<'_, f64>) -> PyResult<Matrix> {
     let (rows, cols) = (m.shape()[0], m.shape()[1]);
@@ -34,14 +37,6 @@ fn to_link(l: Link) -> LinkParams {
         e: l.4,
         fs_max: l.5,
     }
-}
-
-fn value_error(e: impl std::fmt::Display) -> PyErr {
-    PyValueError::new_err(e.to_string())
-}
-
-fn non_negative(name: &str, v: i64) -> PyResult<u64> {
-    u64::try_from(v).map_err(|_| bad_arg(name, v, "an integer >= 0"))
 }
 
 /// Runs the closed loop; returns a dict of per-sample arrays and the fault summary.
@@ -108,135 +103,106 @@ fn simulate_closed_loop<'py>(
     growth_samples: Option<u32>,
     anti_windup: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    // Loop-behaviour detectors: None keeps the core's documented default (one place).
-    let dflt = SafetyConfig::default();
     let ss = StateSpaceMatrices {
         a: matrix("A", &a)?,
         b: matrix("B", &b)?,
         c: matrix("C", &c)?,
         d: matrix("D", &d)?,
     };
-    let controller =
-        closed_loop::controller_from_matrices(&ss, dt, &limits).map_err(value_error)?;
-    let profile = match human_table {
-        Some((t, u)) => {
-            let p = HumanProfile::Table { t, u };
-            p.validate().map_err(value_error)?;
-            p
-        }
-        None => HumanProfile::parse(human).map_err(value_error)?,
+    // Loop-behaviour detectors: None keeps the core's documented default (one place).
+    let detectors = DetectorSettings {
+        sat_window_s,
+        sat_fraction,
+        osc_cutoff_hz,
+        osc_window_s,
+        osc_rms_fraction,
+        growth_factor,
+        growth_samples,
     };
-    let plant = ExtenderSimConfig {
-        link: to_link(link),
-        human: HumanParams { hm, hd, hk },
-        profile,
-        env: Environment::parse(env).map_err(value_error)?,
-        encoder: Encoder {
-            counts_per_rev: non_negative("counts_per_rev", counts_per_rev)?,
-        },
-        noise_std,
-        sensor_cutoff,
-        seed,
-        u_sat,
+    let settings = ClosedLoopSettings {
+        ss,
         dt,
-        substeps: usize::try_from(substeps)
-            .map_err(|_| bad_arg("substeps", substeps, "an integer >= 1"))?,
-        q0,
-        ..Default::default()
-    };
-    let pipeline = PipelineConfig {
+        limits,
+        samples,
+        env: env.to_owned(),
+        human: human.to_owned(),
+        human_table,
         alpha,
-        dt,
-        fs_cutoff,
+        seed,
+        noise_std,
+        human_params: HumanParams { hm, hd, hk },
+        link: to_link(link),
+        est_link: est_link.map(to_link),
+        counts_per_rev,
+        substeps,
+        u_sat,
+        sensor_cutoff,
+        q0,
         safety: SafetyConfig {
             u_max,
             slew_v_per_s: slew,
             force_trip,
             f_sensor_max,
             watchdog_samples,
-            sat_window_s: sat_window_s.unwrap_or(dflt.sat_window_s),
-            sat_fraction: sat_fraction.unwrap_or(dflt.sat_fraction),
-            osc_cutoff_hz: osc_cutoff_hz.unwrap_or(dflt.osc_cutoff_hz),
-            osc_window_s: osc_window_s.unwrap_or(dflt.osc_window_s),
-            osc_rms_fraction: osc_rms_fraction.unwrap_or(dflt.osc_rms_fraction),
-            growth_factor: growth_factor.unwrap_or(dflt.growth_factor),
-            growth_samples: growth_samples.unwrap_or(dflt.growth_samples),
-            ..dflt
+            ..detectors.apply(SafetyConfig::default())
+        },
+        fs_cutoff,
+        lookahead,
+        delta,
+        dead_zone: dead_zone.to_owned(),
+        injection: Injection {
+            nan_at,
+            silence_from,
+            drop_prob,
+            delay,
+            seed: drop_seed,
+            bias,
+            bias_from,
         },
         anti_windup,
     };
-    let est_cfg = EstimatorConfig {
-        dt,
-        lookahead,
-        delta,
-        ..Default::default()
-    };
-    let injection = Injection {
-        nan_at,
-        silence_from,
-        drop_prob,
-        delay,
-        seed: drop_seed,
-        bias,
-        bias_from,
-    };
-    let dead_zone = crate::estimator::dead_zone(dead_zone)?;
-    let n = non_negative("samples", samples)?;
-    let estimator = closed_loop::EstimatorSetup {
-        link: to_link(est_link.unwrap_or(link)),
-        cfg: est_cfg,
-        dead_zone,
-    };
-    let (log, stats) = py
-        .allow_threads(|| {
-            closed_loop::simulate_closed_loop(controller, pipeline, plant, estimator, injection, n)
-        })
-        .map_err(value_error)?;
+    let (log, stats) = py.allow_threads(|| settings.run()).map_err(value_error)?;
     let out = PyDict::new(py);
-    let col = |f: &dyn Fn(&LogRecord) -> f64| PyArray1::from_vec(py, log.iter().map(f).collect());
-    let truth = |f: &dyn Fn(&extender_core::runtime::Truth) -> f64| {
-        PyArray1::from_vec(
-            py,
-            log.iter()
-                .map(|r| r.truth.as_ref().map_or(f64::NAN, f))
-                .collect(),
-        )
-    };
-    out.set_item("t", col(&|r| r.t))?;
-    out.set_item("q", col(&|r| r.sample.q))?;
-    out.set_item("f_h_meas", col(&|r| r.sample.f_h))?;
-    out.set_item("f_h_filt", col(&|r| r.sample.f_h_filt))?;
-    out.set_item("f_ex_hat", col(&|r| r.sample.f_ex_hat))?;
-    out.set_item("f_e_hat", col(&|r| r.sample.f_e_hat))?;
-    out.set_item("y", col(&|r| r.sample.y))?;
-    out.set_item("u_cmd", col(&|r| r.sample.u_cmd))?;
-    out.set_item("u", col(&|r| r.sample.u))?;
-    out.set_item(
-        "fresh",
-        PyArray1::from_vec(
-            py,
-            log.iter().map(|r| r.sample.fresh).collect::<Vec<bool>>(),
-        ),
-    )?;
-    out.set_item(
-        "fault",
-        PyArray1::from_vec(py, log.iter().map(|r| r.sample.fault).collect::<Vec<u8>>()),
-    )?;
-    out.set_item("q_true", truth(&|t| t.q))?;
-    out.set_item("qd_true", truth(&|t| t.qd))?;
-    out.set_item("f_h", truth(&|t| t.f_h))?;
-    out.set_item("f_e", truth(&|t| t.f_e))?;
-    out.set_item("u_n", truth(&|t| t.u_n))?;
-    out.set_item("u_motor", truth(&|t| t.u_motor))?;
-    let faults = PyDict::new(py);
-    for (k, v) in stats.faults.entries() {
-        faults.set_item(k, v)?;
-    }
-    out.set_item("faults", faults)?;
-    out.set_item("latched", stats.latched.map(|(f, _)| f.name()))?;
-    out.set_item("latched_at", stats.latched.map(|(_, k)| k))?;
-    out.set_item("wall_s", stats.wall_s)?;
+    put_columns(&out, &log)?;
+    put_run_summary(&out, &stats)?;
     Ok(out)
+}
+
+/// The per-sample columns of the log, in the dict order Python has always seen.
+fn put_columns(out: &Bound<'_, PyDict>, log: &[LogRecord]) -> PyResult<()> {
+    let py = out.py();
+    let samples: [Column<LogRecord>; 9] = [
+        ("t", |r| r.t),
+        ("q", |r| r.sample.q),
+        ("f_h_meas", |r| r.sample.f_h),
+        ("f_h_filt", |r| r.sample.f_h_filt),
+        ("f_ex_hat", |r| r.sample.f_ex_hat),
+        ("f_e_hat", |r| r.sample.f_e_hat),
+        ("y", |r| r.sample.y),
+        ("u_cmd", |r| r.sample.u_cmd),
+        ("u", |r| r.sample.u),
+    ];
+    for (name, f) in samples {
+        out.set_item(name, PyArray1::from_vec(py, log.iter().map(f).collect()))?;
+    }
+    let fresh: Vec<bool> = log.iter().map(|r| r.sample.fresh).collect();
+    out.set_item("fresh", PyArray1::from_vec(py, fresh))?;
+    let fault: Vec<u8> = log.iter().map(|r| r.sample.fault).collect();
+    out.set_item("fault", PyArray1::from_vec(py, fault))?;
+    // Ground truth: NaN where the plant reported none.
+    let truth: [Column<Truth>; 6] = [
+        ("q_true", |t| t.q),
+        ("qd_true", |t| t.qd),
+        ("f_h", |t| t.f_h),
+        ("f_e", |t| t.f_e),
+        ("u_n", |t| t.u_n),
+        ("u_motor", |t| t.u_motor),
+    ];
+    for (name, f) in truth {
+        let col = log.iter().map(|r| r.truth.as_ref().map_or(f64::NAN, f));
+        out.set_item(name, PyArray1::from_vec(py, col.collect()))?;
+    }
+    Ok(())
 }
 
 /// Fault codes of the per-sample `fault` array, as (name, code) pairs.
