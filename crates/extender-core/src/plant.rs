@@ -629,26 +629,19 @@ mod tests {
         let u: Vec<f64> = (0..2000)
             .map(|k| 0.2 + 0.2 * (k as f64 * 0.01).sin())
             .collect();
-        let a = simulate_with(
-            p,
-            Encoder::harmonic_drive(),
-            SimConfig::default(),
-            0.5,
-            0.0,
-            &u,
-            ExternalForce::Spring { k: 50.0, q0: 0.4 },
-        )
-        .unwrap();
-        let b = simulate_with(
-            p,
-            Encoder::harmonic_drive(),
-            SimConfig::default(),
-            0.5,
-            0.0,
-            &u,
-            ExternalForce::Spring { k: 50.0, q0: 0.4 },
-        )
-        .unwrap();
+        let run = || {
+            simulate_with(
+                p,
+                Encoder::harmonic_drive(),
+                SimConfig::default(),
+                0.5,
+                0.0,
+                &u,
+                ExternalForce::Spring { k: 50.0, q0: 0.4 },
+            )
+            .unwrap()
+        };
+        let (a, b) = (run(), run());
         assert_eq!(a, b);
     }
 }

@@ -256,29 +256,27 @@ fn noise_is_seeded_and_normal() {
     );
 }
 
+/// The linear simulator in free space, unpushed, behind `inj`.
+fn free_io(inj: Injection) -> SimIo {
+    let sim = Simulator::new(linear(Environment::Free, HumanProfile::Zero)).unwrap();
+    SimIo::with_injection(sim, inj)
+}
+
 #[test]
 fn injection_delays_and_drops() {
-    let sim = Simulator::new(linear(Environment::Free, HumanProfile::Zero)).unwrap();
-    let mut io = SimIo::with_injection(
-        sim,
-        Injection {
-            delay: 2,
-            ..Default::default()
-        },
-    );
+    let mut io = free_io(Injection {
+        delay: 2,
+        ..Default::default()
+    });
     assert_eq!(io.read().unwrap(), None);
     io.write(0.0, 0).unwrap();
     assert_eq!(io.read().unwrap(), None);
     io.write(0.0, 1).unwrap();
     assert_eq!(io.read().unwrap().map(|f| f.seq), Some(0));
-    let sim = Simulator::new(linear(Environment::Free, HumanProfile::Zero)).unwrap();
-    let mut io = SimIo::with_injection(
-        sim,
-        Injection {
-            drop_prob: 0.05,
-            ..Default::default()
-        },
-    );
+    let mut io = free_io(Injection {
+        drop_prob: 0.05,
+        ..Default::default()
+    });
     let mut lost = 0;
     for k in 0..20_000 {
         lost += io.read().unwrap().is_none() as u32;

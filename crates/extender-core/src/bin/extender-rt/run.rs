@@ -3,7 +3,7 @@
 //! simulator or a plant over UDP.
 
 use super::loop_setup::{baseline, open_log, safety_from_flags, start};
-use super::summary::{json_summary, print_summary};
+use super::summary::{json_summary, print_summary, Finished, UdpReport};
 use super::{auth_from, resolve, samples_of, RunArgs, AMPLIFIER_RANGE_V};
 use extender_core::estimator::{DeadZone, EstimatorConfig};
 use extender_core::runtime::{
@@ -11,7 +11,7 @@ use extender_core::runtime::{
     PipelineConfig, PlantIo, RunStats,
 };
 use extender_core::sim::{ExtenderSimConfig, SimIo, Simulator};
-use extender_core::udp::{Auth, UdpConfig, UdpIo, UdpStats};
+use extender_core::udp::{Auth, UdpConfig, UdpIo};
 use extender_core::{Controller, ControllerFile};
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
@@ -19,9 +19,6 @@ use std::time::Duration;
 
 /// The extender's period, s (the paper's 1 kHz).
 const DT: f64 = 1e-3;
-
-/// What the UDP client saw, and why the plant failed if it did (for the report).
-type UdpReport = (UdpStats, Option<String>);
 
 /// `run` against the extender (the controller file is loaded; `--plant` is not
 /// `lti:`). Every flag is checked before the loop starts.
@@ -79,19 +76,20 @@ pub(super) fn cmd_run_extender(a: &RunArgs, file: &ControllerFile) -> Result<(),
         let mut w = std::io::BufWriter::new(f);
         write_csv(&mut w, &log).map_err(|e| format!("--log `{}`: {e}", path.display()))?;
     }
+    let kind = if udp.is_some() { "udp" } else { "sim" };
+    let run = Finished {
+        stats,
+        baseline,
+        setup,
+        realtime: a.realtime,
+        udp,
+    };
     if a.json {
-        let mut v = json_summary(&stats, baseline.as_ref(), &setup, a.realtime, udp.as_ref());
-        v["plant"] = serde_json::json!({"kind": if udp.is_some() { "udp" } else { "sim" }});
+        let mut v = json_summary(&run);
+        v["plant"] = serde_json::json!({ "kind": kind });
         println!("{v}");
     } else {
-        print_summary(
-            &stats,
-            baseline.as_ref(),
-            &setup,
-            a.realtime,
-            udp.as_ref(),
-            DT,
-        );
+        print_summary(&run, DT);
     }
     Ok(())
 }

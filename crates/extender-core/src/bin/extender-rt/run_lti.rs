@@ -1,12 +1,11 @@
 //! `run --plant lti:FILE`: the controller against the user's discrete LTI plant.
 
 use super::loop_setup::{baseline, open_log, safety_from_flags, start};
-use super::summary::{json_summary, print_summary};
+use super::summary::{json_summary, print_summary, Finished};
 use super::{samples_of, RunArgs};
 use extender_core::lti_loop::{run_lti_loop, write_lti_csv, LtiLog, LtiLoop, LtiOptions, Signal};
 use extender_core::lti_plant::PlantFile;
-use extender_core::runtime::{LoopConfig, RunStats};
-use extender_core::timing::{BaselineStats, Setup};
+use extender_core::runtime::LoopConfig;
 use extender_core::ControllerFile;
 use std::io::Write as _;
 use std::path::Path;
@@ -66,6 +65,8 @@ pub(super) fn cmd_run_lti(a: &RunArgs, file: &ControllerFile, path: &Path) -> Re
         stats,
         baseline,
         setup,
+        realtime: a.realtime,
+        udp: None,
     };
     report(a, path, dt, &plant, &lp, &run);
     Ok(())
@@ -88,13 +89,6 @@ fn parse_inputs(flags: &[String]) -> Result<Vec<(String, Signal)>, String> {
             Ok((name.trim().to_string(), sig))
         })
         .collect()
-}
-
-/// What the report needs of a finished loop.
-struct Finished {
-    stats: RunStats,
-    baseline: Option<BaselineStats>,
-    setup: Vec<(&'static str, Setup)>,
 }
 
 /// The LTI run's report: the JSON object (`--json`) or the text summary, each
@@ -124,13 +118,7 @@ fn report(a: &RunArgs, path: &Path, dt: f64, plant: &PlantFile, lp: &LtiLoop, ru
         "estimator_note": LTI_ESTIMATOR_NOTE,
     });
     if a.json {
-        let mut v = json_summary(
-            &run.stats,
-            run.baseline.as_ref(),
-            &run.setup,
-            a.realtime,
-            None,
-        );
+        let mut v = json_summary(run);
         v["plant"] = info;
         println!("{v}");
     } else {
@@ -150,14 +138,7 @@ fn report(a: &RunArgs, path: &Path, dt: f64, plant: &PlantFile, lp: &LtiLoop, ru
         );
         let _ = writeln!(o, "estimator      {LTI_ESTIMATOR_NOTE}");
         drop(o);
-        print_summary(
-            &run.stats,
-            run.baseline.as_ref(),
-            &run.setup,
-            a.realtime,
-            None,
-            dt,
-        );
+        print_summary(run, dt);
         let finals: Vec<String> = plant
             .outputs
             .iter()

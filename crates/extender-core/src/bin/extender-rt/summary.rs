@@ -13,13 +13,44 @@ pub(super) fn pct_json(p: &Percentiles, with_tails: bool) -> serde_json::Value {
     }
 }
 
-pub(super) fn json_summary(
-    s: &RunStats,
-    b: Option<&BaselineStats>,
-    setup: &[(&'static str, Setup)],
-    realtime: bool,
-    udp: Option<&(UdpStats, Option<String>)>,
-) -> serde_json::Value {
+/// What the UDP client saw, and why the plant failed if it did.
+pub(super) type UdpReport = (UdpStats, Option<String>);
+
+/// A finished loop, as both reports show it.
+pub(super) struct Finished {
+    pub(super) stats: RunStats,
+    /// The `--baseline-sleep` loop after the run, if any.
+    pub(super) baseline: Option<BaselineStats>,
+    /// What the real-time setup asked for and got.
+    pub(super) setup: Vec<(&'static str, Setup)>,
+    pub(super) realtime: bool,
+    /// The UDP client's report (`--plant udp:` only).
+    pub(super) udp: Option<UdpReport>,
+}
+
+impl Finished {
+    fn parts(&self) -> Parts<'_> {
+        (
+            &self.stats,
+            self.baseline.as_ref(),
+            &self.setup,
+            self.realtime,
+            self.udp.as_ref(),
+        )
+    }
+}
+
+type Parts<'a> = (
+    &'a RunStats,
+    Option<&'a BaselineStats>,
+    &'a [(&'static str, Setup)],
+    bool,
+    Option<&'a UdpReport>,
+);
+
+/// The report as one JSON object (`--json`); the caller adds `plant`.
+pub(super) fn json_summary(run: &Finished) -> serde_json::Value {
+    let (s, b, setup, realtime, udp) = run.parts();
     let mut faults = serde_json::Map::new();
     faults.insert("latched".into(), s.latched.map(|(f, _)| f.name()).into());
     faults.insert("latched_at_sample".into(), s.latched.map(|(_, k)| k).into());
@@ -69,14 +100,9 @@ pub(super) fn json_summary(
     v
 }
 
-pub(super) fn print_summary(
-    s: &RunStats,
-    b: Option<&BaselineStats>,
-    setup: &[(&'static str, Setup)],
-    realtime: bool,
-    udp: Option<&(UdpStats, Option<String>)>,
-    dt: f64,
-) {
+/// The report as text, `dt` the loop's period, s.
+pub(super) fn print_summary(run: &Finished, dt: f64) {
+    let (s, b, setup, realtime, udp) = run.parts();
     let j = s.jitter.percentiles();
     let c = s.compute.percentiles();
     let mut o = std::io::stdout().lock();
