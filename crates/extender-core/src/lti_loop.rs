@@ -45,11 +45,10 @@
 
 use crate::format::{Channel, ControllerFile};
 use crate::lti_plant::{LtiPlant, PlantFile};
-use crate::runtime::{LoopConfig, RunStats};
+use crate::runtime::{drive, LoopBody, LoopConfig, RunStats};
 use crate::safety::{Fault, FaultCounts, Safety, SafetyConfig};
-use crate::timing::{now_ns, Histogram, PeriodicTimer};
 use crate::Controller;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use thiserror::Error;
 
 /// What an exogenous plant input is driven with.
@@ -694,46 +693,39 @@ impl LtiLog {
 pub fn run_lti_loop(
     lp: &mut LtiLoop,
     cfg: &LoopConfig,
-    mut log: Option<&mut LtiLog>,
+    log: Option<&mut LtiLog>,
     stop: &AtomicBool,
 ) -> RunStats {
-    let mut jitter = Histogram::new(20_000);
-    let mut compute = Histogram::new(20_000);
-    let stop_fn = || stop.load(Ordering::Relaxed);
-    let mut timer = PeriodicTimer::new(cfg.period_ns, cfg.spin_ns);
-    let wall0 = now_ns();
-    let mut stopped = false;
-    let mut done = 0;
-    while done < cfg.samples {
-        if stop_fn() {
-            stopped = true;
-            lp.trip(Fault::Stop);
-            break;
-        }
-        let t0 = if cfg.realtime {
-            let w = timer.wait(&stop_fn);
-            jitter.record_ns(w.late_ns);
-            w.now_ns
-        } else {
-            now_ns()
-        };
-        let t = lp.samples() as f64 * lp.dt;
-        let fault = lp.step();
-        compute.record_ns(now_ns() - t0);
-        if let Some(l) = log.as_deref_mut() {
-            l.push(lp, t, fault);
-        }
-        done += 1;
+    drive(&mut LtiLoopBody { lp, log }, cfg, stop)
+}
+
+/// The LTI loop as the shared driver runs it.
+struct LtiLoopBody<'a> {
+    lp: &'a mut LtiLoop,
+    log: Option<&'a mut LtiLog>,
+}
+
+impl LoopBody for LtiLoopBody<'_> {
+    /// The sample's time and fault code.
+    type Out = (f64, u8);
+
+    fn trip_stop(&mut self) {
+        self.lp.trip(Fault::Stop);
     }
-    RunStats {
-        samples: done,
-        overruns: timer.overruns(),
-        jitter,
-        compute,
-        faults: lp.counts(),
-        latched: lp.latched(),
-        stopped,
-        wall_s: (now_ns() - wall0) as f64 * 1e-9,
+
+    fn sample(&mut self, _missed: u64) -> Self::Out {
+        let t = self.lp.samples() as f64 * self.lp.dt;
+        (t, self.lp.step())
+    }
+
+    fn record(&mut self, (t, fault): Self::Out) {
+        if let Some(l) = self.log.as_deref_mut() {
+            l.push(self.lp, t, fault);
+        }
+    }
+
+    fn safety(&self) -> (FaultCounts, Option<(Fault, u64)>) {
+        (self.lp.counts(), self.lp.latched())
     }
 }
 

@@ -547,12 +547,39 @@ pub fn run_loop<E: ExternalForceEstimator, P: PlantIo>(
     mut log: Option<&mut Vec<LogRecord>>,
     stop: &AtomicBool,
 ) -> RunStats {
-    let mut jitter = Histogram::new(20_000);
-    let mut compute = Histogram::new(20_000);
     if let Some(l) = log.as_deref_mut() {
         l.reserve(cfg.samples as usize);
     }
-    let dt = cfg.period_ns as f64 * 1e-9;
+    let mut body = PipelineLoop {
+        io,
+        pipeline,
+        log,
+        dt: cfg.period_ns as f64 * 1e-9,
+    };
+    drive(&mut body, cfg, stop)
+}
+
+/// One sample of a loop and what is done around it, for [`drive`].
+pub(crate) trait LoopBody {
+    /// What a sample leaves for the log.
+    type Out;
+    /// A stop was requested: trip [`Fault::Stop`].
+    fn trip_stop(&mut self);
+    /// One sample (`missed`: deadlines missed before it, real time only).
+    fn sample(&mut self, missed: u64) -> Self::Out;
+    /// Logs the sample (outside the compute time).
+    fn record(&mut self, out: Self::Out);
+    /// After the last sample (before the wall time is taken).
+    fn finish(&mut self) {}
+    /// The safety counters and the latched fault, for the statistics.
+    fn safety(&self) -> (FaultCounts, Option<(Fault, u64)>);
+}
+
+/// The loop both runs share: the stop check, the deadline wait in real time,
+/// the jitter and compute histograms, and the statistics.
+pub(crate) fn drive<B: LoopBody>(body: &mut B, cfg: &LoopConfig, stop: &AtomicBool) -> RunStats {
+    let mut jitter = Histogram::new(20_000);
+    let mut compute = Histogram::new(20_000);
     let stop_fn = || stop.load(Ordering::Relaxed);
     let mut timer = PeriodicTimer::new(cfg.period_ns, cfg.spin_ns);
     let wall0 = now_ns();
@@ -561,7 +588,7 @@ pub fn run_loop<E: ExternalForceEstimator, P: PlantIo>(
     while done < cfg.samples {
         if stop_fn() {
             stopped = true;
-            pipeline.trip(Fault::Stop);
+            body.trip_stop();
             break;
         }
         let (t0, missed) = if cfg.realtime {
@@ -571,42 +598,83 @@ pub fn run_loop<E: ExternalForceEstimator, P: PlantIo>(
         } else {
             (now_ns(), 0)
         };
-        let frame = match io.read() {
-            Ok(f) => f,
-            Err(_) => {
-                pipeline.trip(Fault::Io);
-                None
-            }
-        };
-        let seq = frame.map_or(pipeline.samples(), |f| f.seq);
-        // Ground truth at t_k, before the write advances a simulated plant.
-        let truth = if log.is_some() { io.truth() } else { None };
-        let s = pipeline.step(frame, missed);
-        if io.write(s.u, seq).is_err() {
-            pipeline.trip(Fault::Io);
-        }
+        let out = body.sample(missed);
         compute.record_ns(now_ns() - t0);
-        if let Some(l) = log.as_deref_mut() {
-            if l.len() < l.capacity() {
-                l.push(LogRecord {
-                    t: s.k as f64 * dt,
-                    sample: s,
-                    truth,
-                });
-            }
-        }
+        body.record(out);
         done += 1;
     }
-    let _ = io.write(0.0, pipeline.samples());
+    body.finish();
+    let (faults, latched) = body.safety();
     RunStats {
         samples: done,
         overruns: timer.overruns(),
         jitter,
         compute,
-        faults: *pipeline.safety().counts(),
-        latched: pipeline.safety().latched(),
+        faults,
+        latched,
         stopped,
         wall_s: (now_ns() - wall0) as f64 * 1e-9,
+    }
+}
+
+/// The extender's loop: read → pipeline → write, against any [`PlantIo`].
+struct PipelineLoop<'a, E, P> {
+    io: &'a mut P,
+    pipeline: &'a mut Pipeline<E>,
+    log: Option<&'a mut Vec<LogRecord>>,
+    dt: f64,
+}
+
+impl<E: ExternalForceEstimator, P: PlantIo> LoopBody for PipelineLoop<'_, E, P> {
+    type Out = (Sample, Option<Truth>);
+
+    fn trip_stop(&mut self) {
+        self.pipeline.trip(Fault::Stop);
+    }
+
+    fn sample(&mut self, missed: u64) -> Self::Out {
+        let frame = match self.io.read() {
+            Ok(f) => f,
+            Err(_) => {
+                self.pipeline.trip(Fault::Io);
+                None
+            }
+        };
+        let seq = frame.map_or(self.pipeline.samples(), |f| f.seq);
+        // Ground truth at t_k, before the write advances a simulated plant.
+        let truth = if self.log.is_some() {
+            self.io.truth()
+        } else {
+            None
+        };
+        let s = self.pipeline.step(frame, missed);
+        if self.io.write(s.u, seq).is_err() {
+            self.pipeline.trip(Fault::Io);
+        }
+        (s, truth)
+    }
+
+    fn record(&mut self, (s, truth): Self::Out) {
+        if let Some(l) = self.log.as_deref_mut() {
+            if l.len() < l.capacity() {
+                l.push(LogRecord {
+                    t: s.k as f64 * self.dt,
+                    sample: s,
+                    truth,
+                });
+            }
+        }
+    }
+
+    fn finish(&mut self) {
+        let _ = self.io.write(0.0, self.pipeline.samples());
+    }
+
+    fn safety(&self) -> (FaultCounts, Option<(Fault, u64)>) {
+        (
+            *self.pipeline.safety().counts(),
+            self.pipeline.safety().latched(),
+        )
     }
 }
 
