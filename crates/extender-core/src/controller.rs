@@ -253,35 +253,17 @@ impl Controller {
         }
         let n = self.n;
         self.z[n..].copy_from_slice(y);
+        let (ab, cd, z) = (&self.ab_blocks, &self.cd, &self.z);
+        let (x_next, u) = (&mut self.x_next, &mut self.u);
         #[cfg(target_arch = "x86_64")]
         if self.simd {
             // SAFETY: `simd` is true only when the CPU reports AVX2 and FMA.
-            unsafe {
-                kernel_avx2(
-                    &self.ab_blocks,
-                    &self.cd,
-                    &self.z,
-                    &mut self.x_next,
-                    &mut self.u,
-                );
-            }
+            unsafe { kernel_avx2(ab, cd, z, x_next, u) }
         } else {
-            kernel::<false>(
-                &self.ab_blocks,
-                &self.cd,
-                &self.z,
-                &mut self.x_next,
-                &mut self.u,
-            );
+            kernel::<false>(ab, cd, z, x_next, u);
         }
         #[cfg(not(target_arch = "x86_64"))]
-        kernel::<false>(
-            &self.ab_blocks,
-            &self.cd,
-            &self.z,
-            &mut self.x_next,
-            &mut self.u,
-        );
+        kernel::<false>(ab, cd, z, x_next, u);
         // Only u is checked (a check of x_next costs as much as the rest of the step
         // at order 12): a non-finite state shows in the next u = C x + D y anyway,
         // since ∞·0 and NaN·c are NaN. That step then faults and holds, and so does

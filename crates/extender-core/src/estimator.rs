@@ -521,44 +521,62 @@ mod tests {
         (1..=n).product::<u32>() as f64
     }
 
+    /// ω_c of [`sweep`], rad/s.
+    const SWEEP_WC: f64 = 50.0;
+
+    /// E_f at ω_c = [`SWEEP_WC`], h = 1 ms over samples 0..=400: `check(f, x, k, t)`
+    /// sees each state x[k] before `advance(f, x, t, h)` steps it.
+    fn sweep(
+        advance: impl Fn(&Ef4, &V4, f64, f64) -> V4,
+        mut check: impl FnMut(&Ef4, &V4, usize, f64),
+    ) {
+        let (w, h) = (SWEEP_WC, 1e-3);
+        let f = Ef4::new(w, h).unwrap();
+        let mut x = V4::zeros();
+        for k in 0..=400 {
+            let t = k as f64 * h;
+            check(&f, &x, k, t);
+            x = advance(&f, &x, t, h);
+        }
+    }
+
     /// Step response of E_f (ZOH is exact for a step): 1 − e^{−x} Σ_{j<4} x^j/j!,
     /// x = ω_c t; and its derivative, the impulse response ω_c x³ e^{−x}/3!.
     /// Tolerance 1e-12: only the rounding of the matrix exponential remains.
     #[test]
     fn zoh_step_is_exact() {
-        let (w, h) = (50.0, 1e-3);
-        let f = Ef4::new(w, h).unwrap();
-        let mut x = V4::zeros();
-        for k in 0..=400 {
-            let t = k as f64 * h;
-            let xx = w * t;
-            let step = 1.0 - (-xx).exp() * (0..4).map(|j| xx.powi(j) / fact(j as u32)).sum::<f64>();
-            let imp = w * xx.powi(3) * (-xx).exp() / 6.0;
-            assert!((f.c[0].dot(&x) - step).abs() < 1e-12, "k {k}");
-            assert!((f.c[1].dot(&x) - imp).abs() < 1e-10 * w, "k {k}");
-            x = f.zoh(&x, 1.0);
-        }
+        let w = SWEEP_WC;
+        sweep(
+            |f, x, _, _| f.zoh(x, 1.0),
+            |f, x, k, t| {
+                let xx = w * t;
+                let step =
+                    1.0 - (-xx).exp() * (0..4).map(|j| xx.powi(j) / fact(j as u32)).sum::<f64>();
+                let imp = w * xx.powi(3) * (-xx).exp() / 6.0;
+                assert!((f.c[0].dot(x) - step).abs() < 1e-12, "k {k}");
+                assert!((f.c[1].dot(x) - imp).abs() < 1e-10 * w, "k {k}");
+            },
+        );
     }
 
     /// FOH is exact for a ramp w = t: E_f t = t − (1/ω_c) Σ_{j<4}(1 − e^{−x} Σ_{i≤j} x^i/i!),
     /// s E_f t = the step response, s² E_f t = the impulse response (1e-11).
     #[test]
     fn foh_ramp_is_exact() {
-        let (w, h) = (50.0, 1e-3);
-        let f = Ef4::new(w, h).unwrap();
-        let mut x = V4::zeros();
-        for k in 0..=400 {
-            let t = k as f64 * h;
-            let xx = w * t;
-            let partial = |j: i32| (0..=j).map(|i| xx.powi(i) / fact(i as u32)).sum::<f64>();
-            let ramp = t - (0..4).map(|j| 1.0 - (-xx).exp() * partial(j)).sum::<f64>() / w;
-            let step = 1.0 - (-xx).exp() * partial(3);
-            let imp = w * xx.powi(3) * (-xx).exp() / 6.0;
-            assert!((f.c[0].dot(&x) - ramp).abs() < 1e-11, "k {k}");
-            assert!((f.c[1].dot(&x) - step).abs() < 1e-11, "k {k}");
-            assert!((f.c[2].dot(&x) - imp).abs() < 1e-9 * w, "k {k}");
-            x = f.foh(&x, t, t + h);
-        }
+        let w = SWEEP_WC;
+        sweep(
+            |f, x, t, h| f.foh(x, t, t + h),
+            |f, x, k, t| {
+                let xx = w * t;
+                let partial = |j: i32| (0..=j).map(|i| xx.powi(i) / fact(i as u32)).sum::<f64>();
+                let ramp = t - (0..4).map(|j| 1.0 - (-xx).exp() * partial(j)).sum::<f64>() / w;
+                let step = 1.0 - (-xx).exp() * partial(3);
+                let imp = w * xx.powi(3) * (-xx).exp() / 6.0;
+                assert!((f.c[0].dot(x) - ramp).abs() < 1e-11, "k {k}");
+                assert!((f.c[1].dot(x) - step).abs() < 1e-11, "k {k}");
+                assert!((f.c[2].dot(x) - imp).abs() < 1e-9 * w, "k {k}");
+            },
+        );
     }
 
     #[test]

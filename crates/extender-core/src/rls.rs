@@ -259,11 +259,10 @@ fn potter_step(
     Some(e / c)
 }
 
-/// Potter square-root RLS of fixed size N (stack only; `update` allocates nothing).
-#[derive(Debug, Clone)]
-pub struct PotterRls<const N: usize> {
-    theta: SVector<f64, N>,
-    w: SMatrix<f64, N, N>,
+/// The settings and counters both Potter filters carry: λ (and 1/√λ), p0, r,
+/// the trace bound of forgetting, its running estimate and the skip count.
+#[derive(Debug, Clone, Copy)]
+struct Tuning {
     lambda: f64,
     inv_sqrt_lambda: f64,
     p0: f64,
@@ -272,6 +271,41 @@ pub struct PotterRls<const N: usize> {
     trace_max: f64,
     /// Upper bound of trace P (see `potter_step`).
     tr_est: f64,
+}
+
+impl Tuning {
+    /// Checked settings for n parameters; the trace bound defaults to n·p0.
+    fn new(n: usize, forgetting: f64, p0: f64, noise_variance: f64) -> Self {
+        Tuning {
+            lambda: forgetting,
+            inv_sqrt_lambda: 1.0 / forgetting.sqrt(),
+            p0,
+            r: noise_variance,
+            skipped: 0,
+            trace_max: n as f64 * p0,
+            tr_est: n as f64 * p0,
+        }
+    }
+
+    /// A sample that could not be used: counted, and its prior error is NaN.
+    fn skip(&mut self) -> f64 {
+        self.skipped += 1;
+        f64::NAN
+    }
+
+    /// Back to P = p0·I (trace n·p0), nothing skipped.
+    fn reset(&mut self, n: usize) {
+        self.skipped = 0;
+        self.tr_est = n as f64 * self.p0;
+    }
+}
+
+/// Potter square-root RLS of fixed size N (stack only; `update` allocates nothing).
+#[derive(Debug, Clone)]
+pub struct PotterRls<const N: usize> {
+    theta: SVector<f64, N>,
+    w: SMatrix<f64, N, N>,
+    t: Tuning,
 }
 
 impl<const N: usize> PotterRls<N> {
@@ -288,13 +322,7 @@ impl<const N: usize> PotterRls<N> {
         Ok(PotterRls {
             theta: SVector::zeros(),
             w: SMatrix::identity() * p0.sqrt(),
-            lambda: forgetting,
-            inv_sqrt_lambda: 1.0 / forgetting.sqrt(),
-            p0,
-            r: noise_variance,
-            skipped: 0,
-            trace_max: N as f64 * p0,
-            tr_est: N as f64 * p0,
+            t: Tuning::new(N, forgetting, p0, noise_variance),
         })
     }
 
@@ -312,31 +340,28 @@ impl<const N: usize> PotterRls<N> {
             &mut wf,
             a.as_slice(),
             y,
-            self.inv_sqrt_lambda,
-            self.r,
-            self.trace_max,
-            &mut self.tr_est,
+            self.t.inv_sqrt_lambda,
+            self.t.r,
+            self.t.trace_max,
+            &mut self.t.tr_est,
         );
-        out.unwrap_or_else(|| {
-            self.skipped += 1;
-            f64::NAN
-        })
+        out.unwrap_or_else(|| self.t.skip())
     }
 
     /// Samples skipped since construction or [`Self::reset`].
     pub fn skipped(&self) -> u64 {
-        self.skipped
+        self.t.skipped
     }
 
     /// Sets the trace bound of forgetting (default n·p0; ∞ turns it off, which
     /// gives the exact exponentially weighted least squares, windup included).
     pub fn with_trace_bound(mut self, bound: f64) -> Result<Self, RlsError> {
-        self.trace_max = check_trace_bound(bound)?;
+        self.t.trace_max = check_trace_bound(bound)?;
         Ok(self)
     }
     /// The trace bound of forgetting.
     pub fn trace_bound(&self) -> f64 {
-        self.trace_max
+        self.t.trace_max
     }
 
     /// Current estimate θ.
@@ -345,7 +370,7 @@ impl<const N: usize> PotterRls<N> {
     }
     /// Forgetting factor λ.
     pub fn forgetting(&self) -> f64 {
-        self.lambda
+        self.t.lambda
     }
     /// The square-root factor W (P = W Wᵀ).
     pub fn factor(&self) -> &SMatrix<f64, N, N> {
@@ -358,9 +383,8 @@ impl<const N: usize> PotterRls<N> {
     /// Back to θ = 0, P = p0·I.
     pub fn reset(&mut self) {
         self.theta = SVector::zeros();
-        self.w = SMatrix::identity() * self.p0.sqrt();
-        self.skipped = 0;
-        self.tr_est = N as f64 * self.p0;
+        self.w = SMatrix::identity() * self.t.p0.sqrt();
+        self.t.reset(N);
     }
 }
 
@@ -372,13 +396,7 @@ pub struct DynPotterRls {
     w: DMatrix<f64>,
     f: DVector<f64>,
     wf: DVector<f64>,
-    lambda: f64,
-    inv_sqrt_lambda: f64,
-    p0: f64,
-    r: f64,
-    skipped: u64,
-    trace_max: f64,
-    tr_est: f64,
+    t: Tuning,
 }
 
 /// Checks a trace bound: > 0 (∞ allowed: no bound).
@@ -410,31 +428,25 @@ impl DynPotterRls {
             w: DMatrix::identity(n, n) * p0.sqrt(),
             f: DVector::zeros(n),
             wf: DVector::zeros(n),
-            lambda: forgetting,
-            inv_sqrt_lambda: 1.0 / forgetting.sqrt(),
-            p0,
-            r: noise_variance,
-            skipped: 0,
-            trace_max: n as f64 * p0,
-            tr_est: n as f64 * p0,
+            t: Tuning::new(n, forgetting, p0, noise_variance),
         })
     }
 
     /// Sets the trace bound of forgetting (default n·p0; ∞ turns it off, which
     /// gives the exact exponentially weighted least squares, windup included).
     pub fn with_trace_bound(mut self, bound: f64) -> Result<Self, RlsError> {
-        self.trace_max = check_trace_bound(bound)?;
+        self.t.trace_max = check_trace_bound(bound)?;
         Ok(self)
     }
     /// The trace bound of forgetting.
     pub fn trace_bound(&self) -> f64 {
-        self.trace_max
+        self.t.trace_max
     }
 
     /// Samples skipped (an update that would overflow; θ and W kept) since
     /// construction or [`Self::reset`].
     pub fn skipped(&self) -> u64 {
-        self.skipped
+        self.t.skipped
     }
 
     /// Number of parameters.
@@ -478,15 +490,12 @@ impl DynPotterRls {
             self.wf.as_mut_slice(),
             a,
             y,
-            self.inv_sqrt_lambda,
-            self.r,
-            self.trace_max,
-            &mut self.tr_est,
+            self.t.inv_sqrt_lambda,
+            self.t.r,
+            self.t.trace_max,
+            &mut self.t.tr_est,
         );
-        out.unwrap_or_else(|| {
-            self.skipped += 1;
-            f64::NAN
-        })
+        out.unwrap_or_else(|| self.t.skip())
     }
 
     /// [`Self::fit`] for n = N known at compile time (state copied to the stack and back).
@@ -494,13 +503,7 @@ impl DynPotterRls {
         let mut fixed = PotterRls::<N> {
             theta: SVector::from_column_slice(self.theta.as_slice()),
             w: SMatrix::from_column_slice(self.w.as_slice()),
-            lambda: self.lambda,
-            inv_sqrt_lambda: self.inv_sqrt_lambda,
-            p0: self.p0,
-            r: self.r,
-            skipped: self.skipped,
-            trace_max: self.trace_max,
-            tr_est: self.tr_est,
+            t: self.t,
         };
         let out = a
             .chunks_exact(N)
@@ -509,8 +512,7 @@ impl DynPotterRls {
             .collect();
         self.theta.copy_from_slice(fixed.theta.as_slice());
         self.w.copy_from_slice(fixed.w.as_slice());
-        self.skipped = fixed.skipped;
-        self.tr_est = fixed.tr_est;
+        self.t = fixed.t;
         out
     }
 
@@ -569,23 +571,22 @@ impl DynPotterRls {
     }
     /// Forgetting factor λ.
     pub fn forgetting(&self) -> f64 {
-        self.lambda
+        self.t.lambda
     }
     /// Initial covariance scale p0.
     pub fn p0(&self) -> f64 {
-        self.p0
+        self.t.p0
     }
     /// Measurement-noise variance r.
     pub fn noise_variance(&self) -> f64 {
-        self.r
+        self.t.r
     }
     /// Back to θ = 0, P = p0·I.
     pub fn reset(&mut self) {
         let n = self.n();
         self.theta.fill(0.0);
-        self.w = DMatrix::identity(n, n) * self.p0.sqrt();
-        self.skipped = 0;
-        self.tr_est = n as f64 * self.p0;
+        self.w = DMatrix::identity(n, n) * self.t.p0.sqrt();
+        self.t.reset(n);
     }
 }
 
