@@ -329,15 +329,7 @@ impl LinkSim {
     ) -> Result<Self, PlantError> {
         p.validate()?;
         cfg.validate()?;
-        for (field, value) in [("q0", q0), ("qd0", qd0)] {
-            if !value.is_finite() {
-                return Err(PlantError::Invalid {
-                    field,
-                    value,
-                    expected: "a finite value",
-                });
-            }
-        }
+        finite([("q0", q0), ("qd0", qd0)])?;
         Ok(LinkSim {
             p,
             enc,
@@ -488,23 +480,42 @@ pub fn simulate_with(
             })
         }
         ExternalForce::Spring { k, q0: rest } => {
-            for (field, value) in [("spring_k", k), ("spring_q0", rest)] {
-                if !value.is_finite() {
-                    return Err(PlantError::Invalid {
-                        field,
-                        value,
-                        expected: "a finite value",
-                    });
-                }
-            }
+            finite([("spring_k", k), ("spring_q0", rest)])?;
             simulate(p, enc, cfg, q0, qd0, u, move |_, q, _| k * (q - rest))
         }
+    }
+}
+
+/// Every (field, value) finite, or the first that is not, named.
+fn finite<const N: usize>(fields: [(&'static str, f64); N]) -> Result<(), PlantError> {
+    match fields.into_iter().find(|(_, v)| !v.is_finite()) {
+        None => Ok(()),
+        Some((field, value)) => Err(PlantError::Invalid {
+            field,
+            value,
+            expected: "a finite value",
+        }),
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The link with the harmonic drive's encoder and no external force, from
+    /// (q0, qd0), driven by `u`.
+    fn unforced(p: LinkParams, q0: f64, qd0: f64, u: &[f64]) -> Vec<LinkSample> {
+        simulate(
+            p,
+            Encoder::harmonic_drive(),
+            SimConfig::default(),
+            q0,
+            qd0,
+            u,
+            |_, _, _| 0.0,
+        )
+        .unwrap()
+    }
 
     fn frictionless() -> LinkParams {
         LinkParams {
@@ -559,28 +570,10 @@ mod tests {
         let hold = p.mg * q0.sin();
         let fb = breakaway_force(&p);
         let below = vec![(hold + 0.95 * fb) / p.e; 500];
-        let out = simulate(
-            p,
-            Encoder::harmonic_drive(),
-            SimConfig::default(),
-            q0,
-            0.0,
-            &below,
-            |_, _, _| 0.0,
-        )
-        .unwrap();
+        let out = unforced(p, q0, 0.0, &below);
         assert!(out.iter().all(|s| s.stuck && s.q == q0));
         let above = vec![(hold + 1.05 * fb) / p.e; 500];
-        let out = simulate(
-            p,
-            Encoder::harmonic_drive(),
-            SimConfig::default(),
-            q0,
-            0.0,
-            &above,
-            |_, _, _| 0.0,
-        )
-        .unwrap();
+        let out = unforced(p, q0, 0.0, &above);
         assert!(out.last().unwrap().q > q0 && !out.last().unwrap().stuck);
     }
 
@@ -590,16 +583,7 @@ mod tests {
     fn sliding_link_sticks() {
         let p = LinkParams::table1();
         let u = vec![0.0; 3000];
-        let out = simulate(
-            p,
-            Encoder::harmonic_drive(),
-            SimConfig::default(),
-            0.1,
-            1.0,
-            &u,
-            |_, _, _| 0.0,
-        )
-        .unwrap();
+        let out = unforced(p, 0.1, 1.0, &u);
         let last = out.last().unwrap();
         assert!(last.stuck && last.qd == 0.0);
     }

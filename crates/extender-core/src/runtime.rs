@@ -762,15 +762,30 @@ mod tests {
         Pipeline::new(cfg, gain(g, 1), NoEstimator::new(50.0, 1e-3)).unwrap()
     }
 
+    /// A constant human force `f_h` (N) at rest for `samples` samples (or to the
+    /// first faulted one, `until_fault`); the last sample.
+    fn hold_force(
+        p: &mut Pipeline<NoEstimator>,
+        samples: u64,
+        f_h: f64,
+        until_fault: bool,
+    ) -> Sample {
+        let mut s = Sample::default();
+        for k in 0..samples {
+            s = p.step(frame(k, 0.0, f_h), 0);
+            if until_fault && s.fault != 0 {
+                break;
+            }
+        }
+        s
+    }
+
     #[test]
     fn y_is_the_filtered_human_force_minus_alpha_fe() {
         // With α → 0 (1e-9) and a unit gain, u follows Fs f_h; a constant 1 N settles
         // to 1 − 1e-9 V (tolerance 1e-8: the α term plus rounding).
         let mut p = pipeline(1.0);
-        let mut s = Sample::default();
-        for k in 0..2000 {
-            s = p.step(frame(k, 0.0, 1.0), 0);
-        }
+        let mut s = hold_force(&mut p, 2000, 1.0, false);
         assert!((s.u - 1.0).abs() < 1e-8 && (s.f_h_filt - 1.0).abs() < 1e-9);
         // α enters as y = Fs f_h − α (F̂_ex + Ef f_h): with no estimator, (1 − α) f_h.
         let mut p = Pipeline::new(
@@ -820,13 +835,7 @@ mod tests {
     #[test]
     fn over_force_trips() {
         let mut p = pipeline(0.001);
-        let mut s = Sample::default();
-        for k in 0..200 {
-            s = p.step(frame(k, 0.0, 1500.0), 0);
-            if s.fault != 0 {
-                break;
-            }
-        }
+        let s = hold_force(&mut p, 200, 1500.0, true);
         assert_eq!((s.u, s.fault), (0.0, Fault::OverForce as u8));
     }
 

@@ -48,6 +48,18 @@ fn good_text() -> String {
     serde_json::to_string_pretty(&doc).unwrap()
 }
 
+fn all_finite(v: Vec<f64>) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+/// Three steps of a loaded system (all ones in), each `Ok` and finite.
+fn three_finite_steps(mut step_ok: impl FnMut() -> bool) -> Result<(), TestCaseError> {
+    for _ in 0..3 {
+        prop_assert!(step_ok());
+    }
+    Ok(())
+}
+
 /// Loading must give a controller that steps finitely, or an error that says
 /// what was wrong (a field, a key, a position or a size).
 fn check_outcome(res: Result<ControllerFile, FormatError>) -> Result<(), TestCaseError> {
@@ -55,10 +67,7 @@ fn check_outcome(res: Result<ControllerFile, FormatError>) -> Result<(), TestCas
         Ok(file) => {
             let mut k = Controller::from_file(&file);
             let y = vec![1.0; k.inputs()];
-            for _ in 0..3 {
-                let u = k.step(&y).map(<[f64]>::to_vec);
-                prop_assert!(u.is_ok_and(|u| u.iter().all(|x| x.is_finite())));
-            }
+            three_finite_steps(|| k.step(&y).map(<[f64]>::to_vec).is_ok_and(all_finite))?;
         }
         Err(e) => {
             let msg = e.to_string();
@@ -211,10 +220,7 @@ fn check_plant(res: Result<PlantFile, FormatError>) -> Result<(), TestCaseError>
         Ok(file) => {
             let mut g = LtiPlant::from_file(&file);
             let u = vec![1.0; g.inputs()];
-            for _ in 0..3 {
-                let y = g.step(&u).map(<[f64]>::to_vec);
-                prop_assert!(y.is_ok_and(|y| y.iter().all(|v| v.is_finite())));
-            }
+            three_finite_steps(|| g.step(&u).map(<[f64]>::to_vec).is_ok_and(all_finite))?;
         }
         Err(e) => {
             let msg = e.to_string();

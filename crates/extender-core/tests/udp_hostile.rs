@@ -7,7 +7,8 @@
 
 use extender_core::format::{Matrix, StateSpaceMatrices};
 use extender_core::runtime::{
-    run_loop, IoError, LoopConfig, NoEstimator, Pipeline, PipelineConfig, PlantIo, SensorFrame,
+    run_loop, IoError, LoopConfig, NoEstimator, Pipeline, PipelineConfig, PlantIo, RunStats,
+    SensorFrame,
 };
 use extender_core::safety::Fault;
 use extender_core::sim::Simulator;
@@ -366,13 +367,28 @@ fn gain_pipeline() -> Pipeline<NoEstimator> {
     .unwrap()
 }
 
-fn loop_cfg(samples: u64) -> LoopConfig {
-    LoopConfig {
+/// The gain pipeline run as fast as the plant answers for `samples` samples.
+fn run_gain_loop(io: &mut UdpIo, samples: u64) -> RunStats {
+    let cfg = LoopConfig {
         samples,
         realtime: false,
         spin_ns: 0,
         period_ns: 1_000_000,
-    }
+    };
+    run_loop(
+        io,
+        &mut gain_pipeline(),
+        &cfg,
+        None,
+        &AtomicBool::new(false),
+    )
+}
+
+/// Ends the session (bye), stops the server and waits for it.
+fn shut_down(io: UdpIo, stop: &AtomicBool, server: JoinHandle<ServeStats>) -> ServeStats {
+    drop(io);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    server.join().unwrap()
 }
 
 /// Lock-step against a plant that goes silent: 20 ms waits over 2000 samples
@@ -390,15 +406,8 @@ fn a_plant_dying_mid_run_ends_the_run_in_bounded_time() {
         ..Default::default()
     };
     let mut io = UdpIo::connect(addr, cfg).unwrap();
-    let mut p = gain_pipeline();
     let t0 = Instant::now();
-    let st = run_loop(
-        &mut io,
-        &mut p,
-        &loop_cfg(2000),
-        None,
-        &AtomicBool::new(false),
-    );
+    let st = run_gain_loop(&mut io, 2000);
     let took = t0.elapsed();
     assert_eq!(st.samples, 2000);
     assert!(took < Duration::from_secs(3), "{took:?}");
@@ -411,9 +420,7 @@ fn a_plant_dying_mid_run_ends_the_run_in_bounded_time() {
         io.failure(),
         Some(PlantFailure::Silent { bound_ms: 200, .. })
     ));
-    drop(io);
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    server.join().unwrap();
+    shut_down(io, &stop, server);
 }
 
 #[test]
@@ -427,23 +434,14 @@ fn the_plant_status_fault_bit_trips_the_runtime() {
         ..Default::default()
     };
     let mut io = UdpIo::connect(addr, cfg).unwrap();
-    let mut p = gain_pipeline();
-    let st = run_loop(
-        &mut io,
-        &mut p,
-        &loop_cfg(300),
-        None,
-        &AtomicBool::new(false),
-    );
+    let st = run_gain_loop(&mut io, 300);
     // Frame 100 (after 100 commands) carries the bit; it is read in sample 100.
     assert_eq!(st.latched, Some((Fault::Io, 100)), "{:?}", st.latched);
     assert!(matches!(
         io.failure(),
         Some(PlantFailure::StatusFault { seq: 100, .. })
     ));
-    drop(io);
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    server.join().unwrap();
+    shut_down(io, &stop, server);
 }
 
 /// A host that crashed (no bye) and restarts at once: its hellos are refused
@@ -478,9 +476,7 @@ fn a_restarted_host_gets_back_in_by_retrying_the_hello() {
         took >= Duration::from_millis(150) && took < Duration::from_secs(2),
         "{took:?}"
     );
-    drop(new);
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    let st = server.join().unwrap();
+    let st = shut_down(new, &stop, server);
     assert_eq!(st.sessions, 2);
     assert_eq!(st.hello_refused, hellos - 1);
 }

@@ -227,17 +227,13 @@ impl UdpIo {
                         self.stats.wrong_session += 1;
                         continue;
                     }
-                    match self.window.check(frame.seq) {
-                        SeqVerdict::Stale => {
-                            self.stats.stale += 1;
-                            continue;
-                        }
-                        SeqVerdict::OutOfWindow => {
-                            self.stats.out_of_window += 1;
-                            continue;
-                        }
-                        SeqVerdict::Resync => self.stats.resyncs += 1,
-                        SeqVerdict::Fresh => {}
+                    let verdict = self.window.check(frame.seq);
+                    let stats = &mut self.stats;
+                    if !verdict.admit(&mut stats.stale, &mut stats.out_of_window) {
+                        continue;
+                    }
+                    if verdict == SeqVerdict::Resync {
+                        stats.resyncs += 1;
                     }
                     self.stats.frames += 1;
                     self.last_frame_ns = now_ns();

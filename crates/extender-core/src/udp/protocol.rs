@@ -329,6 +329,19 @@ pub enum SeqVerdict {
     Resync,
 }
 
+impl SeqVerdict {
+    /// Whether the datagram is taken (fresh or a resync); a refused one is counted
+    /// in `stale` or `out_of_window`, as both sides of the bridge report them.
+    pub fn admit(self, stale: &mut u64, out_of_window: &mut u64) -> bool {
+        match self {
+            SeqVerdict::Stale => *stale += 1,
+            SeqVerdict::OutOfWindow => *out_of_window += 1,
+            SeqVerdict::Fresh | SeqVerdict::Resync => return true,
+        }
+        false
+    }
+}
+
 /// Replay protection for one direction of a session: sequence numbers must
 /// increase by at most `max_jump` at a time. A run of [`RESYNC_RUN`]
 /// consecutive numbers beyond the window resyncs, so one bad number (seq

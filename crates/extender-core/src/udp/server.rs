@@ -292,16 +292,13 @@ impl<'a> Server<'a> {
         let Some(s) = self.session.as_mut() else {
             return;
         };
-        match s.cmds.check(cmd_seq) {
-            SeqVerdict::Stale => {
-                self.stats.stale += 1;
-                return;
-            }
-            SeqVerdict::OutOfWindow => {
-                self.stats.out_of_window += 1;
-                return;
-            }
-            SeqVerdict::Fresh | SeqVerdict::Resync => {}
+        let stats = &mut self.stats;
+        if !s
+            .cmds
+            .check(cmd_seq)
+            .admit(&mut stats.stale, &mut stats.out_of_window)
+        {
+            return;
         }
         s.heard_ns = now;
         if self.opts.silence_after.is_some_and(|n| s.applied >= n) {
