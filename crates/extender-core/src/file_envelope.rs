@@ -251,17 +251,43 @@ pub(crate) struct EnvelopeSpec {
     pub dt_first: bool,
 }
 
-/// The validated fields both files have, with the root object for the rest.
+/// The fields a controller file and a plant file share. Both deref to it, so
+/// `file.name` or `file.discrete` read as fields of either.
+#[derive(Debug, Clone)]
+pub struct FileHeader {
+    /// File version (1).
+    pub version: u64,
+    /// Human-readable name.
+    pub name: String,
+    /// Sample period, s.
+    pub dt: f64,
+    /// How the discrete matrices were obtained (`tustin`, `tustin-prewarp`, `zoh`,
+    /// `discrete`, ...).
+    pub discretization: String,
+    /// Discrete matrices at period `dt` (x⁺ = A x + B u, y = C x + D u).
+    pub discrete: StateSpaceMatrices,
+    /// The continuous system the discrete one came from, if stored.
+    pub continuous: Option<StateSpaceMatrices>,
+    /// Free-form design metadata, kept as JSON text.
+    pub design_json: String,
+}
+
+impl FileHeader {
+    /// The spectral radius of the discrete A when it is at or above 1 (worth a
+    /// warning), else `None`.
+    pub(crate) fn unstable_radius(&self) -> Option<f64> {
+        if self.discrete.order() == 0 {
+            return None;
+        }
+        Some(spectral_radius(&self.discrete.a)).filter(|rho| *rho >= 1.0)
+    }
+}
+
+/// A validated header, with the root object for the fields of one kind.
 #[derive(Debug, Clone)]
 pub(crate) struct Envelope<'a> {
     pub root: &'a Map<String, Value>,
-    pub version: u64,
-    pub name: String,
-    pub dt: f64,
-    pub discretization: String,
-    pub discrete: StateSpaceMatrices,
-    pub continuous: Option<StateSpaceMatrices>,
-    pub design_json: String,
+    pub header: FileHeader,
 }
 
 impl<'a> Envelope<'a> {
@@ -310,8 +336,7 @@ impl<'a> Envelope<'a> {
             .get("design")
             .map(|v| v.to_string())
             .unwrap_or_else(|| String::from("{}"));
-        Ok(Envelope {
-            root,
+        let header = FileHeader {
             version,
             name,
             dt,
@@ -319,18 +344,46 @@ impl<'a> Envelope<'a> {
             discrete,
             continuous,
             design_json,
-        })
-    }
-
-    /// The spectral radius of the discrete A when it is at or above 1 (worth a
-    /// warning), else `None`.
-    pub(crate) fn unstable_radius(&self) -> Option<f64> {
-        if self.discrete.order() == 0 {
-            return None;
-        }
-        Some(spectral_radius(&self.discrete.a)).filter(|rho| *rho >= 1.0)
+        };
+        Ok(Envelope { root, header })
     }
 }
+
+/// The loaders every file kind has, for a type with a `from_value` validator:
+/// from a path (regular files only, never more than [`MAX_FILE_BYTES`] + 1 bytes
+/// read, whatever the metadata says: `/dev/zero`, a FIFO, a growing file), from
+/// bytes (UTF-8 JSON) and from text.
+macro_rules! loaders {
+    ($file:ty, $kind:expr, $what:literal) => {
+        impl $file {
+            #[doc = concat!("Reads and validates a ", $what, " (regular files only, at most")]
+            #[doc = "[`crate::format::MAX_FILE_BYTES`] read, whatever the metadata says)."]
+            pub fn from_path(path: impl AsRef<std::path::Path>) -> Result<Self, FormatError> {
+                Self::from_value(&crate::file_envelope::read_json_path(path.as_ref(), $kind)?)
+            }
+
+            #[doc = concat!("Parses and validates ", $what, " bytes (UTF-8 JSON).")]
+            pub fn from_bytes(bytes: &[u8]) -> Result<Self, FormatError> {
+                Self::from_value(&crate::file_envelope::parse_json_bytes(bytes, $kind)?)
+            }
+
+            #[doc = concat!("Parses and validates ", $what, " JSON text.")]
+            #[allow(clippy::should_implement_trait)]
+            pub fn from_str(text: &str) -> Result<Self, FormatError> {
+                Self::from_bytes(text.as_bytes())
+            }
+        }
+
+        impl std::ops::Deref for $file {
+            type Target = crate::file_envelope::FileHeader;
+
+            fn deref(&self) -> &Self::Target {
+                &self.header
+            }
+        }
+    };
+}
+pub(crate) use loaders;
 
 /// An optional string field, `default` when absent.
 fn text(root: &Map<String, Value>, key: &str, default: &str) -> Result<String, FormatError> {

@@ -14,13 +14,12 @@
 //! The loader, the caps and the types are shared with the plant file and live in
 //! [`crate::file_envelope`]; this module re-exports them.
 
-use crate::file_envelope::{channels, parse_json_bytes, read_json_path, Envelope, EnvelopeSpec};
+use crate::file_envelope::{channels, loaders, Envelope, EnvelopeSpec};
 use serde_json::Value;
-use std::path::Path;
 
 pub use crate::file_envelope::{
-    Channel, FileKind, FormatError, Matrix, StateSpaceMatrices, MAX_CHANNELS, MAX_FILE_BYTES,
-    MAX_JSON_VALUES, MAX_ORDER,
+    Channel, FileHeader, FileKind, FormatError, Matrix, StateSpaceMatrices, MAX_CHANNELS,
+    MAX_FILE_BYTES, MAX_JSON_VALUES, MAX_ORDER,
 };
 
 /// The `format` tag every controller file carries.
@@ -54,59 +53,31 @@ const CONTROLLER_ENVELOPE: EnvelopeSpec = EnvelopeSpec {
     dt_first: true,
 };
 
-/// A validated controller file.
+/// A validated controller file; its shared fields are in [`FileHeader`] (it
+/// derefs to it: `file.name`, `file.dt`, `file.discrete`, ...).
 #[derive(Debug, Clone)]
 pub struct ControllerFile {
-    /// File version (1).
-    pub version: u64,
-    /// Human-readable name.
-    pub name: String,
-    /// Sample period, s.
-    pub dt: f64,
-    /// How the discrete matrices were obtained (`tustin`, `tustin-prewarp`, `zoh`, ...).
-    pub discretization: String,
+    /// Version, name, period, matrices and metadata.
+    pub header: FileHeader,
     /// Input (measurement) channels, p of them.
     pub inputs: Vec<Channel>,
     /// Output (command) channels, m of them, with optional saturation limits.
     pub outputs: Vec<Channel>,
-    /// Discrete matrices at period `dt`.
-    pub discrete: StateSpaceMatrices,
-    /// The continuous controller the discrete one came from, if stored.
-    pub continuous: Option<StateSpaceMatrices>,
-    /// Free-form design metadata, kept as JSON text.
-    pub design_json: String,
     /// Non-fatal findings (e.g. spectral radius of A at or above 1).
     pub warnings: Vec<String>,
 }
 
+loaders!(ControllerFile, FileKind::Controller, "controller file");
+
 impl ControllerFile {
-    /// Reads and validates a controller file.
-    ///
-    /// Only regular files are read, and never more than [`MAX_FILE_BYTES`] + 1
-    /// bytes, whatever the metadata says (`/dev/zero`, a FIFO, a growing file).
-    pub fn from_path(path: impl AsRef<Path>) -> Result<Self, FormatError> {
-        Self::from_value(&read_json_path(path.as_ref(), FileKind::Controller)?)
-    }
-
-    /// Parses and validates controller-file bytes (UTF-8 JSON).
-    pub fn from_bytes(bytes: &[u8]) -> Result<Self, FormatError> {
-        Self::from_value(&parse_json_bytes(bytes, FileKind::Controller)?)
-    }
-
-    /// Parses and validates a controller-file JSON string.
-    #[allow(clippy::should_implement_trait)]
-    pub fn from_str(text: &str) -> Result<Self, FormatError> {
-        Self::from_bytes(text.as_bytes())
-    }
-
     /// Validates an already parsed JSON tree.
     pub fn from_value(value: &Value) -> Result<Self, FormatError> {
-        let env = Envelope::read(value, &CONTROLLER_ENVELOPE)?;
-        let (p, m) = (env.discrete.inputs(), env.discrete.outputs());
-        let inputs = channels(env.root, "inputs", p, "y", false)?;
-        let outputs = channels(env.root, "outputs", m, "u", true)?;
+        let Envelope { root, header } = Envelope::read(value, &CONTROLLER_ENVELOPE)?;
+        let (p, m) = (header.discrete.inputs(), header.discrete.outputs());
+        let inputs = channels(root, "inputs", p, "y", false)?;
+        let outputs = channels(root, "outputs", m, "u", true)?;
         let mut warnings = Vec::new();
-        if let Some(rho) = env.unstable_radius() {
+        if let Some(rho) = header.unstable_radius() {
             // an integrator sits at z = 1 exactly; anything beyond is an unstable pole
             let what = if rho <= 1.0 + 1e-9 {
                 "a pole on the unit circle (an integrator?)"
@@ -119,15 +90,9 @@ impl ControllerFile {
             ));
         }
         Ok(ControllerFile {
-            version: env.version,
-            name: env.name,
-            dt: env.dt,
-            discretization: env.discretization,
+            header,
             inputs,
             outputs,
-            discrete: env.discrete,
-            continuous: env.continuous,
-            design_json: env.design_json,
             warnings,
         })
     }
@@ -137,18 +102,11 @@ impl ControllerFile {
 mod tests {
     use super::*;
     use crate::file_envelope::*;
+    use crate::testing::field_of;
 
     const GOOD: &str = r#"{"format":"extender.controller","version":1,"dt":0.001,
         "A":[[0.5,0.1],[0.0,0.2]],"B":[[1.0],[0.0]],"C":[[1.0,2.0]],"D":[[0.0]],
         "outputs":[{"name":"v","unit":"V","min":-10,"max":10}]}"#;
-
-    fn field_of(err: FormatError) -> String {
-        match err {
-            FormatError::Invalid { field, .. } => field,
-            FormatError::Json { near, .. } => near,
-            other => panic!("unexpected error {other}"),
-        }
-    }
 
     #[test]
     fn good_file_loads() {

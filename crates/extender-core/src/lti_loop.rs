@@ -876,7 +876,7 @@ mod tests {
         let m = msg(&k3, &p);
         assert!(m.contains("controller output `f` is in [V] but plant input `f` is in [N]"));
         let mut k4 = k.clone();
-        k4.dt = 0.01;
+        k4.header.dt = 0.01;
         let m = msg(&k4, &p);
         assert!(m.contains("dt = 0.01 s") && m.contains("plant `p` has dt = 0.001 s"));
         let mut k5 = k.clone();

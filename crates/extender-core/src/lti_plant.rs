@@ -15,13 +15,10 @@
 //! is allocated in [`LtiPlant::new`]; [`LtiPlant::output`] and
 //! [`LtiPlant::advance`] allocate nothing.
 
-use crate::file_envelope::{
-    channels, describe, parse_json_bytes, read_json_path, Envelope, EnvelopeSpec,
-};
-use crate::format::{Channel, FileKind, FormatError, StateSpaceMatrices};
+use crate::file_envelope::{channels, describe, loaders, Envelope, EnvelopeSpec};
+use crate::format::{Channel, FileHeader, FileKind, FormatError, StateSpaceMatrices};
 use serde_json::Map;
 use serde_json::Value;
-use std::path::Path;
 use thiserror::Error;
 
 /// The `format` tag every plant file carries.
@@ -63,82 +60,47 @@ const PLANT_ENVELOPE: EnvelopeSpec = EnvelopeSpec {
     dt_first: false,
 };
 
-/// A validated plant file.
+/// A validated plant file; its shared fields are in [`FileHeader`] (it derefs
+/// to it: `file.name`, `file.dt`, `file.discrete`, ...).
 #[derive(Debug, Clone)]
 pub struct PlantFile {
-    /// File version (1).
-    pub version: u64,
-    /// Human-readable name.
-    pub name: String,
-    /// Sample period, s.
-    pub dt: f64,
-    /// How the discrete matrices were obtained (`zoh`, `tustin`, `discrete`, ...).
-    pub discretization: String,
+    /// Version, name, period, matrices and metadata.
+    pub header: FileHeader,
     /// Input channels (name, unit), m of them, in the order of B's columns.
     pub inputs: Vec<Channel>,
     /// Output channels (name, unit), p of them, in the order of C's rows.
     pub outputs: Vec<Channel>,
-    /// Discrete matrices at period `dt` (x⁺ = A x + B u, y = C x + D u).
-    pub discrete: StateSpaceMatrices,
     /// Initial state x[0], length n (zeros when the file has no `x0`).
     pub x0: Vec<f64>,
-    /// The continuous plant the discrete one came from, if stored.
-    pub continuous: Option<StateSpaceMatrices>,
-    /// Free-form metadata, kept as JSON text.
-    pub design_json: String,
     /// Non-fatal findings (an unstable A: allowed, an open-loop unstable plant is
     /// what feedback is for).
     pub warnings: Vec<String>,
 }
 
+loaders!(PlantFile, FileKind::Plant, "plant file");
+
 impl PlantFile {
-    /// Reads and validates a plant file (regular files only, at most
-    /// [`crate::format::MAX_FILE_BYTES`] read, whatever the metadata says).
-    pub fn from_path(path: impl AsRef<Path>) -> Result<Self, FormatError> {
-        Self::from_value(&read_json_path(path.as_ref(), FileKind::Plant)?)
-    }
-
-    /// Parses and validates plant-file bytes (UTF-8 JSON).
-    pub fn from_bytes(bytes: &[u8]) -> Result<Self, FormatError> {
-        Self::from_value(&parse_json_bytes(bytes, FileKind::Plant)?)
-    }
-
-    /// Parses and validates plant-file JSON text.
-    #[allow(clippy::should_implement_trait)]
-    pub fn from_str(text: &str) -> Result<Self, FormatError> {
-        Self::from_bytes(text.as_bytes())
-    }
-
     /// Validates an already parsed JSON tree.
     pub fn from_value(value: &Value) -> Result<Self, FormatError> {
-        let env = Envelope::read(value, &PLANT_ENVELOPE)?;
-        let (n, m, p) = (
-            env.discrete.order(),
-            env.discrete.inputs(),
-            env.discrete.outputs(),
-        );
-        let inputs = channels(env.root, "inputs", m, "u", false)?;
-        let outputs = channels(env.root, "outputs", p, "y", false)?;
+        let Envelope { root, header } = Envelope::read(value, &PLANT_ENVELOPE)?;
+        let d = &header.discrete;
+        let (n, m, p) = (d.order(), d.inputs(), d.outputs());
+        let inputs = channels(root, "inputs", m, "u", false)?;
+        let outputs = channels(root, "outputs", p, "y", false)?;
         unique_names(&inputs, &outputs)?;
-        let x0 = initial_state(env.root, n)?;
+        let x0 = initial_state(root, n)?;
         let mut warnings = Vec::new();
-        if let Some(rho) = env.unstable_radius() {
+        if let Some(rho) = header.unstable_radius() {
             warnings.push(format!(
                 "A has spectral radius {rho:.9} >= 1: the plant is not stable in open loop \
                  (allowed; the closed loop must be, and the safety layer watches it)"
             ));
         }
         Ok(PlantFile {
-            version: env.version,
-            name: env.name,
-            dt: env.dt,
-            discretization: env.discretization,
+            header,
             inputs,
             outputs,
-            discrete: env.discrete,
             x0,
-            continuous: env.continuous,
-            design_json: env.design_json,
             warnings,
         })
     }
@@ -402,20 +364,13 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::field_of;
 
     pub(crate) const GOOD: &str = r#"{"format":"extender.plant","version":1,"dt":0.001,
         "name":"two-mass",
         "A":[[0.9,0.1],[0.0,0.8]],"B":[[0.0,1.0],[1.0,0.0]],"C":[[1.0,0.0]],"D":[[0.0,0.5]],
         "inputs":[{"name":"force","unit":"N"},{"name":"r","unit":"m"}],
         "outputs":[{"name":"position","unit":"m"}]}"#;
-
-    fn field_of(err: FormatError) -> String {
-        match err {
-            FormatError::Invalid { field, .. } => field,
-            FormatError::Json { near, .. } => near,
-            other => panic!("unexpected error {other}"),
-        }
-    }
 
     #[test]
     fn good_file_loads_and_steps_by_hand() {

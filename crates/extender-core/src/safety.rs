@@ -317,53 +317,50 @@ impl Fault {
     }
 }
 
-/// Counters of safety events over a run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct FaultCounts {
-    /// Samples with a non-finite or out-of-range sensor value.
-    pub sensor_invalid: u64,
-    /// Watchdog trips.
-    pub watchdog: u64,
-    /// Over-force trips.
-    pub over_force: u64,
-    /// Samples with a non-finite controller output.
-    pub controller_nonfinite: u64,
-    /// I/O errors.
-    pub io: u64,
-    /// Samples without a new sensor frame (the last one was held).
-    pub stale: u64,
-    /// Samples whose command was clamped to ±u_max.
-    pub saturated: u64,
-    /// Samples whose command change was slew-limited.
-    pub slew_limited: u64,
-    /// Samples output at 0 V because a fault was latched.
-    pub safe_output: u64,
-    /// Sustained-saturation trips.
-    pub sustained_saturation: u64,
-    /// Oscillation trips.
-    pub oscillation: u64,
-    /// Controller-growth trips.
-    pub controller_growth: u64,
+/// Declares [`FaultCounts`] and its [`FaultCounts::entries`] from one list, so a
+/// counter cannot be added to the struct and forgotten in the reports.
+macro_rules! fault_counts {
+    ($($(#[doc = $doc:literal])* $name:ident,)*) => {
+        /// Counters of safety events over a run.
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+        pub struct FaultCounts {
+            $($(#[doc = $doc])* pub $name: u64,)*
+        }
+
+        impl FaultCounts {
+            /// Every counter by its stable name (JSON keys), for reports.
+            pub fn entries(&self) -> [(&'static str, u64); 12] {
+                [$((stringify!($name), self.$name),)*]
+            }
+        }
+    };
 }
 
-impl FaultCounts {
-    /// Every counter by its stable name (JSON keys), for reports.
-    pub fn entries(&self) -> [(&'static str, u64); 12] {
-        [
-            ("sensor_invalid", self.sensor_invalid),
-            ("watchdog", self.watchdog),
-            ("over_force", self.over_force),
-            ("controller_nonfinite", self.controller_nonfinite),
-            ("io", self.io),
-            ("stale", self.stale),
-            ("saturated", self.saturated),
-            ("slew_limited", self.slew_limited),
-            ("safe_output", self.safe_output),
-            ("sustained_saturation", self.sustained_saturation),
-            ("oscillation", self.oscillation),
-            ("controller_growth", self.controller_growth),
-        ]
-    }
+fault_counts! {
+    /// Samples with a non-finite or out-of-range sensor value.
+    sensor_invalid,
+    /// Watchdog trips.
+    watchdog,
+    /// Over-force trips.
+    over_force,
+    /// Samples with a non-finite controller output.
+    controller_nonfinite,
+    /// I/O errors.
+    io,
+    /// Samples without a new sensor frame (the last one was held).
+    stale,
+    /// Samples whose command was clamped to ±u_max.
+    saturated,
+    /// Samples whose command change was slew-limited.
+    slew_limited,
+    /// Samples output at 0 V because a fault was latched.
+    safe_output,
+    /// Sustained-saturation trips.
+    sustained_saturation,
+    /// Oscillation trips.
+    oscillation,
+    /// Controller-growth trips.
+    controller_growth,
 }
 
 /// The loop-behaviour detectors of step 4, fixed state only.

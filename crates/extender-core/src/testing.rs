@@ -3,7 +3,7 @@
 //! everywhere. Compiled only for tests and with the `testing` feature (which the
 //! crate's own tests and benches enable through a dev-dependency on itself).
 
-use crate::format::Matrix;
+use crate::format::{FormatError, Matrix};
 use crate::sim::{Environment, ExtenderSimConfig, HumanProfile};
 
 /// The extender pushed by a sine (amplitude `amp` N, 6 rad/s) against a 4 kN/m
@@ -60,4 +60,14 @@ impl Lcg {
 /// (spectral radius < 0.9).
 pub fn stable_scale(n: usize) -> f64 {
     0.9 / (n as f64).sqrt()
+}
+
+/// What a loader error points at: the field of an `Invalid`, the `near` of a
+/// JSON syntax error (" (in field `A`)"); any other error fails the test.
+pub fn field_of(err: FormatError) -> String {
+    match err {
+        FormatError::Invalid { field, .. } => field,
+        FormatError::Json { near, .. } => near,
+        other => panic!("unexpected error {other}"),
+    }
 }

@@ -1,6 +1,6 @@
 //! Binds `extender_core::controller` and the controller file loader.
 
-use crate::convert::{batch_rows, floats};
+use crate::convert::{batch_rows, floats, names_units};
 use crate::errors::CoreError;
 use extender_core::format::{ControllerFile, Matrix, StateSpaceMatrices};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
@@ -162,11 +162,7 @@ impl Controller {
     /// Input channel names and units, as (name, unit) pairs.
     #[getter]
     fn input_channels(&self) -> Vec<(String, String)> {
-        self.file
-            .inputs
-            .iter()
-            .map(|c| (c.name.clone(), c.unit.clone()))
-            .collect()
+        names_units(&self.file.inputs)
     }
     /// Output channel names, units and saturation limits, as (name, unit, min, max).
     #[getter]

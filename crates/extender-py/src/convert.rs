@@ -2,6 +2,7 @@
 //! and a run's summary into a dict.
 
 use crate::errors::bad_arg;
+use extender_core::format::Channel;
 use extender_core::runtime::RunStats;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -54,4 +55,12 @@ pub(crate) fn put_run_summary(out: &Bound<'_, PyDict>, stats: &RunStats) -> PyRe
     out.set_item("latched", stats.latched.map(|(f, _)| f.name()))?;
     out.set_item("latched_at", stats.latched.map(|(_, k)| k))?;
     out.set_item("wall_s", stats.wall_s)
+}
+
+/// Channels as (name, unit) pairs.
+pub(crate) fn names_units(channels: &[Channel]) -> Vec<(String, String)> {
+    channels
+        .iter()
+        .map(|c| (c.name.clone(), c.unit.clone()))
+        .collect()
 }

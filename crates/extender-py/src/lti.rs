@@ -2,7 +2,7 @@
 //! `extender_core::lti_loop::simulate_lti` (a controller against it). Conversions only.
 
 use crate::controller::{ss_to_py, Abcd, Controller};
-use crate::convert::{batch_rows, floats, put_run_summary, value_error};
+use crate::convert::{batch_rows, floats, names_units, put_run_summary, value_error};
 use crate::errors::{bad_arg, CoreError, LoopMismatchError};
 use extender_core::format::FileKind;
 use extender_core::lti_loop::{self, LtiLoopError, LtiOptions, Signal};
@@ -118,20 +118,12 @@ impl LtiPlant {
     /// Input channels as (name, unit) pairs.
     #[getter]
     fn input_channels(&self) -> Vec<(String, String)> {
-        self.file
-            .inputs
-            .iter()
-            .map(|c| (c.name.clone(), c.unit.clone()))
-            .collect()
+        names_units(&self.file.inputs)
     }
     /// Output channels as (name, unit) pairs.
     #[getter]
     fn output_channels(&self) -> Vec<(String, String)> {
-        self.file
-            .outputs
-            .iter()
-            .map(|c| (c.name.clone(), c.unit.clone()))
-            .collect()
+        names_units(&self.file.outputs)
     }
     /// Loader warnings (an open-loop unstable A).
     #[getter]
