@@ -95,13 +95,10 @@ impl Signal {
         Ok(match (parts[0], parts.len()) {
             ("zero", 1) => Signal::Zero,
             ("const", 2) => Signal::Const(num(1)?),
-            ("step", 2) => Signal::Step {
+            // the start time is optional: 0 s
+            ("step", n @ (2 | 3)) => Signal::Step {
                 amp: num(1)?,
-                t0: 0.0,
-            },
-            ("step", 3) => Signal::Step {
-                amp: num(1)?,
-                t0: num(2)?,
+                t0: if n == 3 { num(2)? } else { 0.0 },
             },
             ("sine", 3) => Signal::Sine {
                 amp: num(1)?,

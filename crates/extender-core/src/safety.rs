@@ -247,74 +247,59 @@ impl SafetyConfig {
     }
 }
 
-/// The faults that latch the output to 0 V. The discriminants are the codes of
-/// the per-sample `fault` log column (codes, not bit flags).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Fault {
-    /// A sensor value was NaN/∞ or outside its range.
-    SensorInvalid = 1,
-    /// Sensor frames stopped arriving.
-    Watchdog = 2,
-    /// Human force or environment-force estimate above the trip level.
-    OverForce = 4,
-    /// The controller produced a non-finite command.
-    ControllerNonFinite = 8,
-    /// The I/O layer failed (socket error).
-    Io = 16,
-    /// A stop was requested (SIGINT/SIGTERM).
-    Stop = 32,
-    /// The command was clamped for most of a window (`sat_fraction` of `sat_window_s`).
-    SustainedSaturation = 64,
-    /// The applied voltage oscillated above `osc_cutoff_hz` with RMS > `osc_rms_fraction`·u_max.
-    Oscillation = 96,
-    /// The controller's unclamped command stayed beyond `growth_factor`·u_max.
-    ControllerGrowth = 128,
+/// Declares [`Fault`] with [`Fault::ALL`], [`Fault::name`] and
+/// [`Fault::describe`] from one list (variant = code, name, description), so a
+/// fault cannot be added without its name and description.
+macro_rules! faults {
+    ($($(#[doc = $doc:literal])* $variant:ident = $code:literal, $name:literal, $why:literal;)*) => {
+        /// The faults that latch the output to 0 V. The discriminants are the codes of
+        /// the per-sample `fault` log column (codes, not bit flags).
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        #[repr(u8)]
+        pub enum Fault {
+            $($(#[doc = $doc])* $variant = $code,)*
+        }
+
+        impl Fault {
+            /// Every fault, in code order.
+            pub const ALL: [Fault; 9] = [$(Fault::$variant,)*];
+
+            /// Short stable name (JSON keys, logs).
+            pub fn name(self) -> &'static str {
+                match self {
+                    $(Fault::$variant => $name,)*
+                }
+            }
+
+            /// Why it tripped, in words (for the run summary).
+            pub fn describe(self) -> &'static str {
+                match self {
+                    $(Fault::$variant => $why,)*
+                }
+            }
+        }
+    };
 }
 
-impl Fault {
-    /// Every fault, in code order.
-    pub const ALL: [Fault; 9] = [
-        Fault::SensorInvalid,
-        Fault::Watchdog,
-        Fault::OverForce,
-        Fault::ControllerNonFinite,
-        Fault::Io,
-        Fault::Stop,
-        Fault::SustainedSaturation,
-        Fault::Oscillation,
-        Fault::ControllerGrowth,
-    ];
-
-    /// Short stable name (JSON keys, logs).
-    pub fn name(self) -> &'static str {
-        match self {
-            Fault::SensorInvalid => "sensor_invalid",
-            Fault::Watchdog => "watchdog",
-            Fault::OverForce => "over_force",
-            Fault::ControllerNonFinite => "controller_nonfinite",
-            Fault::Io => "io",
-            Fault::Stop => "stop",
-            Fault::SustainedSaturation => "sustained_saturation",
-            Fault::Oscillation => "oscillation",
-            Fault::ControllerGrowth => "controller_growth",
-        }
-    }
-
-    /// Why it tripped, in words (for the run summary).
-    pub fn describe(self) -> &'static str {
-        match self {
-            Fault::SensorInvalid => "a sensor value was NaN, infinite or out of range",
-            Fault::Watchdog => "sensor frames stopped arriving",
-            Fault::OverForce => "the human force or the environment-force estimate exceeded force_trip",
-            Fault::ControllerNonFinite => "the controller produced a non-finite command",
-            Fault::Io => "the plant I/O failed",
-            Fault::Stop => "a stop was requested",
-            Fault::SustainedSaturation => "the command stayed saturated for most of sat_window_s (a limit cycle or runaway)",
-            Fault::Oscillation => "the applied voltage oscillated above osc_cutoff_hz, faster than a human moves",
-            Fault::ControllerGrowth => "the controller's unclamped command stayed beyond growth_factor x u_max (its state is running away)",
-        }
-    }
+faults! {
+    /// A sensor value was NaN/∞ or outside its range.
+    SensorInvalid = 1, "sensor_invalid", "a sensor value was NaN, infinite or out of range";
+    /// Sensor frames stopped arriving.
+    Watchdog = 2, "watchdog", "sensor frames stopped arriving";
+    /// Human force or environment-force estimate above the trip level.
+    OverForce = 4, "over_force", "the human force or the environment-force estimate exceeded force_trip";
+    /// The controller produced a non-finite command.
+    ControllerNonFinite = 8, "controller_nonfinite", "the controller produced a non-finite command";
+    /// The I/O layer failed (socket error).
+    Io = 16, "io", "the plant I/O failed";
+    /// A stop was requested (SIGINT/SIGTERM).
+    Stop = 32, "stop", "a stop was requested";
+    /// The command was clamped for most of a window (`sat_fraction` of `sat_window_s`).
+    SustainedSaturation = 64, "sustained_saturation", "the command stayed saturated for most of sat_window_s (a limit cycle or runaway)";
+    /// The applied voltage oscillated above `osc_cutoff_hz` with RMS > `osc_rms_fraction`·u_max.
+    Oscillation = 96, "oscillation", "the applied voltage oscillated above osc_cutoff_hz, faster than a human moves";
+    /// The controller's unclamped command stayed beyond `growth_factor`·u_max.
+    ControllerGrowth = 128, "controller_growth", "the controller's unclamped command stayed beyond growth_factor x u_max (its state is running away)";
 }
 
 /// Declares [`FaultCounts`] and its [`FaultCounts::entries`] from one list, so a

@@ -60,31 +60,45 @@ fn three_finite_steps(mut step_ok: impl FnMut() -> bool) -> Result<(), TestCaseE
     Ok(())
 }
 
-/// Loading must give a controller that steps finitely, or an error that says
-/// what was wrong (a field, a key, a position or a size).
-fn check_outcome(res: Result<ControllerFile, FormatError>) -> Result<(), TestCaseError> {
+/// A loaded file must step finitely (`steps`); a refusal must say what was
+/// expected and (`named`) point at what was wrong, unless it is a JSON syntax error.
+fn check_loaded<T>(
+    res: Result<T, FormatError>,
+    steps: impl FnOnce(T) -> Result<(), TestCaseError>,
+    named: impl FnOnce(&FormatError, &str) -> bool,
+) -> Result<(), TestCaseError> {
     match res {
-        Ok(file) => {
-            let mut k = Controller::from_file(&file);
-            let y = vec![1.0; k.inputs()];
-            three_finite_steps(|| k.step(&y).map(<[f64]>::to_vec).is_ok_and(all_finite))?;
-        }
+        Ok(file) => steps(file),
         Err(e) => {
             let msg = e.to_string();
-            let named = match &e {
-                FormatError::Invalid { field, .. } => !field.is_empty(),
-                FormatError::DuplicateKey { key, .. } => msg.contains(key.as_str()),
-                FormatError::Json { line, .. } => *line > 0 || msg.contains("EOF"),
-                _ => true,
-            };
             prop_assert!(
-                named && msg.contains("expected") || matches!(e, FormatError::Json { .. }),
+                named(&e, &msg) && msg.contains("expected")
+                    || matches!(e, FormatError::Json { .. }),
                 "{}",
                 msg
             );
+            Ok(())
         }
     }
-    Ok(())
+}
+
+/// Loading must give a controller that steps finitely, or an error that says
+/// what was wrong (a field, a key, a position or a size).
+fn check_outcome(res: Result<ControllerFile, FormatError>) -> Result<(), TestCaseError> {
+    check_loaded(
+        res,
+        |file| {
+            let mut k = Controller::from_file(&file);
+            let y = vec![1.0; k.inputs()];
+            three_finite_steps(|| k.step(&y).map(<[f64]>::to_vec).is_ok_and(all_finite))
+        },
+        |e, msg| match e {
+            FormatError::Invalid { field, .. } => !field.is_empty(),
+            FormatError::DuplicateKey { key, .. } => msg.contains(key.as_str()),
+            FormatError::Json { line, .. } => *line > 0 || msg.contains("EOF"),
+            _ => true,
+        },
+    )
 }
 
 /// Number text that JSON (or our caps) must refuse or survive: huge, tiny,
@@ -216,22 +230,15 @@ fn good_plant() -> Value {
 }
 
 fn check_plant(res: Result<PlantFile, FormatError>) -> Result<(), TestCaseError> {
-    match res {
-        Ok(file) => {
+    check_loaded(
+        res,
+        |file| {
             let mut g = LtiPlant::from_file(&file);
             let u = vec![1.0; g.inputs()];
-            three_finite_steps(|| g.step(&u).map(<[f64]>::to_vec).is_ok_and(all_finite))?;
-        }
-        Err(e) => {
-            let msg = e.to_string();
-            prop_assert!(
-                msg.contains("expected") || matches!(e, FormatError::Json { .. }),
-                "{}",
-                msg
-            );
-        }
-    }
-    Ok(())
+            three_finite_steps(|| g.step(&u).map(<[f64]>::to_vec).is_ok_and(all_finite))
+        },
+        |_, _| true,
+    )
 }
 
 proptest! {

@@ -202,23 +202,15 @@ impl HumanProfile {
                 amp: num(1)?,
                 omega: num(2)?,
             },
-            ("step", 2) => HumanProfile::Step {
+            // a trailing start time is optional (0 s): the last field when present
+            ("step", n @ (2 | 3)) => HumanProfile::Step {
                 amp: num(1)?,
-                t0: 0.0,
+                t0: if n == 3 { num(2)? } else { 0.0 },
             },
-            ("step", 3) => HumanProfile::Step {
-                amp: num(1)?,
-                t0: num(2)?,
-            },
-            ("reach", 3) => HumanProfile::Reach {
+            ("reach", n @ (3 | 4)) => HumanProfile::Reach {
                 amp: num(1)?,
                 duration: num(2)?,
-                t0: 0.0,
-            },
-            ("reach", 4) => HumanProfile::Reach {
-                amp: num(1)?,
-                duration: num(2)?,
-                t0: num(3)?,
+                t0: if n == 4 { num(3)? } else { 0.0 },
             },
             ("table", n) if n >= 2 => {
                 let path = &spec["table:".len()..];
