@@ -357,7 +357,7 @@ macro_rules! loaders {
     ($file:ty, $kind:expr, $what:literal) => {
         impl $file {
             #[doc = concat!("Reads and validates a ", $what, " (regular files only, at most")]
-            #[doc = "[`crate::format::MAX_FILE_BYTES`] read, whatever the metadata says)."]
+            #[doc = "[`crate::file_envelope::MAX_FILE_BYTES`] read, whatever the metadata says)."]
             pub fn from_path(path: impl AsRef<std::path::Path>) -> Result<Self, FormatError> {
                 Self::from_value(&crate::file_envelope::read_json_path(path.as_ref(), $kind)?)
             }

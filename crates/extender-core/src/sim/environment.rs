@@ -1,6 +1,6 @@
 //! The environment the grip meets: free space, a spring, a wire, a wall.
 
-use super::{invalid, SimError};
+use super::error::{invalid, SimError};
 
 /// The environment the grip meets; f_e > 0 resists positive motion.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,6 +1,6 @@
 //! The human arm of Eq. 1 and the intentional force u_n(t) it applies.
 
-use super::{invalid, SimError};
+use super::error::{invalid, SimError};
 
 /// The human arm of Eq. 1: H(s) = hm s² + hd s + hk s/(s + 0.2).
 #[derive(Debug, Clone, Copy, PartialEq)]

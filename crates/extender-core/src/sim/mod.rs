@@ -46,59 +46,24 @@
 //! Files: [`human`] (Eq. 1 and the intent profiles), [`environment`] (what the
 //! grip meets), [`simulator`] (the coupled model and its settings), [`sim_io`]
 //! (the simulator behind [`crate::io::PlantIo`], with fault injection), [`rng`]
-//! (the seeded noise). All of them sit on [`crate::plant`] and [`crate::io`];
-//! none knows the runtime.
-
-use crate::plant::PlantError;
-use thiserror::Error;
+//! (the seeded noise), [`error`]. Each imports its siblings directly (this file
+//! only re-exports); all sit on [`crate::plant`] and [`crate::io`]; none knows
+//! the runtime.
 
 pub mod environment;
+pub mod error;
 pub mod human;
 pub mod rng;
 pub mod sim_io;
 pub mod simulator;
 
 pub use environment::Environment;
+pub(crate) use error::invalid;
+pub use error::SimError;
 pub use human::{HumanParams, HumanProfile};
 pub use rng::XorShift64;
 pub use sim_io::{Injection, SimIo};
 pub use simulator::{ExtenderSimConfig, Simulator};
-
-/// Why a simulator could not be built.
-#[derive(Debug, Error, PartialEq)]
-pub enum SimError {
-    /// A parameter is outside its range.
-    #[error("{field} is {value}; expected {expected}")]
-    Invalid {
-        /// The parameter.
-        field: &'static str,
-        /// Its value.
-        value: f64,
-        /// What is accepted.
-        expected: String,
-    },
-    /// The link parameters were rejected.
-    #[error(transparent)]
-    Link(#[from] PlantError),
-    /// A textual specification (CLI) could not be parsed.
-    #[error("{field} is `{value}`; expected {expected}")]
-    Spec {
-        /// The option, e.g. "--env".
-        field: &'static str,
-        /// The text given.
-        value: String,
-        /// The accepted forms.
-        expected: &'static str,
-    },
-}
-
-pub(crate) fn invalid(field: &'static str, value: f64, expected: impl Into<String>) -> SimError {
-    SimError::Invalid {
-        field,
-        value,
-        expected: expected.into(),
-    }
-}
 
 #[cfg(test)]
 mod tests;

@@ -1,6 +1,8 @@
 //! The in-process simulator behind [`PlantIo`], with injected faults.
 
-use super::{invalid, SimError, Simulator, XorShift64};
+use super::error::{invalid, SimError};
+use super::rng::XorShift64;
+use super::simulator::Simulator;
 use crate::io::{IoError, PlantIo, SensorFrame, Truth};
 
 /// Faults injected between the simulator and the pipeline, for tests of the

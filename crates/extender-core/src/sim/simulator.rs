@@ -1,7 +1,10 @@
 //! The coupled extender simulator (link + human + environment + sensors) and
 //! its settings; the model is in the [module docs](super).
 
-use super::{invalid, Environment, HumanParams, HumanProfile, SimError, XorShift64};
+use super::environment::Environment;
+use super::error::{invalid, SimError};
+use super::human::{HumanParams, HumanProfile};
+use super::rng::XorShift64;
 use crate::integrate::rk4_step;
 use crate::io::{SensorFrame, Truth};
 use crate::plant::{breakaway_force, link_acceleration, update_stuck, Encoder, LinkParams};

@@ -1,6 +1,6 @@
 //! `baseline-sleep`: the OS's own timing, without the loop.
 
-use super::samples_of;
+use super::args::samples_of;
 use super::summary::pct_json;
 use extender_core::runtime::install_stop_handler;
 use extender_core::timing;

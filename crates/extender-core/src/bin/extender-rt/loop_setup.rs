@@ -1,7 +1,7 @@
 //! What both runs (`--plant sim|udp:` and `--plant lti:`) do around their loop:
 //! the real-time setup, the safety flags, the log file checks and the baseline.
 
-use super::{safety_flag, RunArgs};
+use super::args::{safety_flag, RunArgs};
 use extender_core::runtime::install_stop_handler;
 use extender_core::safety::SafetyConfig;
 use extender_core::timing::{self, BaselineStats, RealtimeRequest, Setup};

@@ -2,9 +2,9 @@
 //! estimator, Fs/Ef filters, controller, safety) against the in-process
 //! simulator or a plant over UDP.
 
+use super::args::{auth_from, resolve, samples_of, RunArgs, AMPLIFIER_RANGE_V};
 use super::loop_setup::{baseline, open_log, safety_from_flags, start};
 use super::summary::{json_summary, print_summary, Finished, UdpReport};
-use super::{auth_from, resolve, samples_of, RunArgs, AMPLIFIER_RANGE_V};
 use extender_core::estimator::{DeadZone, EstimatorConfig};
 use extender_core::runtime::{
     check_alpha, run_loop, write_csv, LinkEstimator, LogRecord, LoopConfig, Pipeline,

@@ -1,8 +1,8 @@
 //! `run --plant lti:FILE`: the controller against the user's discrete LTI plant.
 
+use super::args::{samples_of, RunArgs};
 use super::loop_setup::{baseline, open_log, safety_from_flags, start};
 use super::summary::{json_summary, print_summary, Finished};
-use super::{samples_of, RunArgs};
 use extender_core::lti_loop::{run_lti_loop, write_lti_csv, LtiLog, LtiLoop, LtiOptions, Signal};
 use extender_core::lti_plant::PlantFile;
 use extender_core::runtime::LoopConfig;

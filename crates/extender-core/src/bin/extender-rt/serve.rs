@@ -1,6 +1,6 @@
 //! `plant-server`: the simulator served over UDP, lock-step.
 
-use super::{auth_from, ServeArgs};
+use super::args::{auth_from, ServeArgs};
 use extender_core::runtime::install_stop_handler;
 use extender_core::udp::{bind_server, serve, ServeOptions};
 use std::io::Write as _;

@@ -1,0 +1,304 @@
+//! The flags of `run` and `plant-server`, their parsers and checks (every
+//! rejection names the flag, the value and what is accepted).
+
+use clap::Args;
+use extender_core::plant::{Encoder, LinkParams};
+use extender_core::runtime::{check_alpha, ALPHA_EXPECTED};
+use extender_core::safety::{SafetyConfig, WATCHDOG_SAMPLES_MAX};
+use extender_core::sim::{Environment, ExtenderSimConfig, HumanParams, HumanProfile};
+use extender_core::udp::Auth;
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::path::{Path, PathBuf};
+
+/// The simulated plant (used by `run --plant sim` and by `plant-server`).
+#[derive(Debug, Args, Clone)]
+pub(super) struct SimArgs {
+    /// Environment: free | spring:K[:C[:X0]] | wire:K[:X0[:C]] | contact:K:X0[:C] (N/m, N s/m, m).
+    #[arg(long, default_value = "spring:4000")]
+    pub(super) env: String,
+    /// Human intention u_n(t): zero | sine:AMP:OMEGA | step:AMP[:T0] | reach:AMP:DURATION[:T0] | table:FILE.csv (N, rad/s, s).
+    #[arg(long, default_value = "sine:20:6")]
+    pub(super) human: String,
+    /// Human arm mass Hm, kg (Eq. 1; 2.0..=3.0).
+    #[arg(long, default_value_t = 2.5)]
+    pub(super) hm: f64,
+    /// Human arm damping Hd, N s/m (35..=65).
+    #[arg(long, default_value_t = 50.0)]
+    pub(super) hd: f64,
+    /// Human arm spring Hk of Hk s/(s+0.2), N/m (42..=78).
+    #[arg(long, default_value_t = 60.0)]
+    pub(super) hk: f64,
+    /// Force-sensor noise standard deviation, N.
+    #[arg(long, default_value_t = 0.2)]
+    pub(super) noise: f64,
+    /// Seed of the sensor noise.
+    #[arg(long, default_value_t = 1)]
+    pub(super) seed: u64,
+    /// RK4 substeps per 1 ms sample.
+    #[arg(long, default_value_t = 4)]
+    pub(super) substeps: usize,
+    /// Amplifier saturation, V.
+    #[arg(long, default_value_t = 10.0)]
+    pub(super) u_sat: f64,
+    /// Encoder counts per link revolution (0: no quantisation).
+    #[arg(long, default_value_t = 400_000)]
+    pub(super) counts_per_rev: u64,
+    /// No friction and no gravity (the linear plant).
+    #[arg(long)]
+    pub(super) frictionless: bool,
+}
+
+impl SimArgs {
+    pub(super) fn config(&self) -> Result<ExtenderSimConfig, String> {
+        let mut link = LinkParams::table1();
+        if self.frictionless {
+            link.c = 0.0;
+            link.fs_max = 0.0;
+            link.mg = 0.0;
+        }
+        let cfg = ExtenderSimConfig {
+            link,
+            human: HumanParams {
+                hm: self.hm,
+                hd: self.hd,
+                hk: self.hk,
+            },
+            profile: HumanProfile::parse(&self.human).map_err(|e| e.to_string())?,
+            env: Environment::parse(&self.env).map_err(|e| e.to_string())?,
+            encoder: Encoder {
+                counts_per_rev: self.counts_per_rev,
+            },
+            noise_std: self.noise,
+            seed: self.seed,
+            substeps: self.substeps,
+            u_sat: self.u_sat,
+            ..Default::default()
+        };
+        cfg.validate().map_err(|e| e.to_string())?;
+        Ok(cfg)
+    }
+}
+
+#[derive(Debug, Args)]
+pub(super) struct RunArgs {
+    /// Controller file (format 1, from extender.export_controller).
+    #[arg(long)]
+    pub(super) controller: PathBuf,
+    /// Plant: sim | udp:HOST:PORT | lti:FILE.json (a plant file from extender.export_plant).
+    #[arg(long, default_value = "sim")]
+    pub(super) plant: String,
+    /// With --plant lti: the signal driving an exogenous plant input, NAME=SPEC with SPEC
+    /// zero | const:V | step:AMP[:T0] | sine:AMP:OMEGA (the input's unit, s, rad/s);
+    /// repeat for several inputs; inputs not given are 0.
+    #[arg(long = "input", value_name = "NAME=SPEC")]
+    pub(super) inputs: Vec<String>,
+    #[command(flatten)]
+    pub(super) sim: SimArgs,
+    /// Force feedback ratio α, in (0, 1] (the human feels α times the environment force).
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true, value_parser = parse_alpha)]
+    pub(super) alpha: f64,
+    /// Duration, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub(super) duration: f64,
+    /// Write the per-sample log as CSV.
+    #[arg(long)]
+    pub(super) log: Option<PathBuf>,
+    /// Run on absolute 1 ms deadlines (else as fast as possible). By itself it also
+    /// spins the last 400 µs, asks for SCHED_FIFO 50, pins to the last allowed CPU
+    /// and locks memory, wherever the OS permits (the setup output says what was granted).
+    #[arg(long)]
+    pub(super) realtime: bool,
+    /// Spin on the clock for the last N µs before each deadline (0..=1000; --realtime: 400).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=1000))]
+    pub(super) spin_us: Option<u64>,
+    /// SCHED_FIFO priority (1-99; --realtime: 50).
+    #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub(super) rt_priority: Option<i32>,
+    /// Pin the loop thread to this CPU (--realtime: the last CPU of the affinity mask).
+    #[arg(long)]
+    pub(super) cpu: Option<usize>,
+    /// Lock memory (mlockall; --realtime does it by default).
+    #[arg(long)]
+    pub(super) mlock: bool,
+    /// Print one JSON object instead of the text summary.
+    #[arg(long)]
+    pub(super) json: bool,
+    /// Also measure a naive thread::sleep(1 ms) loop for the same duration.
+    #[arg(long)]
+    pub(super) baseline_sleep: bool,
+    /// Output limit of the safety layer: for the extender a voltage in (0, 10] V (the
+    /// amplifier's input range; default 10); with --plant lti: a bound in each controller
+    /// output's unit (default: the controller file's own limits).
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_u_max)]
+    pub(super) u_max: Option<f64>,
+    /// Slew-rate limit, per second (> 0; inf disables it): V/s for the extender (default
+    /// 20000); with --plant lti: the controller output's unit per s (default: none).
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_slew)]
+    pub(super) slew: Option<f64>,
+    /// Over-force trip, N, in (0, 2000] (2000 N: the force sensor's range).
+    #[arg(long, default_value_t = 800.0, allow_negative_numbers = true, value_parser = parse_force_trip)]
+    pub(super) force_trip: f64,
+    /// Samples without a sensor frame before the watchdog trips (1..=1000).
+    #[arg(long, default_value_t = 20,
+          value_parser = clap::value_parser!(u32).range(1..=WATCHDOG_SAMPLES_MAX as i64))]
+    pub(super) watchdog_samples: u32,
+    /// Sustained-saturation trip: time constant of the saturation-duty average, s.
+    #[arg(long, default_value_t = SafetyConfig::default().sat_window_s, allow_negative_numbers = true)]
+    pub(super) sat_window: f64,
+    /// Sustained-saturation trip: duty above which it trips (> 1 disables).
+    #[arg(long, default_value_t = SafetyConfig::default().sat_fraction, allow_negative_numbers = true)]
+    pub(super) sat_fraction: f64,
+    /// Oscillation trip: lower edge of the band no human produces, Hz.
+    #[arg(long, default_value_t = SafetyConfig::default().osc_cutoff_hz, allow_negative_numbers = true)]
+    pub(super) osc_cutoff: f64,
+    /// Oscillation trip: time constant of the mean square, s.
+    #[arg(long, default_value_t = SafetyConfig::default().osc_window_s, allow_negative_numbers = true)]
+    pub(super) osc_window: f64,
+    /// Oscillation trip: RMS above the cutoff, as a fraction of --u-max (inf disables).
+    #[arg(long, default_value_t = SafetyConfig::default().osc_rms_fraction, allow_negative_numbers = true)]
+    pub(super) osc_rms: f64,
+    /// Controller-growth trip: unclamped command beyond this factor x --u-max ... (inf disables).
+    #[arg(long, default_value_t = SafetyConfig::default().growth_factor, allow_negative_numbers = true)]
+    pub(super) growth_factor: f64,
+    /// ... for this many samples in a row.
+    #[arg(long, default_value_t = SafetyConfig::default().growth_samples)]
+    pub(super) growth_samples: u32,
+    /// Without --realtime, how long a UDP read waits for a frame, ms.
+    #[arg(long, default_value_t = 20.0)]
+    pub(super) udp_wait_ms: f64,
+    /// Pre-shared key file for HMAC-SHA256 over every UDP datagram (at least 32
+    /// bytes; required when the plant is not on loopback).
+    #[arg(long)]
+    pub(super) key: Option<PathBuf>,
+    /// A UDP plant silent for this long is taken as dead: the run trips and
+    /// stops waiting, ms.
+    #[arg(long, default_value_t = 1000.0)]
+    pub(super) udp_dead_ms: f64,
+}
+
+#[derive(Debug, Args)]
+pub(super) struct ServeArgs {
+    /// Address to listen on, e.g. 127.0.0.1:9000 (port 0: any free port); off
+    /// loopback only with --key.
+    #[arg(long)]
+    pub(super) listen: String,
+    /// Pre-shared key file for HMAC-SHA256 over every datagram (at least 32 bytes).
+    #[arg(long)]
+    pub(super) key: Option<PathBuf>,
+    /// A session silent for this long may be taken over by a new hello, ms.
+    #[arg(long, default_value_t = 1000.0)]
+    pub(super) session_timeout_ms: f64,
+    /// Set the status fault bit in every frame after this many commands (fault tests).
+    #[arg(long)]
+    pub(super) fault_after: Option<u64>,
+    #[command(flatten)]
+    pub(super) sim: SimArgs,
+    /// Fraction of sensor frames dropped (0..1).
+    #[arg(long, default_value_t = 0.0)]
+    pub(super) drop: f64,
+    /// Delay of every sensor frame, ms.
+    #[arg(long, default_value_t = 0.0)]
+    pub(super) delay_ms: f64,
+    /// Seed of the drop decisions.
+    #[arg(long, default_value_t = 11)]
+    pub(super) drop_seed: u64,
+    /// Stop answering after this many commands (watchdog tests).
+    #[arg(long)]
+    pub(super) silence_after: Option<u64>,
+    /// Exit when the first session ends.
+    #[arg(long)]
+    pub(super) once: bool,
+}
+
+/// The key of `--key FILE`, or no authentication.
+pub(super) fn auth_from(key: Option<&Path>) -> Result<Auth, String> {
+    match key {
+        Some(path) => Auth::from_file(path).map_err(|e| e.to_string()),
+        None => Ok(Auth::none()),
+    }
+}
+
+/// `--alpha`: the core's one rule ([`check_alpha`]), shared with Python's `simulate`.
+fn parse_alpha(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number; expected {ALPHA_EXPECTED}"))?;
+    check_alpha(v).map_err(|e| format!("is {}; expected {}", e.value, e.expected))?;
+    Ok(v)
+}
+
+/// A float flag in a range; the message names the value and the range (clap names the flag).
+fn parse_in(s: &str, ok: impl Fn(f64) -> bool, expected: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number; expected {expected}"))?;
+    if ok(v) {
+        Ok(v)
+    } else {
+        Err(format!("is {v}; expected {expected}"))
+    }
+}
+
+/// The amplifier's input range, V: the paper's servo amplifier takes ±10 V, and the
+/// exported controllers are limited to it; a larger u_max would be no limit at all.
+pub(super) const AMPLIFIER_RANGE_V: f64 = 10.0;
+
+/// What `--u-max` accepts, in words (the range depends on the plant).
+const U_MAX_EXPECTED: &str = "a voltage in (0, 10] V (the amplifier's input range) for the \
+extender, or a finite bound > 0 in the controller output's unit for --plant lti:";
+
+fn parse_u_max(s: &str) -> Result<f64, String> {
+    parse_in(s, |v| v > 0.0 && v.is_finite(), U_MAX_EXPECTED)
+}
+
+fn parse_slew(s: &str) -> Result<f64, String> {
+    parse_in(
+        s,
+        |v| v > 0.0,
+        "a slew rate > 0 V/s (per second in the output's unit for --plant lti:; inf disables the limit)",
+    )
+}
+
+fn parse_force_trip(s: &str) -> Result<f64, String> {
+    let max = SafetyConfig::default().f_sensor_max;
+    parse_in(
+        s,
+        |v| v > 0.0 && v <= max,
+        "a force in (0, 2000] N (the force sensor's range)",
+    )
+}
+
+/// The `extender-rt` flag of a `SafetyConfig` field (for error messages).
+pub(super) fn safety_flag(field: &str) -> &'static str {
+    match field {
+        "u_max" => "--u-max",
+        "slew_v_per_s" => "--slew",
+        "force_trip" => "--force-trip",
+        "watchdog_samples" => "--watchdog-samples",
+        "sat_window_s" => "--sat-window",
+        "sat_fraction" => "--sat-fraction",
+        "osc_cutoff_hz" => "--osc-cutoff",
+        "osc_window_s" => "--osc-window",
+        "osc_rms_fraction" => "--osc-rms",
+        "growth_factor" => "--growth-factor",
+        "growth_samples" => "--growth-samples",
+        _ => "a safety setting",
+    }
+}
+
+pub(super) fn resolve(spec: &str, field: &str) -> Result<SocketAddr, String> {
+    spec.to_socket_addrs()
+        .map_err(|e| format!("{field} is `{spec}`; expected HOST:PORT ({e})"))?
+        .next()
+        .ok_or_else(|| format!("{field} is `{spec}`; expected HOST:PORT that resolves"))
+}
+
+/// Samples of period `dt` (s) in `duration` (s), at least one.
+pub(super) fn samples_of(duration: f64, dt: f64) -> Result<u64, String> {
+    if !(duration > 0.0 && duration.is_finite() && duration <= 86_400.0) {
+        return Err(format!(
+            "--duration is {duration}; expected a duration in (0, 86400] s"
+        ));
+    }
+    Ok((duration / dt).round().max(1.0) as u64)
+}
