@@ -1,19 +1,35 @@
 //! # extender-core
 //!
 //! The per-sample half of extender, in pure Rust (no Python anywhere in the
-//! dependency tree, so the real-time binary links nothing it does not need):
+//! dependency tree, so the real-time binary links nothing it does not need).
 //!
-//! - [`format`]: the controller file (format 1), parsed and validated;
-//!   [`bounded_read`], [`strict_json`]: capped reads of user-named files and a
-//!   bounded JSON reader that refuses duplicate keys;
-//! - [`controller`]: the discrete state-space controller stepped at 1 kHz;
-//! - [`rls`], [`estimator`], [`plant`], [`integrate`]: Potter RLS, the force
-//!   estimator of Eqs. 4-8, the link of Eq. 2 and its fixed-step integrator;
-//! - [`sim`], [`runtime`], [`safety`], [`timing`], [`filters`], [`udp`]: the
-//!   extender simulator and the 1 kHz loop (binary `extender-rt`);
-//! - [`lti_plant`], [`lti_loop`]: a user's discrete LTI plant (the plant file)
-//!   and the controller run against it, wired by channel name (`--plant lti:`).
+//! Modules in layers, each importing only the ones above it in this list (no
+//! module imports one below it, so there is no circle):
 //!
+//! - [`bounded_read`], [`strict_json`], [`integrate`], [`filters`], [`timing`],
+//!   [`rls`], [`io`]: capped reads of user-named files, a bounded JSON reader
+//!   that refuses duplicate keys, the RK4 step, the Fs/Ef filters, clocks and
+//!   histograms, Potter RLS, and what crosses the loop/plant boundary (sensor
+//!   frames, [`io::PlantIo`], I/O errors and plant failures);
+//! - [`file_envelope`] → [`format`](mod@format), [`lti_plant`]: what the controller file and
+//!   the plant file share (loader, caps, header, matrices, errors), then each file
+//!   (format 1) and the LTI plant it describes;
+//! - [`controller`] (← format): the discrete state-space controller stepped at 1 kHz;
+//! - [`plant`] (← integrate), [`estimator`] (← plant), [`safety`] (← filters):
+//!   the link of Eq. 2, the force estimator of Eqs. 4-8, the safety layer;
+//! - [`sim`] (← plant, io): the extender simulator (human, environment,
+//!   simulator, in-process [`io::PlantIo`] with fault injection);
+//! - [`runtime`] (← controller, estimator, safety, io): the pipeline and the
+//!   1 kHz loop (binary `extender-rt`); [`lti_loop`] (← runtime, lti_plant): the
+//!   controller against a plant file, wired by channel name (`--plant lti:`);
+//! - [`udp`] (`protocol` ← io; `client` ← protocol, io; `server` ← protocol,
+//!   sim, io): the authenticated UDP bridge to hardware or a served simulator;
+//! - [`closed_loop`] (← runtime, sim): the simulator closed through the pipeline
+//!   at full speed, with its setup from raw settings (`extender._core`);
+//! - `testing` (tests and the `testing` feature only): shared fixtures.
+//!
+//! The binary `extender-rt` (`src/bin/extender-rt/`: flags, one file per
+//! subcommand) and the PyO3 crate `extender-py` (conversions only) sit on top.
 //! Design happens in Python (`python/extender`); the controller file is the only
 //! contract between the two halves.
 
