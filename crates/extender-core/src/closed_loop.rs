@@ -6,8 +6,7 @@
 
 use crate::estimator::{DeadZone, EstimatorConfig};
 use crate::format::StateSpaceMatrices;
-use crate::plant::Encoder;
-use crate::plant::{LinkParams, PlantError};
+use crate::plant::{Encoder, LinkParams, PlantError};
 use crate::runtime::{
     run_loop, LinkEstimator, LogRecord, LoopConfig, Pipeline, PipelineConfig, PipelineError,
     RunStats,

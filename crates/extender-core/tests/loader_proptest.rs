@@ -48,14 +48,16 @@ fn good_text() -> String {
     serde_json::to_string_pretty(&doc).unwrap()
 }
 
-fn all_finite(v: Vec<f64>) -> bool {
-    v.iter().all(|x| x.is_finite())
-}
-
-/// Three steps of a loaded system (all ones in), each `Ok` and finite.
-fn three_finite_steps(mut step_ok: impl FnMut() -> bool) -> Result<(), TestCaseError> {
+/// Three steps of a loaded system with every input at 1, each `Ok` and finite.
+fn three_finite_steps<S, E>(
+    mut sys: S,
+    inputs: fn(&S) -> usize,
+    step: for<'a> fn(&'a mut S, &[f64]) -> Result<&'a [f64], E>,
+) -> Result<(), TestCaseError> {
+    let x = vec![1.0; inputs(&sys)];
     for _ in 0..3 {
-        prop_assert!(step_ok());
+        let out = step(&mut sys, &x).map(<[f64]>::to_vec);
+        prop_assert!(out.is_ok_and(|v| v.iter().all(|x| x.is_finite())));
     }
     Ok(())
 }
@@ -88,9 +90,11 @@ fn check_outcome(res: Result<ControllerFile, FormatError>) -> Result<(), TestCas
     check_loaded(
         res,
         |file| {
-            let mut k = Controller::from_file(&file);
-            let y = vec![1.0; k.inputs()];
-            three_finite_steps(|| k.step(&y).map(<[f64]>::to_vec).is_ok_and(all_finite))
+            three_finite_steps(
+                Controller::from_file(&file),
+                Controller::inputs,
+                Controller::step,
+            )
         },
         |e, msg| match e {
             FormatError::Invalid { field, .. } => !field.is_empty(),
@@ -232,11 +236,7 @@ fn good_plant() -> Value {
 fn check_plant(res: Result<PlantFile, FormatError>) -> Result<(), TestCaseError> {
     check_loaded(
         res,
-        |file| {
-            let mut g = LtiPlant::from_file(&file);
-            let u = vec![1.0; g.inputs()];
-            three_finite_steps(|| g.step(&u).map(<[f64]>::to_vec).is_ok_and(all_finite))
-        },
+        |file| three_finite_steps(LtiPlant::from_file(&file), LtiPlant::inputs, LtiPlant::step),
         |_, _| true,
     )
 }
