@@ -45,11 +45,10 @@
 
 use crate::format::{Channel, ControllerFile};
 use crate::lti_plant::{LtiPlant, PlantFile};
-use crate::runtime::{LoopConfig, RunStats};
+use crate::runtime::{drive, LoopBody, LoopConfig, RunStats};
 use crate::safety::{Fault, FaultCounts, Safety, SafetyConfig};
-use crate::timing::{now_ns, Histogram, PeriodicTimer};
 use crate::Controller;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use thiserror::Error;
 
 /// What an exogenous plant input is driven with.
@@ -96,13 +95,10 @@ impl Signal {
         Ok(match (parts[0], parts.len()) {
             ("zero", 1) => Signal::Zero,
             ("const", 2) => Signal::Const(num(1)?),
-            ("step", 2) => Signal::Step {
+            // the start time is optional: 0 s
+            ("step", n @ (2 | 3)) => Signal::Step {
                 amp: num(1)?,
-                t0: 0.0,
-            },
-            ("step", 3) => Signal::Step {
-                amp: num(1)?,
-                t0: num(2)?,
+                t0: if n == 3 { num(2)? } else { 0.0 },
             },
             ("sine", 3) => Signal::Sine {
                 amp: num(1)?,
@@ -352,6 +348,128 @@ pub struct LtiLoop {
     k: u64,
 }
 
+/// The algebraic-loop rule: no plant output the controller reads may depend
+/// directly (through D) on a plant input the controller drives.
+fn no_algebraic_loop(
+    lti: &LtiPlant,
+    plant: &PlantFile,
+    feed: &[usize],
+    drive: &[usize],
+) -> Result<(), LtiLoopError> {
+    for &o in feed {
+        for &i in drive {
+            let d = lti.feedthrough(o, i);
+            if d != 0.0 {
+                return Err(LtiLoopError::AlgebraicLoop {
+                    input: plant.inputs[i].name.clone(),
+                    output: plant.outputs[o].name.clone(),
+                    value: d,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The plant inputs the controller does not drive, each with its signal (zero
+/// unless `signals` names it); every given signal must name one of them.
+fn exogenous_signals(
+    plant: &PlantFile,
+    drive: &[usize],
+    signals: Vec<(String, Signal)>,
+) -> Result<Vec<(usize, Signal)>, LtiLoopError> {
+    let exo_idx: Vec<usize> = (0..plant.inputs.len())
+        .filter(|i| !drive.contains(i))
+        .collect();
+    let exo_channels: Vec<Channel> = exo_idx.iter().map(|&i| plant.inputs[i].clone()).collect();
+    let mut exo: Vec<(usize, Signal)> = exo_idx.iter().map(|&i| (i, Signal::Zero)).collect();
+    let mut given: Vec<String> = Vec::new();
+    for (name, sig) in signals {
+        let why = if given.contains(&name) {
+            Some("given twice".to_string())
+        } else if drive.iter().any(|&i| plant.inputs[i].name == name) {
+            Some("driven by the controller (its output of that name)".to_string())
+        } else if !plant.inputs.iter().any(|c| c.name == name) {
+            Some(format!("not an input of plant `{}`", plant.name))
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            return Err(LtiLoopError::NotExogenous {
+                name,
+                why,
+                exogenous: list(&exo_channels),
+            });
+        }
+        if let Signal::Samples(v) = &sig {
+            if let Some((k, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+                return Err(LtiLoopError::BadSignal {
+                    name,
+                    value: format!("{x} at sample {k}"),
+                    expected: "finite values".into(),
+                });
+            }
+            if v.is_empty() {
+                return Err(LtiLoopError::BadSignal {
+                    name,
+                    value: "an empty array".into(),
+                    expected: "one value per sample".into(),
+                });
+            }
+        }
+        let slot = exo
+            .iter_mut()
+            .find(|(i, _)| plant.inputs[*i].name == name)
+            .expect("checked above: an exogenous input");
+        slot.1 = sig;
+        given.push(name);
+    }
+    Ok(exo)
+}
+
+/// One safety layer per controller output, bounded by `u_max` or else by the
+/// output's limits in the controller file.
+fn output_safety(
+    controller: &ControllerFile,
+    plant: &PlantFile,
+    opts: &LtiOptions,
+) -> Result<Vec<Safety>, LtiLoopError> {
+    if let Some(u) = opts.u_max {
+        if !(u > 0.0 && u.is_finite()) {
+            return Err(LtiLoopError::Setting {
+                field: "u_max",
+                value: u,
+                expected: "a finite bound > 0, in the controller output's unit",
+            });
+        }
+    }
+    let mut safety = Vec::with_capacity(controller.outputs.len());
+    for c in &controller.outputs {
+        let file_bound = match (c.min, c.max) {
+            (None, None) => None,
+            (lo, hi) => Some(lo.unwrap_or(0.0).abs().max(hi.unwrap_or(0.0).abs())),
+        };
+        let u_max = opts
+            .u_max
+            .or(file_bound.filter(|b| *b > 0.0))
+            .ok_or_else(|| LtiLoopError::NoBound {
+                channel: c.name.clone(),
+                unit: c.unit.clone(),
+            })?;
+        let cfg = SafetyConfig {
+            u_max,
+            ..opts.safety
+        };
+        cfg.validate().map_err(|e| LtiLoopError::Setting {
+            field: e.field,
+            value: e.value,
+            expected: e.expected,
+        })?;
+        safety.push(Safety::new(cfg, plant.dt));
+    }
+    Ok(safety)
+}
+
 impl LtiLoop {
     /// Wires `controller` to `plant` and checks everything the run needs: names,
     /// units, periods, the algebraic-loop rule, the signals (by plant input name)
@@ -383,97 +501,9 @@ impl LtiLoop {
             .map(|c| find(c, &plant.inputs, "output", &plant.name))
             .collect::<Result<Vec<_>, _>>()?;
         let lti = LtiPlant::from_file(plant);
-        for &o in &feed {
-            for &i in &drive {
-                let d = lti.feedthrough(o, i);
-                if d != 0.0 {
-                    return Err(LtiLoopError::AlgebraicLoop {
-                        input: plant.inputs[i].name.clone(),
-                        output: plant.outputs[o].name.clone(),
-                        value: d,
-                    });
-                }
-            }
-        }
-        let exo_idx: Vec<usize> = (0..plant.inputs.len())
-            .filter(|i| !drive.contains(i))
-            .collect();
-        let exo_channels: Vec<Channel> = exo_idx.iter().map(|&i| plant.inputs[i].clone()).collect();
-        let mut exo: Vec<(usize, Signal)> = exo_idx.iter().map(|&i| (i, Signal::Zero)).collect();
-        let mut given: Vec<String> = Vec::new();
-        for (name, sig) in signals {
-            let why = if given.contains(&name) {
-                Some("given twice".to_string())
-            } else if drive.iter().any(|&i| plant.inputs[i].name == name) {
-                Some("driven by the controller (its output of that name)".to_string())
-            } else if !plant.inputs.iter().any(|c| c.name == name) {
-                Some(format!("not an input of plant `{}`", plant.name))
-            } else {
-                None
-            };
-            if let Some(why) = why {
-                return Err(LtiLoopError::NotExogenous {
-                    name,
-                    why,
-                    exogenous: list(&exo_channels),
-                });
-            }
-            if let Signal::Samples(v) = &sig {
-                if let Some((k, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
-                    return Err(LtiLoopError::BadSignal {
-                        name,
-                        value: format!("{x} at sample {k}"),
-                        expected: "finite values".into(),
-                    });
-                }
-                if v.is_empty() {
-                    return Err(LtiLoopError::BadSignal {
-                        name,
-                        value: "an empty array".into(),
-                        expected: "one value per sample".into(),
-                    });
-                }
-            }
-            let slot = exo
-                .iter_mut()
-                .find(|(i, _)| plant.inputs[*i].name == name)
-                .expect("checked above: an exogenous input");
-            slot.1 = sig;
-            given.push(name);
-        }
-        if let Some(u) = opts.u_max {
-            if !(u > 0.0 && u.is_finite()) {
-                return Err(LtiLoopError::Setting {
-                    field: "u_max",
-                    value: u,
-                    expected: "a finite bound > 0, in the controller output's unit",
-                });
-            }
-        }
-        let mut safety = Vec::with_capacity(drive.len());
-        for c in &controller.outputs {
-            let file_bound = match (c.min, c.max) {
-                (None, None) => None,
-                (lo, hi) => Some(lo.unwrap_or(0.0).abs().max(hi.unwrap_or(0.0).abs())),
-            };
-            let u_max = opts
-                .u_max
-                .or(file_bound.filter(|b| *b > 0.0))
-                .ok_or_else(|| LtiLoopError::NoBound {
-                    channel: c.name.clone(),
-                    unit: c.unit.clone(),
-                })?;
-            let cfg = SafetyConfig {
-                u_max,
-                ..opts.safety
-            };
-            cfg.validate().map_err(|e| LtiLoopError::Setting {
-                field: e.field,
-                value: e.value,
-                expected: e.expected,
-            })?;
-            safety.push(Safety::new(cfg, plant.dt));
-        }
+        no_algebraic_loop(&lti, plant, &feed, &drive)?;
+        let exo = exogenous_signals(plant, &drive, signals)?;
+        let safety = output_safety(controller, plant, opts)?;
         let (p, m) = (plant.outputs.len(), plant.inputs.len());
         Ok(LtiLoop {
             controller: Controller::from_file(controller),
@@ -660,46 +690,39 @@ impl LtiLog {
 pub fn run_lti_loop(
     lp: &mut LtiLoop,
     cfg: &LoopConfig,
-    mut log: Option<&mut LtiLog>,
+    log: Option<&mut LtiLog>,
     stop: &AtomicBool,
 ) -> RunStats {
-    let mut jitter = Histogram::new(20_000);
-    let mut compute = Histogram::new(20_000);
-    let stop_fn = || stop.load(Ordering::Relaxed);
-    let mut timer = PeriodicTimer::new(cfg.period_ns, cfg.spin_ns);
-    let wall0 = now_ns();
-    let mut stopped = false;
-    let mut done = 0;
-    while done < cfg.samples {
-        if stop_fn() {
-            stopped = true;
-            lp.trip(Fault::Stop);
-            break;
-        }
-        let t0 = if cfg.realtime {
-            let w = timer.wait(&stop_fn);
-            jitter.record_ns(w.late_ns);
-            w.now_ns
-        } else {
-            now_ns()
-        };
-        let t = lp.samples() as f64 * lp.dt;
-        let fault = lp.step();
-        compute.record_ns(now_ns() - t0);
-        if let Some(l) = log.as_deref_mut() {
-            l.push(lp, t, fault);
-        }
-        done += 1;
+    drive(&mut LtiLoopBody { lp, log }, cfg, stop)
+}
+
+/// The LTI loop as the shared driver runs it.
+struct LtiLoopBody<'a> {
+    lp: &'a mut LtiLoop,
+    log: Option<&'a mut LtiLog>,
+}
+
+impl LoopBody for LtiLoopBody<'_> {
+    /// The sample's time and fault code.
+    type Out = (f64, u8);
+
+    fn trip_stop(&mut self) {
+        self.lp.trip(Fault::Stop);
     }
-    RunStats {
-        samples: done,
-        overruns: timer.overruns(),
-        jitter,
-        compute,
-        faults: lp.counts(),
-        latched: lp.latched(),
-        stopped,
-        wall_s: (now_ns() - wall0) as f64 * 1e-9,
+
+    fn sample(&mut self, _missed: u64) -> Self::Out {
+        let t = self.lp.samples() as f64 * self.lp.dt;
+        (t, self.lp.step())
+    }
+
+    fn record(&mut self, (t, fault): Self::Out) {
+        if let Some(l) = self.log.as_deref_mut() {
+            l.push(self.lp, t, fault);
+        }
+    }
+
+    fn safety(&self) -> (FaultCounts, Option<(Fault, u64)>) {
+        (self.lp.counts(), self.lp.latched())
     }
 }
 
@@ -850,7 +873,7 @@ mod tests {
         let m = msg(&k3, &p);
         assert!(m.contains("controller output `f` is in [V] but plant input `f` is in [N]"));
         let mut k4 = k.clone();
-        k4.dt = 0.01;
+        k4.header.dt = 0.01;
         let m = msg(&k4, &p);
         assert!(m.contains("dt = 0.01 s") && m.contains("plant `p` has dt = 0.001 s"));
         let mut k5 = k.clone();

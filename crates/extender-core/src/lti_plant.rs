@@ -15,12 +15,10 @@
 //! is allocated in [`LtiPlant::new`]; [`LtiPlant::output`] and
 //! [`LtiPlant::advance`] allocate nothing.
 
-use crate::format::{
-    channels, continuous, describe, known_keys, parse_json_bytes, read_json_path, req,
-    spectral_radius, state_space, Channel, FileKind, FormatError, StateSpaceMatrices,
-};
+use crate::file_envelope::{channels, describe, loaders, Envelope, EnvelopeSpec};
+use crate::format::{Channel, FileHeader, FileKind, FormatError, StateSpaceMatrices};
+use serde_json::Map;
 use serde_json::Value;
-use std::path::Path;
 use thiserror::Error;
 
 /// The `format` tag every plant file carries.
@@ -45,176 +43,117 @@ pub const PLANT_ROOT_KEYS: &[&str] = &[
     "design",
 ];
 
-/// A validated plant file.
+/// The plant file's header: checked `discretization` before `dt`, and a
+/// controller file given as a plant (the likely mistake) is named as such.
+const PLANT_ENVELOPE: EnvelopeSpec = EnvelopeSpec {
+    tag: PLANT_FORMAT_TAG,
+    versions: PLANT_SUPPORTED_VERSIONS,
+    root_keys: PLANT_ROOT_KEYS,
+    default_name: "plant",
+    format_hint: |format| {
+        if format.as_str() == Some(crate::format::FORMAT_TAG) {
+            " (this is a controller file; a plant file is written by extender.export_plant)"
+        } else {
+            ""
+        }
+    },
+    dt_first: false,
+};
+
+/// A validated plant file; its shared fields are in [`FileHeader`] (it derefs
+/// to it: `file.name`, `file.dt`, `file.discrete`, ...).
 #[derive(Debug, Clone)]
 pub struct PlantFile {
-    /// File version (1).
-    pub version: u64,
-    /// Human-readable name.
-    pub name: String,
-    /// Sample period, s.
-    pub dt: f64,
-    /// How the discrete matrices were obtained (`zoh`, `tustin`, `discrete`, ...).
-    pub discretization: String,
+    /// Version, name, period, matrices and metadata.
+    pub header: FileHeader,
     /// Input channels (name, unit), m of them, in the order of B's columns.
     pub inputs: Vec<Channel>,
     /// Output channels (name, unit), p of them, in the order of C's rows.
     pub outputs: Vec<Channel>,
-    /// Discrete matrices at period `dt` (x⁺ = A x + B u, y = C x + D u).
-    pub discrete: StateSpaceMatrices,
     /// Initial state x[0], length n (zeros when the file has no `x0`).
     pub x0: Vec<f64>,
-    /// The continuous plant the discrete one came from, if stored.
-    pub continuous: Option<StateSpaceMatrices>,
-    /// Free-form metadata, kept as JSON text.
-    pub design_json: String,
     /// Non-fatal findings (an unstable A: allowed, an open-loop unstable plant is
     /// what feedback is for).
     pub warnings: Vec<String>,
 }
 
+loaders!(PlantFile, FileKind::Plant, "plant file");
+
 impl PlantFile {
-    /// Reads and validates a plant file (regular files only, at most
-    /// [`crate::format::MAX_FILE_BYTES`] read, whatever the metadata says).
-    pub fn from_path(path: impl AsRef<Path>) -> Result<Self, FormatError> {
-        Self::from_value(&read_json_path(path.as_ref(), FileKind::Plant)?)
-    }
-
-    /// Parses and validates plant-file bytes (UTF-8 JSON).
-    pub fn from_bytes(bytes: &[u8]) -> Result<Self, FormatError> {
-        Self::from_value(&parse_json_bytes(bytes, FileKind::Plant)?)
-    }
-
-    /// Parses and validates plant-file JSON text.
-    #[allow(clippy::should_implement_trait)]
-    pub fn from_str(text: &str) -> Result<Self, FormatError> {
-        Self::from_bytes(text.as_bytes())
-    }
-
     /// Validates an already parsed JSON tree.
     pub fn from_value(value: &Value) -> Result<Self, FormatError> {
-        let root = value
-            .as_object()
-            .ok_or_else(|| FormatError::invalid("(root)", describe(value), "a JSON object"))?;
-        known_keys(root, "", PLANT_ROOT_KEYS)?;
-        let format = req(root, "format")?;
-        if format.as_str() != Some(PLANT_FORMAT_TAG) {
-            // A controller file given as a plant is the likely mistake: say so.
-            let hint = if format.as_str() == Some(crate::format::FORMAT_TAG) {
-                " (this is a controller file; a plant file is written by extender.export_plant)"
-            } else {
-                ""
-            };
-            return Err(FormatError::invalid(
-                "format",
-                format!("{}{hint}", describe(format)),
-                format!("\"{PLANT_FORMAT_TAG}\""),
-            ));
-        }
-        let version_value = req(root, "version")?;
-        let version = version_value
-            .as_u64()
-            .filter(|v| PLANT_SUPPORTED_VERSIONS.contains(v))
-            .ok_or_else(|| {
-                FormatError::invalid(
-                    "version",
-                    describe(version_value),
-                    format!("one of the supported versions {PLANT_SUPPORTED_VERSIONS:?}"),
-                )
-            })?;
-        let text = |key: &str, default: &str| -> Result<String, FormatError> {
-            match root.get(key) {
-                None => Ok(default.to_owned()),
-                Some(v) => v
-                    .as_str()
-                    .map(str::to_owned)
-                    .ok_or_else(|| FormatError::invalid(key, describe(v), "a string")),
-            }
-        };
-        let name = text("name", "plant")?;
-        let discretization = text("discretization", "unknown")?;
-        let dt_value = req(root, "dt")?;
-        let dt = dt_value
-            .as_f64()
-            .filter(|dt| dt.is_finite() && *dt > 0.0)
-            .ok_or_else(|| {
-                FormatError::invalid("dt", describe(dt_value), "a finite number > 0 (s)")
-            })?;
-        let discrete = state_space(root, "")?;
-        let (n, m, p) = (discrete.order(), discrete.inputs(), discrete.outputs());
-        let continuous = continuous(root, n, m, p)?;
+        let Envelope { root, header } = Envelope::read(value, &PLANT_ENVELOPE)?;
+        let d = &header.discrete;
+        let (n, m, p) = (d.order(), d.inputs(), d.outputs());
         let inputs = channels(root, "inputs", m, "u", false)?;
         let outputs = channels(root, "outputs", p, "y", false)?;
-        // Names are how the loop wires the plant: two channels of one name are ambiguous.
-        for (key, list) in [("inputs", &inputs), ("outputs", &outputs)] {
-            for (i, c) in list.iter().enumerate() {
-                if c.name.is_empty() {
-                    return Err(FormatError::invalid(
-                        format!("{key}[{i}].name"),
-                        "the empty string",
-                        "a channel name (the loop connects channels by name)",
-                    ));
-                }
-                if let Some(j) = list[..i].iter().position(|d| d.name == c.name) {
-                    return Err(FormatError::invalid(
-                        format!("{key}[{i}].name"),
-                        format!("\"{}\", the name of {key}[{j}] too", c.name),
-                        "unique channel names (the loop connects channels by name)",
-                    ));
-                }
-            }
-        }
-        let x0 = match root.get("x0") {
-            None | Some(Value::Null) => vec![0.0; n],
-            Some(v) => {
-                let list = v.as_array().ok_or_else(|| {
-                    FormatError::invalid("x0", describe(v), format!("a list of {n} numbers"))
-                })?;
-                if list.len() != n {
-                    return Err(FormatError::invalid(
-                        "x0",
-                        format!("a list of {} numbers", list.len()),
-                        format!("{n} numbers (the plant's order)"),
-                    ));
-                }
-                list.iter()
-                    .enumerate()
-                    .map(|(i, x)| {
-                        x.as_f64().filter(|v| v.is_finite()).ok_or_else(|| {
-                            FormatError::invalid(format!("x0[{i}]"), describe(x), "a finite number")
-                        })
-                    })
-                    .collect::<Result<Vec<_>, _>>()?
-            }
-        };
-        let design_json = root
-            .get("design")
-            .map(|v| v.to_string())
-            .unwrap_or_else(|| String::from("{}"));
+        unique_names(&inputs, &outputs)?;
+        let x0 = initial_state(root, n)?;
         let mut warnings = Vec::new();
-        if n > 0 {
-            let rho = spectral_radius(&discrete.a);
-            if rho >= 1.0 {
-                warnings.push(format!(
-                    "A has spectral radius {rho:.9} >= 1: the plant is not stable in open loop \
-                     (allowed; the closed loop must be, and the safety layer watches it)"
-                ));
-            }
+        if let Some(rho) = header.unstable_radius() {
+            warnings.push(format!(
+                "A has spectral radius {rho:.9} >= 1: the plant is not stable in open loop \
+                 (allowed; the closed loop must be, and the safety layer watches it)"
+            ));
         }
         Ok(PlantFile {
-            version,
-            name,
-            dt,
-            discretization,
+            header,
             inputs,
             outputs,
-            discrete,
             x0,
-            continuous,
-            design_json,
             warnings,
         })
     }
+}
+
+/// Names are how the loop wires the plant: two channels of one name are ambiguous.
+fn unique_names(inputs: &[Channel], outputs: &[Channel]) -> Result<(), FormatError> {
+    for (key, list) in [("inputs", inputs), ("outputs", outputs)] {
+        for (i, c) in list.iter().enumerate() {
+            if c.name.is_empty() {
+                return Err(FormatError::invalid(
+                    format!("{key}[{i}].name"),
+                    "the empty string",
+                    "a channel name (the loop connects channels by name)",
+                ));
+            }
+            if let Some(j) = list[..i].iter().position(|d| d.name == c.name) {
+                return Err(FormatError::invalid(
+                    format!("{key}[{i}].name"),
+                    format!("\"{}\", the name of {key}[{j}] too", c.name),
+                    "unique channel names (the loop connects channels by name)",
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The optional `x0`: n finite numbers, zeros when absent.
+fn initial_state(root: &Map<String, Value>, n: usize) -> Result<Vec<f64>, FormatError> {
+    Ok(match root.get("x0") {
+        None | Some(Value::Null) => vec![0.0; n],
+        Some(v) => {
+            let list = v.as_array().ok_or_else(|| {
+                FormatError::invalid("x0", describe(v), format!("a list of {n} numbers"))
+            })?;
+            if list.len() != n {
+                return Err(FormatError::invalid(
+                    "x0",
+                    format!("a list of {} numbers", list.len()),
+                    format!("{n} numbers (the plant's order)"),
+                ));
+            }
+            list.iter()
+                .enumerate()
+                .map(|(i, x)| {
+                    x.as_f64().filter(|v| v.is_finite()).ok_or_else(|| {
+                        FormatError::invalid(format!("x0[{i}]"), describe(x), "a finite number")
+                    })
+                })
+                .collect::<Result<Vec<_>, _>>()?
+        }
+    })
 }
 
 /// Errors from stepping an [`LtiPlant`].
@@ -395,6 +334,16 @@ impl LtiPlant {
         Ok(&self.y)
     }
 
+    /// [`LtiPlant::step`] over a batch: `us` holds one row of m inputs a sample
+    /// (row-major), `ys` receives one row of p outputs a sample.
+    pub fn run(&mut self, us: &[f64], ys: &mut [f64]) -> Result<(), LtiPlantError> {
+        let (m, p) = (self.inputs(), self.outputs());
+        for (u, y) in us.chunks_exact(m.max(1)).zip(ys.chunks_exact_mut(p)) {
+            y.copy_from_slice(self.step(u)?);
+        }
+        Ok(())
+    }
+
     fn check(&self, u: &[f64]) -> Result<(), LtiPlantError> {
         if u.len() == self.m {
             Ok(())
@@ -415,20 +364,13 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::field_of;
 
     pub(crate) const GOOD: &str = r#"{"format":"extender.plant","version":1,"dt":0.001,
         "name":"two-mass",
         "A":[[0.9,0.1],[0.0,0.8]],"B":[[0.0,1.0],[1.0,0.0]],"C":[[1.0,0.0]],"D":[[0.0,0.5]],
         "inputs":[{"name":"force","unit":"N"},{"name":"r","unit":"m"}],
         "outputs":[{"name":"position","unit":"m"}]}"#;
-
-    fn field_of(err: FormatError) -> String {
-        match err {
-            FormatError::Invalid { field, .. } => field,
-            FormatError::Json { near, .. } => near,
-            other => panic!("unexpected error {other}"),
-        }
-    }
 
     #[test]
     fn good_file_loads_and_steps_by_hand() {

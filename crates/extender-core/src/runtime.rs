@@ -32,64 +32,7 @@ use crate::Controller;
 use std::sync::atomic::{AtomicBool, Ordering};
 use thiserror::Error;
 
-/// One frame from the sensors (encoder and human-force sensor).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SensorFrame {
-    /// Sequence number, increasing by one per plant period.
-    pub seq: u64,
-    /// Plant-side timestamp, ns.
-    pub t_ns: u64,
-    /// Measured link angle = grip position (lever arm 1), rad.
-    pub q: f64,
-    /// Measured human force at the grip (raw sensor), N.
-    pub f_h: f64,
-}
-
-/// Ground truth a simulated plant can report for logs (never used by the pipeline).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Truth {
-    /// Grip position, m (= rad).
-    pub q: f64,
-    /// Grip velocity, m/s.
-    pub qd: f64,
-    /// Human force on the grip, N.
-    pub f_h: f64,
-    /// Environment force on the grip, N (positive resists positive motion).
-    pub f_e: f64,
-    /// The human's intentional force u_n, N.
-    pub u_n: f64,
-    /// Voltage the motor actually received after the amplifier's saturation, V.
-    pub u_motor: f64,
-}
-
-/// Errors of the I/O layer.
-#[derive(Debug, Error)]
-pub enum IoError {
-    /// A socket operation failed.
-    #[error("{op} failed: {source}")]
-    Socket {
-        /// What was being done, e.g. "send to 127.0.0.1:9000".
-        op: String,
-        /// The OS error.
-        source: std::io::Error,
-    },
-    /// The plant reported a fault or stopped answering (UDP bridge): the loop
-    /// trips on it like on any I/O error.
-    #[error(transparent)]
-    Plant(#[from] crate::udp::PlantFailure),
-}
-
-/// The plant as the loop sees it: frames in, voltages out.
-pub trait PlantIo {
-    /// The newest sensor frame that arrived since the last call, or `None`.
-    fn read(&mut self) -> Result<Option<SensorFrame>, IoError>;
-    /// Writes the motor voltage `u` (V) computed for the frame `seq`.
-    fn write(&mut self, u: f64, seq: u64) -> Result<(), IoError>;
-    /// Simulation ground truth for the log, if the plant knows it.
-    fn truth(&self) -> Option<Truth> {
-        None
-    }
-}
+pub use crate::io::{IoError, PlantIo, SensorFrame, Truth};
 
 /// What the estimator stage returns, both for the same instant and through the
 /// same filter Ef, so that their sum is the environment-force estimate.
@@ -604,12 +547,39 @@ pub fn run_loop<E: ExternalForceEstimator, P: PlantIo>(
     mut log: Option<&mut Vec<LogRecord>>,
     stop: &AtomicBool,
 ) -> RunStats {
-    let mut jitter = Histogram::new(20_000);
-    let mut compute = Histogram::new(20_000);
     if let Some(l) = log.as_deref_mut() {
         l.reserve(cfg.samples as usize);
     }
-    let dt = cfg.period_ns as f64 * 1e-9;
+    let mut body = PipelineLoop {
+        io,
+        pipeline,
+        log,
+        dt: cfg.period_ns as f64 * 1e-9,
+    };
+    drive(&mut body, cfg, stop)
+}
+
+/// One sample of a loop and what is done around it, for [`drive`].
+pub(crate) trait LoopBody {
+    /// What a sample leaves for the log.
+    type Out;
+    /// A stop was requested: trip [`Fault::Stop`].
+    fn trip_stop(&mut self);
+    /// One sample (`missed`: deadlines missed before it, real time only).
+    fn sample(&mut self, missed: u64) -> Self::Out;
+    /// Logs the sample (outside the compute time).
+    fn record(&mut self, out: Self::Out);
+    /// After the last sample (before the wall time is taken).
+    fn finish(&mut self) {}
+    /// The safety counters and the latched fault, for the statistics.
+    fn safety(&self) -> (FaultCounts, Option<(Fault, u64)>);
+}
+
+/// The loop both runs share: the stop check, the deadline wait in real time,
+/// the jitter and compute histograms, and the statistics.
+pub(crate) fn drive<B: LoopBody>(body: &mut B, cfg: &LoopConfig, stop: &AtomicBool) -> RunStats {
+    let mut jitter = Histogram::new(20_000);
+    let mut compute = Histogram::new(20_000);
     let stop_fn = || stop.load(Ordering::Relaxed);
     let mut timer = PeriodicTimer::new(cfg.period_ns, cfg.spin_ns);
     let wall0 = now_ns();
@@ -618,7 +588,7 @@ pub fn run_loop<E: ExternalForceEstimator, P: PlantIo>(
     while done < cfg.samples {
         if stop_fn() {
             stopped = true;
-            pipeline.trip(Fault::Stop);
+            body.trip_stop();
             break;
         }
         let (t0, missed) = if cfg.realtime {
@@ -628,42 +598,83 @@ pub fn run_loop<E: ExternalForceEstimator, P: PlantIo>(
         } else {
             (now_ns(), 0)
         };
-        let frame = match io.read() {
-            Ok(f) => f,
-            Err(_) => {
-                pipeline.trip(Fault::Io);
-                None
-            }
-        };
-        let seq = frame.map_or(pipeline.samples(), |f| f.seq);
-        // Ground truth at t_k, before the write advances a simulated plant.
-        let truth = if log.is_some() { io.truth() } else { None };
-        let s = pipeline.step(frame, missed);
-        if io.write(s.u, seq).is_err() {
-            pipeline.trip(Fault::Io);
-        }
+        let out = body.sample(missed);
         compute.record_ns(now_ns() - t0);
-        if let Some(l) = log.as_deref_mut() {
-            if l.len() < l.capacity() {
-                l.push(LogRecord {
-                    t: s.k as f64 * dt,
-                    sample: s,
-                    truth,
-                });
-            }
-        }
+        body.record(out);
         done += 1;
     }
-    let _ = io.write(0.0, pipeline.samples());
+    body.finish();
+    let (faults, latched) = body.safety();
     RunStats {
         samples: done,
         overruns: timer.overruns(),
         jitter,
         compute,
-        faults: *pipeline.safety().counts(),
-        latched: pipeline.safety().latched(),
+        faults,
+        latched,
         stopped,
         wall_s: (now_ns() - wall0) as f64 * 1e-9,
+    }
+}
+
+/// The extender's loop: read → pipeline → write, against any [`PlantIo`].
+struct PipelineLoop<'a, E, P> {
+    io: &'a mut P,
+    pipeline: &'a mut Pipeline<E>,
+    log: Option<&'a mut Vec<LogRecord>>,
+    dt: f64,
+}
+
+impl<E: ExternalForceEstimator, P: PlantIo> LoopBody for PipelineLoop<'_, E, P> {
+    type Out = (Sample, Option<Truth>);
+
+    fn trip_stop(&mut self) {
+        self.pipeline.trip(Fault::Stop);
+    }
+
+    fn sample(&mut self, missed: u64) -> Self::Out {
+        let frame = match self.io.read() {
+            Ok(f) => f,
+            Err(_) => {
+                self.pipeline.trip(Fault::Io);
+                None
+            }
+        };
+        let seq = frame.map_or(self.pipeline.samples(), |f| f.seq);
+        // Ground truth at t_k, before the write advances a simulated plant.
+        let truth = if self.log.is_some() {
+            self.io.truth()
+        } else {
+            None
+        };
+        let s = self.pipeline.step(frame, missed);
+        if self.io.write(s.u, seq).is_err() {
+            self.pipeline.trip(Fault::Io);
+        }
+        (s, truth)
+    }
+
+    fn record(&mut self, (s, truth): Self::Out) {
+        if let Some(l) = self.log.as_deref_mut() {
+            if l.len() < l.capacity() {
+                l.push(LogRecord {
+                    t: s.k as f64 * self.dt,
+                    sample: s,
+                    truth,
+                });
+            }
+        }
+    }
+
+    fn finish(&mut self) {
+        let _ = self.io.write(0.0, self.pipeline.samples());
+    }
+
+    fn safety(&self) -> (FaultCounts, Option<(Fault, u64)>) {
+        (
+            *self.pipeline.safety().counts(),
+            self.pipeline.safety().latched(),
+        )
     }
 }
 
@@ -751,15 +762,30 @@ mod tests {
         Pipeline::new(cfg, gain(g, 1), NoEstimator::new(50.0, 1e-3)).unwrap()
     }
 
+    /// A constant human force `f_h` (N) at rest for `samples` samples (or to the
+    /// first faulted one, `until_fault`); the last sample.
+    fn hold_force(
+        p: &mut Pipeline<NoEstimator>,
+        samples: u64,
+        f_h: f64,
+        until_fault: bool,
+    ) -> Sample {
+        let mut s = Sample::default();
+        for k in 0..samples {
+            s = p.step(frame(k, 0.0, f_h), 0);
+            if until_fault && s.fault != 0 {
+                break;
+            }
+        }
+        s
+    }
+
     #[test]
     fn y_is_the_filtered_human_force_minus_alpha_fe() {
         // With α → 0 (1e-9) and a unit gain, u follows Fs f_h; a constant 1 N settles
         // to 1 − 1e-9 V (tolerance 1e-8: the α term plus rounding).
         let mut p = pipeline(1.0);
-        let mut s = Sample::default();
-        for k in 0..2000 {
-            s = p.step(frame(k, 0.0, 1.0), 0);
-        }
+        let mut s = hold_force(&mut p, 2000, 1.0, false);
         assert!((s.u - 1.0).abs() < 1e-8 && (s.f_h_filt - 1.0).abs() < 1e-9);
         // α enters as y = Fs f_h − α (F̂_ex + Ef f_h): with no estimator, (1 − α) f_h.
         let mut p = Pipeline::new(
@@ -809,13 +835,7 @@ mod tests {
     #[test]
     fn over_force_trips() {
         let mut p = pipeline(0.001);
-        let mut s = Sample::default();
-        for k in 0..200 {
-            s = p.step(frame(k, 0.0, 1500.0), 0);
-            if s.fault != 0 {
-                break;
-            }
-        }
+        let s = hold_force(&mut p, 200, 1500.0, true);
         assert_eq!((s.u, s.fault), (0.0, Fault::OverForce as u8));
     }
 

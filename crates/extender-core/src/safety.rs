@@ -63,6 +63,42 @@ pub struct SafetyConfig {
     pub growth_samples: u32,
 }
 
+/// The loop-behaviour detectors' settings a caller may leave out (`None`: the
+/// documented default of the base configuration), for the Python bindings.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DetectorSettings {
+    /// [`SafetyConfig::sat_window_s`].
+    pub sat_window_s: Option<f64>,
+    /// [`SafetyConfig::sat_fraction`].
+    pub sat_fraction: Option<f64>,
+    /// [`SafetyConfig::osc_cutoff_hz`].
+    pub osc_cutoff_hz: Option<f64>,
+    /// [`SafetyConfig::osc_window_s`].
+    pub osc_window_s: Option<f64>,
+    /// [`SafetyConfig::osc_rms_fraction`].
+    pub osc_rms_fraction: Option<f64>,
+    /// [`SafetyConfig::growth_factor`].
+    pub growth_factor: Option<f64>,
+    /// [`SafetyConfig::growth_samples`].
+    pub growth_samples: Option<u32>,
+}
+
+impl DetectorSettings {
+    /// `base` with the settings given here in place of its own.
+    pub fn apply(&self, base: SafetyConfig) -> SafetyConfig {
+        SafetyConfig {
+            sat_window_s: self.sat_window_s.unwrap_or(base.sat_window_s),
+            sat_fraction: self.sat_fraction.unwrap_or(base.sat_fraction),
+            osc_cutoff_hz: self.osc_cutoff_hz.unwrap_or(base.osc_cutoff_hz),
+            osc_window_s: self.osc_window_s.unwrap_or(base.osc_window_s),
+            osc_rms_fraction: self.osc_rms_fraction.unwrap_or(base.osc_rms_fraction),
+            growth_factor: self.growth_factor.unwrap_or(base.growth_factor),
+            growth_samples: self.growth_samples.unwrap_or(base.growth_samples),
+            ..base
+        }
+    }
+}
+
 impl Default for SafetyConfig {
     fn default() -> Self {
         SafetyConfig {
@@ -211,123 +247,105 @@ impl SafetyConfig {
     }
 }
 
-/// The faults that latch the output to 0 V. The discriminants are the codes of
-/// the per-sample `fault` log column (codes, not bit flags).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Fault {
+/// Declares [`Fault`] with [`Fault::ALL`], [`Fault::name`] and
+/// [`Fault::describe`] from one list (variant = code, name, description), so a
+/// fault cannot be added without its name and description.
+macro_rules! faults {
+    ($($(#[doc = $doc:literal])* $variant:ident = $code:literal, $name:literal, $why:literal;)*) => {
+        /// The faults that latch the output to 0 V. The discriminants are the codes of
+        /// the per-sample `fault` log column (codes, not bit flags).
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        #[repr(u8)]
+        pub enum Fault {
+            $($(#[doc = $doc])* $variant = $code,)*
+        }
+
+        impl Fault {
+            /// Every fault, in code order.
+            pub const ALL: [Fault; 9] = [$(Fault::$variant,)*];
+
+            /// Short stable name (JSON keys, logs).
+            pub fn name(self) -> &'static str {
+                match self {
+                    $(Fault::$variant => $name,)*
+                }
+            }
+
+            /// Why it tripped, in words (for the run summary).
+            pub fn describe(self) -> &'static str {
+                match self {
+                    $(Fault::$variant => $why,)*
+                }
+            }
+        }
+    };
+}
+
+faults! {
     /// A sensor value was NaN/∞ or outside its range.
-    SensorInvalid = 1,
+    SensorInvalid = 1, "sensor_invalid", "a sensor value was NaN, infinite or out of range";
     /// Sensor frames stopped arriving.
-    Watchdog = 2,
+    Watchdog = 2, "watchdog", "sensor frames stopped arriving";
     /// Human force or environment-force estimate above the trip level.
-    OverForce = 4,
+    OverForce = 4, "over_force", "the human force or the environment-force estimate exceeded force_trip";
     /// The controller produced a non-finite command.
-    ControllerNonFinite = 8,
+    ControllerNonFinite = 8, "controller_nonfinite", "the controller produced a non-finite command";
     /// The I/O layer failed (socket error).
-    Io = 16,
+    Io = 16, "io", "the plant I/O failed";
     /// A stop was requested (SIGINT/SIGTERM).
-    Stop = 32,
+    Stop = 32, "stop", "a stop was requested";
     /// The command was clamped for most of a window (`sat_fraction` of `sat_window_s`).
-    SustainedSaturation = 64,
+    SustainedSaturation = 64, "sustained_saturation", "the command stayed saturated for most of sat_window_s (a limit cycle or runaway)";
     /// The applied voltage oscillated above `osc_cutoff_hz` with RMS > `osc_rms_fraction`·u_max.
-    Oscillation = 96,
+    Oscillation = 96, "oscillation", "the applied voltage oscillated above osc_cutoff_hz, faster than a human moves";
     /// The controller's unclamped command stayed beyond `growth_factor`·u_max.
-    ControllerGrowth = 128,
+    ControllerGrowth = 128, "controller_growth", "the controller's unclamped command stayed beyond growth_factor x u_max (its state is running away)";
 }
 
-impl Fault {
-    /// Every fault, in code order.
-    pub const ALL: [Fault; 9] = [
-        Fault::SensorInvalid,
-        Fault::Watchdog,
-        Fault::OverForce,
-        Fault::ControllerNonFinite,
-        Fault::Io,
-        Fault::Stop,
-        Fault::SustainedSaturation,
-        Fault::Oscillation,
-        Fault::ControllerGrowth,
-    ];
-
-    /// Short stable name (JSON keys, logs).
-    pub fn name(self) -> &'static str {
-        match self {
-            Fault::SensorInvalid => "sensor_invalid",
-            Fault::Watchdog => "watchdog",
-            Fault::OverForce => "over_force",
-            Fault::ControllerNonFinite => "controller_nonfinite",
-            Fault::Io => "io",
-            Fault::Stop => "stop",
-            Fault::SustainedSaturation => "sustained_saturation",
-            Fault::Oscillation => "oscillation",
-            Fault::ControllerGrowth => "controller_growth",
+/// Declares [`FaultCounts`] and its [`FaultCounts::entries`] from one list, so a
+/// counter cannot be added to the struct and forgotten in the reports.
+macro_rules! fault_counts {
+    ($($(#[doc = $doc:literal])* $name:ident,)*) => {
+        /// Counters of safety events over a run.
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+        pub struct FaultCounts {
+            $($(#[doc = $doc])* pub $name: u64,)*
         }
-    }
 
-    /// Why it tripped, in words (for the run summary).
-    pub fn describe(self) -> &'static str {
-        match self {
-            Fault::SensorInvalid => "a sensor value was NaN, infinite or out of range",
-            Fault::Watchdog => "sensor frames stopped arriving",
-            Fault::OverForce => "the human force or the environment-force estimate exceeded force_trip",
-            Fault::ControllerNonFinite => "the controller produced a non-finite command",
-            Fault::Io => "the plant I/O failed",
-            Fault::Stop => "a stop was requested",
-            Fault::SustainedSaturation => "the command stayed saturated for most of sat_window_s (a limit cycle or runaway)",
-            Fault::Oscillation => "the applied voltage oscillated above osc_cutoff_hz, faster than a human moves",
-            Fault::ControllerGrowth => "the controller's unclamped command stayed beyond growth_factor x u_max (its state is running away)",
+        impl FaultCounts {
+            /// Every counter by its stable name (JSON keys), for reports.
+            pub fn entries(&self) -> [(&'static str, u64); 12] {
+                [$((stringify!($name), self.$name),)*]
+            }
         }
-    }
+    };
 }
 
-/// Counters of safety events over a run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct FaultCounts {
+fault_counts! {
     /// Samples with a non-finite or out-of-range sensor value.
-    pub sensor_invalid: u64,
+    sensor_invalid,
     /// Watchdog trips.
-    pub watchdog: u64,
+    watchdog,
     /// Over-force trips.
-    pub over_force: u64,
+    over_force,
     /// Samples with a non-finite controller output.
-    pub controller_nonfinite: u64,
+    controller_nonfinite,
     /// I/O errors.
-    pub io: u64,
+    io,
     /// Samples without a new sensor frame (the last one was held).
-    pub stale: u64,
+    stale,
     /// Samples whose command was clamped to ±u_max.
-    pub saturated: u64,
+    saturated,
     /// Samples whose command change was slew-limited.
-    pub slew_limited: u64,
+    slew_limited,
     /// Samples output at 0 V because a fault was latched.
-    pub safe_output: u64,
+    safe_output,
     /// Sustained-saturation trips.
-    pub sustained_saturation: u64,
+    sustained_saturation,
     /// Oscillation trips.
-    pub oscillation: u64,
+    oscillation,
     /// Controller-growth trips.
-    pub controller_growth: u64,
-}
-
-impl FaultCounts {
-    /// Every counter by its stable name (JSON keys), for reports.
-    pub fn entries(&self) -> [(&'static str, u64); 12] {
-        [
-            ("sensor_invalid", self.sensor_invalid),
-            ("watchdog", self.watchdog),
-            ("over_force", self.over_force),
-            ("controller_nonfinite", self.controller_nonfinite),
-            ("io", self.io),
-            ("stale", self.stale),
-            ("saturated", self.saturated),
-            ("slew_limited", self.slew_limited),
-            ("safe_output", self.safe_output),
-            ("sustained_saturation", self.sustained_saturation),
-            ("oscillation", self.oscillation),
-            ("controller_growth", self.controller_growth),
-        ]
-    }
+    controller_growth,
 }
 
 /// The loop-behaviour detectors of step 4, fixed state only.

@@ -48,34 +48,61 @@ fn good_text() -> String {
     serde_json::to_string_pretty(&doc).unwrap()
 }
 
-/// Loading must give a controller that steps finitely, or an error that says
-/// what was wrong (a field, a key, a position or a size).
-fn check_outcome(res: Result<ControllerFile, FormatError>) -> Result<(), TestCaseError> {
+/// Three steps of a loaded system with every input at 1, each `Ok` and finite.
+fn three_finite_steps<S, E>(
+    mut sys: S,
+    inputs: fn(&S) -> usize,
+    step: for<'a> fn(&'a mut S, &[f64]) -> Result<&'a [f64], E>,
+) -> Result<(), TestCaseError> {
+    let x = vec![1.0; inputs(&sys)];
+    for _ in 0..3 {
+        let out = step(&mut sys, &x).map(<[f64]>::to_vec);
+        prop_assert!(out.is_ok_and(|v| v.iter().all(|x| x.is_finite())));
+    }
+    Ok(())
+}
+
+/// A loaded file must step finitely (`steps`); a refusal must say what was
+/// expected and (`named`) point at what was wrong, unless it is a JSON syntax error.
+fn check_loaded<T>(
+    res: Result<T, FormatError>,
+    steps: impl FnOnce(T) -> Result<(), TestCaseError>,
+    named: impl FnOnce(&FormatError, &str) -> bool,
+) -> Result<(), TestCaseError> {
     match res {
-        Ok(file) => {
-            let mut k = Controller::from_file(&file);
-            let y = vec![1.0; k.inputs()];
-            for _ in 0..3 {
-                let u = k.step(&y).map(<[f64]>::to_vec);
-                prop_assert!(u.is_ok_and(|u| u.iter().all(|x| x.is_finite())));
-            }
-        }
+        Ok(file) => steps(file),
         Err(e) => {
             let msg = e.to_string();
-            let named = match &e {
-                FormatError::Invalid { field, .. } => !field.is_empty(),
-                FormatError::DuplicateKey { key, .. } => msg.contains(key.as_str()),
-                FormatError::Json { line, .. } => *line > 0 || msg.contains("EOF"),
-                _ => true,
-            };
             prop_assert!(
-                named && msg.contains("expected") || matches!(e, FormatError::Json { .. }),
+                named(&e, &msg) && msg.contains("expected")
+                    || matches!(e, FormatError::Json { .. }),
                 "{}",
                 msg
             );
+            Ok(())
         }
     }
-    Ok(())
+}
+
+/// Loading must give a controller that steps finitely, or an error that says
+/// what was wrong (a field, a key, a position or a size).
+fn check_outcome(res: Result<ControllerFile, FormatError>) -> Result<(), TestCaseError> {
+    check_loaded(
+        res,
+        |file| {
+            three_finite_steps(
+                Controller::from_file(&file),
+                Controller::inputs,
+                Controller::step,
+            )
+        },
+        |e, msg| match e {
+            FormatError::Invalid { field, .. } => !field.is_empty(),
+            FormatError::DuplicateKey { key, .. } => msg.contains(key.as_str()),
+            FormatError::Json { line, .. } => *line > 0 || msg.contains("EOF"),
+            _ => true,
+        },
+    )
 }
 
 /// Number text that JSON (or our caps) must refuse or survive: huge, tiny,
@@ -207,25 +234,11 @@ fn good_plant() -> Value {
 }
 
 fn check_plant(res: Result<PlantFile, FormatError>) -> Result<(), TestCaseError> {
-    match res {
-        Ok(file) => {
-            let mut g = LtiPlant::from_file(&file);
-            let u = vec![1.0; g.inputs()];
-            for _ in 0..3 {
-                let y = g.step(&u).map(<[f64]>::to_vec);
-                prop_assert!(y.is_ok_and(|y| y.iter().all(|v| v.is_finite())));
-            }
-        }
-        Err(e) => {
-            let msg = e.to_string();
-            prop_assert!(
-                msg.contains("expected") || matches!(e, FormatError::Json { .. }),
-                "{}",
-                msg
-            );
-        }
-    }
-    Ok(())
+    check_loaded(
+        res,
+        |file| three_finite_steps(LtiPlant::from_file(&file), LtiPlant::inputs, LtiPlant::step),
+        |_, _| true,
+    )
 }
 
 proptest! {

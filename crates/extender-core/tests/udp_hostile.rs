@@ -7,10 +7,12 @@
 
 use extender_core::format::{Matrix, StateSpaceMatrices};
 use extender_core::runtime::{
-    run_loop, IoError, LoopConfig, NoEstimator, Pipeline, PipelineConfig, PlantIo, SensorFrame,
+    run_loop, IoError, LoopConfig, NoEstimator, Pipeline, PipelineConfig, PlantIo, RunStats,
+    SensorFrame,
 };
 use extender_core::safety::Fault;
-use extender_core::sim::{Environment, ExtenderSimConfig, HumanProfile, Simulator};
+use extender_core::sim::Simulator;
+use extender_core::testing::spring_sine;
 use extender_core::udp::{
     bind_server, serve, Auth, ConnectError, Packet, PlantFailure, ServeOptions, ServeStats,
     UdpConfig, UdpIo, PACKET_LEN, STATUS_FAULT,
@@ -24,27 +26,11 @@ use std::time::{Duration, Instant};
 
 const KEY: &[u8] = b"0123456789abcdef0123456789abcdef";
 
-fn sim_cfg() -> ExtenderSimConfig {
-    ExtenderSimConfig {
-        env: Environment::Spring {
-            k: 4000.0,
-            c: 0.0,
-            x0: 0.0,
-        },
-        profile: HumanProfile::Sine {
-            amp: 10.0,
-            omega: 6.0,
-        },
-        noise_std: 0.5,
-        ..Default::default()
-    }
-}
-
 fn start_server(opts: ServeOptions) -> (SocketAddr, Arc<AtomicBool>, JoinHandle<ServeStats>) {
     let (sock, addr) = bind_server("127.0.0.1:0".parse().unwrap(), false).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let s2 = stop.clone();
-    let h = std::thread::spawn(move || serve(&sock, &sim_cfg(), &opts, &s2).unwrap());
+    let h = std::thread::spawn(move || serve(&sock, &spring_sine(10.0, 0.5), &opts, &s2).unwrap());
     (addr, stop, h)
 }
 
@@ -102,7 +88,7 @@ fn attack_the_server(keyed: bool) {
     host.send(&Packet::Hello { session }.encode(&auth)).unwrap();
     let (s, mut f, _) = recv_frame(&host, &auth);
     assert_eq!(s, session);
-    let mut reference = Simulator::new(sim_cfg()).unwrap();
+    let mut reference = Simulator::new(spring_sine(10.0, 0.5)).unwrap();
     let mut sent = Vec::new();
     for k in 0..200u64 {
         assert_eq!(f, reference.frame(), "sample {k}");
@@ -381,13 +367,28 @@ fn gain_pipeline() -> Pipeline<NoEstimator> {
     .unwrap()
 }
 
-fn loop_cfg(samples: u64) -> LoopConfig {
-    LoopConfig {
+/// The gain pipeline run as fast as the plant answers for `samples` samples.
+fn run_gain_loop(io: &mut UdpIo, samples: u64) -> RunStats {
+    let cfg = LoopConfig {
         samples,
         realtime: false,
         spin_ns: 0,
         period_ns: 1_000_000,
-    }
+    };
+    run_loop(
+        io,
+        &mut gain_pipeline(),
+        &cfg,
+        None,
+        &AtomicBool::new(false),
+    )
+}
+
+/// Ends the session (bye), stops the server and waits for it.
+fn shut_down(io: UdpIo, stop: &AtomicBool, server: JoinHandle<ServeStats>) -> ServeStats {
+    drop(io);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    server.join().unwrap()
 }
 
 /// Lock-step against a plant that goes silent: 20 ms waits over 2000 samples
@@ -405,15 +406,8 @@ fn a_plant_dying_mid_run_ends_the_run_in_bounded_time() {
         ..Default::default()
     };
     let mut io = UdpIo::connect(addr, cfg).unwrap();
-    let mut p = gain_pipeline();
     let t0 = Instant::now();
-    let st = run_loop(
-        &mut io,
-        &mut p,
-        &loop_cfg(2000),
-        None,
-        &AtomicBool::new(false),
-    );
+    let st = run_gain_loop(&mut io, 2000);
     let took = t0.elapsed();
     assert_eq!(st.samples, 2000);
     assert!(took < Duration::from_secs(3), "{took:?}");
@@ -426,9 +420,7 @@ fn a_plant_dying_mid_run_ends_the_run_in_bounded_time() {
         io.failure(),
         Some(PlantFailure::Silent { bound_ms: 200, .. })
     ));
-    drop(io);
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    server.join().unwrap();
+    shut_down(io, &stop, server);
 }
 
 #[test]
@@ -442,23 +434,14 @@ fn the_plant_status_fault_bit_trips_the_runtime() {
         ..Default::default()
     };
     let mut io = UdpIo::connect(addr, cfg).unwrap();
-    let mut p = gain_pipeline();
-    let st = run_loop(
-        &mut io,
-        &mut p,
-        &loop_cfg(300),
-        None,
-        &AtomicBool::new(false),
-    );
+    let st = run_gain_loop(&mut io, 300);
     // Frame 100 (after 100 commands) carries the bit; it is read in sample 100.
     assert_eq!(st.latched, Some((Fault::Io, 100)), "{:?}", st.latched);
     assert!(matches!(
         io.failure(),
         Some(PlantFailure::StatusFault { seq: 100, .. })
     ));
-    drop(io);
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    server.join().unwrap();
+    shut_down(io, &stop, server);
 }
 
 /// A host that crashed (no bye) and restarts at once: its hellos are refused
@@ -486,16 +469,14 @@ fn a_restarted_host_gets_back_in_by_retrying_the_hello() {
     let mut new = UdpIo::connect(addr, cfg()).unwrap();
     let took = t0.elapsed();
     let f = new.read().unwrap().expect("frame 0 of the new session");
-    assert_eq!(f, Simulator::new(sim_cfg()).unwrap().frame());
+    assert_eq!(f, Simulator::new(spring_sine(10.0, 0.5)).unwrap().frame());
     let hellos = new.stats().hellos;
     assert!((4..=20).contains(&hellos), "{hellos} hellos");
     assert!(
         took >= Duration::from_millis(150) && took < Duration::from_secs(2),
         "{took:?}"
     );
-    drop(new);
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    let st = server.join().unwrap();
+    let st = shut_down(new, &stop, server);
     assert_eq!(st.sessions, 2);
     assert_eq!(st.hello_refused, hellos - 1);
 }

@@ -1,0 +1,313 @@
+//! The plant side of the bridge: the simulator served lock-step over UDP.
+
+use super::protocol::*;
+use super::socket::{sock_err, wait_readable};
+use crate::io::IoError;
+use crate::sim::{ExtenderSimConfig, SimError, Simulator, XorShift64};
+use crate::timing::now_ns;
+use std::collections::VecDeque;
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use thiserror::Error;
+
+/// Impairments and settings of the plant server.
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
+    /// Probability that a frame is not sent.
+    pub drop_prob: f64,
+    /// Delay of every frame, ns.
+    pub delay_ns: u64,
+    /// Seed of the drop decisions.
+    pub seed: u64,
+    /// Stop answering after this many commands in a session (watchdog tests).
+    pub silence_after: Option<u64>,
+    /// Set the status fault bit in frames after this many commands (fault tests).
+    pub fault_after: Option<u64>,
+    /// Exit after the first session ends (Bye).
+    pub once: bool,
+    /// Authentication (required off loopback).
+    pub auth: Auth,
+    /// A session with no accepted command (or hello) for this long may be taken
+    /// over by a new hello, ns.
+    pub session_timeout_ns: u64,
+    /// Largest accepted forward jump of the command counter.
+    pub max_seq_jump: u64,
+}
+
+impl Default for ServeOptions {
+    fn default() -> Self {
+        ServeOptions {
+            drop_prob: 0.0,
+            delay_ns: 0,
+            seed: 11,
+            silence_after: None,
+            fault_after: None,
+            once: false,
+            auth: Auth::none(),
+            session_timeout_ns: 1_000_000_000,
+            max_seq_jump: MAX_SEQ_JUMP,
+        }
+    }
+}
+
+/// Why the server could not run.
+#[derive(Debug, Error)]
+pub enum ServeError {
+    /// Off loopback without a key.
+    #[error("--listen is {0}, not a loopback address (127.0.0.0/8 or ::1); expected a loopback address, or --key FILE to serve off loopback with HMAC-SHA256 authentication")]
+    NotLoopback(SocketAddr),
+    /// The simulator settings were rejected.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// A socket operation failed.
+    #[error(transparent)]
+    Io(#[from] IoError),
+}
+
+/// What a server run did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ServeStats {
+    /// Sessions started (accepted hellos).
+    pub sessions: u64,
+    /// Commands applied.
+    pub commands: u64,
+    /// Frames sent.
+    pub sent: u64,
+    /// Frames dropped on purpose.
+    pub dropped: u64,
+    /// Datagrams that failed to decode (length, magic, kind, or a sensor frame).
+    pub bad: u64,
+    /// Datagrams whose authentication tag did not verify.
+    pub bad_auth: u64,
+    /// Hellos refused because another session is live.
+    pub hello_refused: u64,
+    /// Commands or byes with another session id or from another address.
+    pub wrong_session: u64,
+    /// Duplicate or old commands (ignored).
+    pub stale: u64,
+    /// Commands whose counter jumped beyond the window (ignored).
+    pub out_of_window: u64,
+}
+
+/// Binds the server socket; returns it with its actual address. Off loopback
+/// only with authentication (`keyed`).
+pub fn bind_server(listen: SocketAddr, keyed: bool) -> Result<(UdpSocket, SocketAddr), ServeError> {
+    if !listen.ip().is_loopback() && !keyed {
+        return Err(ServeError::NotLoopback(listen));
+    }
+    let sock = UdpSocket::bind(listen).map_err(sock_err(format!("bind {listen}")))?;
+    let local = sock.local_addr().map_err(sock_err("local address"))?;
+    sock.set_nonblocking(true)
+        .map_err(sock_err("set non-blocking"))?;
+    Ok((sock, local))
+}
+
+/// The live session of the server.
+#[derive(Debug, Clone, Copy)]
+struct Session {
+    id: u64,
+    addr: SocketAddr,
+    cmds: SeqWindow,
+    applied: u64,
+    heard_ns: u64,
+}
+
+/// Serves the simulator `cfg` on `sock` until `stop` (or the first session's
+/// end with `once`). Lock-step: every accepted command advances one period.
+pub fn serve(
+    sock: &UdpSocket,
+    cfg: &ExtenderSimConfig,
+    opts: &ServeOptions,
+    stop: &AtomicBool,
+) -> Result<ServeStats, ServeError> {
+    let mut server = Server::new(cfg, opts)?;
+    let mut buf = [0u8; 128];
+    while !stop.load(Ordering::Relaxed) {
+        let timeout = server.send_due(sock);
+        if !wait_readable(sock, timeout.max(1)) {
+            continue;
+        }
+        loop {
+            let (n, from) = match sock.recv_from(&mut buf) {
+                Ok(x) => x,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => break,
+                Err(e) => return Err(sock_err("receive")(e).into()),
+            };
+            if server.on_datagram(&buf[..n], from)? == Flow::Done {
+                return Ok(server.stats);
+            }
+        }
+    }
+    Ok(server.stats)
+}
+
+/// Whether the server goes on after a datagram.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Flow {
+    Continue,
+    /// The session ended with `once` set.
+    Done,
+}
+
+/// The state of a server run: the simulator, the live session and the frames
+/// waiting for their send time.
+struct Server<'a> {
+    cfg: &'a ExtenderSimConfig,
+    opts: &'a ServeOptions,
+    sim: Simulator,
+    rng: XorShift64,
+    session: Option<Session>,
+    stats: ServeStats,
+    /// (send at ns, datagram): preallocated for a second of frames in flight.
+    queue: VecDeque<(u64, [u8; PACKET_LEN])>,
+}
+
+impl<'a> Server<'a> {
+    fn new(cfg: &'a ExtenderSimConfig, opts: &'a ServeOptions) -> Result<Self, ServeError> {
+        Ok(Server {
+            cfg,
+            opts,
+            sim: Simulator::new(cfg.clone())?,
+            rng: XorShift64::new(opts.seed),
+            session: None,
+            stats: ServeStats::default(),
+            queue: VecDeque::with_capacity(1024),
+        })
+    }
+
+    /// Sends the frames that are due; returns how long to wait for a datagram, ns
+    /// (until the next frame is due, at most 1 ms).
+    fn send_due(&mut self, sock: &UdpSocket) -> u64 {
+        let now = now_ns();
+        while let Some((at, _)) = self.queue.front() {
+            if *at > now {
+                break;
+            }
+            if let (Some((_, d)), Some(s)) = (self.queue.pop_front(), self.session) {
+                if sock.send_to(&d, s.addr).is_ok() {
+                    self.stats.sent += 1;
+                }
+            }
+        }
+        self.queue
+            .front()
+            .map_or(1_000_000, |(at, _)| at.saturating_sub(now).min(1_000_000))
+    }
+
+    /// Queues the current frame for session `s` (or drops it, by the drop rate).
+    fn enqueue(&mut self, s: &Session) {
+        let opts = self.opts;
+        if opts.drop_prob > 0.0 && self.rng.uniform() < opts.drop_prob {
+            self.stats.dropped += 1;
+            return;
+        }
+        let faulted = opts.fault_after.is_some_and(|n| s.applied >= n);
+        let p = Packet::Sensor {
+            session: s.id,
+            frame: self.sim.frame(),
+            status: if faulted { STATUS_FAULT } else { 0 },
+        };
+        self.queue
+            .push_back((now_ns() + opts.delay_ns, p.encode(&opts.auth)));
+    }
+
+    /// Is this datagram from the live session (same id, same address)?
+    fn ours(&self, id: u64, from: SocketAddr) -> bool {
+        self.session.is_some_and(|s| s.id == id && s.addr == from)
+    }
+
+    fn on_datagram(&mut self, datagram: &[u8], from: SocketAddr) -> Result<Flow, ServeError> {
+        let now = now_ns();
+        let packet = match Packet::decode(datagram, &self.opts.auth) {
+            Ok(p) => p,
+            Err(DecodeError::BadTag) => {
+                self.stats.bad_auth += 1;
+                return Ok(Flow::Continue);
+            }
+            Err(_) => {
+                self.stats.bad += 1;
+                return Ok(Flow::Continue);
+            }
+        };
+        match packet {
+            Packet::Hello { session: id } => self.on_hello(id, from, now)?,
+            Packet::Command {
+                session: id,
+                u,
+                cmd_seq,
+                flags,
+                ..
+            } if self.ours(id, from) => self.on_command(u, cmd_seq, flags, now),
+            Packet::Bye { session: id } if self.ours(id, from) => {
+                self.session = None;
+                self.queue.clear();
+                if self.opts.once {
+                    return Ok(Flow::Done);
+                }
+            }
+            Packet::Command { .. } | Packet::Bye { .. } => self.stats.wrong_session += 1,
+            Packet::Sensor { .. } => self.stats.bad += 1,
+        }
+        Ok(Flow::Continue)
+    }
+
+    fn on_hello(&mut self, id: u64, from: SocketAddr, now: u64) -> Result<(), ServeError> {
+        if self.ours(id, from) {
+            // A retried hello (the answer was lost): answer again
+            // while nothing has been applied; never reset a live run.
+            let Some(s) = self.session else {
+                return Ok(());
+            };
+            if s.applied == 0 {
+                self.queue.clear();
+                self.enqueue(&s);
+            }
+            return Ok(());
+        }
+        let live = self
+            .session
+            .is_some_and(|s| now.saturating_sub(s.heard_ns) < self.opts.session_timeout_ns);
+        if live {
+            self.stats.hello_refused += 1;
+            return Ok(());
+        }
+        self.sim = Simulator::new(self.cfg.clone())?;
+        let s = Session {
+            id,
+            addr: from,
+            cmds: SeqWindow::new(self.opts.max_seq_jump),
+            applied: 0,
+            heard_ns: now,
+        };
+        self.session = Some(s);
+        self.queue.clear();
+        self.stats.sessions += 1;
+        self.enqueue(&s);
+        Ok(())
+    }
+
+    fn on_command(&mut self, u: f64, cmd_seq: u64, flags: u8, now: u64) {
+        let Some(s) = self.session.as_mut() else {
+            return;
+        };
+        let stats = &mut self.stats;
+        if !s
+            .cmds
+            .check(cmd_seq)
+            .admit(&mut stats.stale, &mut stats.out_of_window)
+        {
+            return;
+        }
+        s.heard_ns = now;
+        if self.opts.silence_after.is_some_and(|n| s.applied >= n) {
+            return;
+        }
+        self.sim.step(if flags & 1 == 1 { u } else { 0.0 });
+        s.applied += 1;
+        self.stats.commands += 1;
+        let s = *s;
+        self.enqueue(&s);
+    }
+}
