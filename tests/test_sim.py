@@ -1,4 +1,4 @@
-"""The extender simulator (crates/extender-core/src/sim.rs) against independent references.
+"""The extender simulator (crates/extender-core/src/sim/) against independent references.
 
 - The linear closed loop (friction, gravity and quantisation off, no noise) against an
   exact zero-order-hold discretisation of the same continuous plant (scipy.linalg.expm)

@@ -6,7 +6,7 @@
 //! (quantised angle), an external force given per sample or as a callback, and a
 //! fixed-step RK4 integrator with substeps. Deterministic: no clocks, no RNG.
 //!
-//! # The Karnopp API (stable; the coupled simulator in `sim.rs` uses it)
+//! # The Karnopp API (stable; the coupled simulator in `sim/` uses it)
 //!
 //! Forces are at the link (N m, or N at the grip with lever arm 1, as the paper
 //! does); `drive` is **everything except the link's own forces**:
