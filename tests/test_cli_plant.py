@@ -159,7 +159,7 @@ def test_analyze_exit_code_through_a_subprocess(tmp_path: Path) -> None:
         (lambda d: d.update(version=3), "field `version` is 3; expected one of"),
         (lambda d: d["A"][0].__setitem__(0, True), "field `A[0][0]` is true; expected a finite"),
         (lambda d: d.pop("blk"), "field `blk` is missing"),
-        (lambda d: d.update(extra=1), "unknown field `extra`"),
+        (lambda d: d.update(extra=1), "unknown key(s) ['extra']"),
     ],
     ids=["version", "bool", "missing", "unknown"],
 )

@@ -130,13 +130,13 @@ def test_wrong_matrix_shape_is_refused(tmp_path: Path) -> None:
 def test_unknown_field_is_refused(tmp_path: Path) -> None:
     doc = _doc(tmp_path)
     doc["gain"] = 2
-    assert "unknown field `gain` in the document" in _refused(tmp_path, doc)
+    assert "the document: unknown key(s) ['gain']" in _refused(tmp_path, doc)
     doc = _doc(tmp_path)
     doc["elements"][0]["percent"] = 20
-    assert "unknown field `elements[0].percent`" in _refused(tmp_path, doc)
+    assert "elements[0]: unknown key(s) ['percent']" in _refused(tmp_path, doc)
     doc = _doc(tmp_path)
     doc["inputs"][0]["min"] = 0
-    assert "unknown field `inputs[0].min`" in _refused(tmp_path, doc)
+    assert "inputs[0]: unknown key(s) ['min']" in _refused(tmp_path, doc)
 
 
 def test_missing_field_is_refused(tmp_path: Path) -> None:

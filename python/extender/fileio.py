@@ -14,7 +14,7 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -64,7 +64,14 @@ def atomic_write_text(path: str | os.PathLike[str], text: str, *, encoding: str 
     return path
 
 
-def refuse_unknown(where: str, data: Mapping[str, Any], known: Iterable[str]) -> None:
+def refuse_unknown(
+    where: str,
+    data: Mapping[str, Any],
+    known: Iterable[str],
+    *,
+    error: Callable[[str], Exception] = ValueError,
+    hint: str = "",
+) -> None:
     """Refuse the keys of ``data`` that are not in ``known``, naming them and the known ones.
 
     The one check behind every "unknown key" error of the package's files (sweep and
@@ -79,6 +86,11 @@ def refuse_unknown(where: str, data: Mapping[str, Any], known: Iterable[str]) ->
         The keys given (a parsed table).
     known : iterable of str
         The keys accepted.
+    error : callable, optional
+        The exception to raise, made from the message (default ValueError; e.g. a
+        subclass that callers catch by file kind).
+    hint : str, optional
+        What to do about it, appended to the message after "; ".
 
     Raises
     ------
@@ -96,7 +108,8 @@ def refuse_unknown(where: str, data: Mapping[str, Any], known: Iterable[str]) ->
     names = set(known)
     unknown = sorted(set(data) - names)
     if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown}; expected some of {sorted(names)}")
+        msg = f"{where}: unknown key(s) {unknown}; expected some of {sorted(names)}"
+        raise error(f"{msg}; {hint}" if hint else msg)
 
 
 def _finite(obj: Any) -> Any:

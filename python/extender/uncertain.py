@@ -61,7 +61,7 @@ import control
 import numpy as np
 from scipy.linalg import block_diag
 
-from .fileio import atomic_write_text
+from .fileio import atomic_write_text, refuse_unknown
 
 __all__ = [
     "BlockUse",
@@ -1101,13 +1101,8 @@ class _Fields:
         label = name or "the document"
         if not isinstance(obj, dict):
             raise self.fail(name or "(top level)", obj, "a JSON object")
+        refuse_unknown(f"{self.where}: {label}", obj, [*required, *optional])
         prefix = f"{name}." if name else ""
-        for key in obj:
-            if key not in required and key not in optional:
-                raise ValueError(
-                    f"{self.where}: unknown field `{prefix}{key}` in {label}; expected only "
-                    f"{', '.join(list(required) + list(optional))}"
-                )
         for key in required:
             if key not in obj:
                 raise ValueError(f"{self.where}: field `{prefix}{key}` is missing from {label}")

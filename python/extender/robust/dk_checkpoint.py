@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 import control
 import numpy as np
 
-from ..fileio import atomic_write_text
+from ..fileio import atomic_write_text, refuse_unknown
 from .dfit import DScaleFit, _cascade
 
 if TYPE_CHECKING:
@@ -420,9 +420,13 @@ def _read_header(ck: _Checker, fingerprint: str) -> dict[str, Any]:
             f"checkpoint {ck.path} was written for a different problem or options; "
             "delete it, pass another path, or rerun with --fresh"
         )
-    unknown = sorted(set(st) - _TOP_KEYS)
-    if unknown:
-        raise ck.fail(unknown[0], "is not a checkpoint field")
+    refuse_unknown(
+        f"checkpoint {ck.path}",
+        st,
+        _TOP_KEYS,
+        error=CheckpointError,
+        hint="delete it or rerun with --fresh",
+    )
     for key in ("history", "upper", "lower", "fits", "best", "best_K", "done"):
         if key not in st:
             raise ck.fail(key, "is missing")
