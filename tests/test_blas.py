@@ -52,6 +52,31 @@ def test_one_thread_inside_and_the_callers_setting_after() -> None:
         assert _blas_threads() == {2}  # restored
 
 
+def test_calls_from_two_threads_restore_the_callers_setting() -> None:
+    """Overlapping calls from two threads: both finish and the caller's setting is as it
+    was afterwards. (What a thread other than the main one reads back is OpenBLAS's own
+    affair: the scipy-openblas builds here report, and keep, the main thread's count in
+    other threads whatever is set there; the toolbox's work runs on the caller's thread.)"""
+    import threading
+
+    inside: list[set[int]] = []
+    gate = threading.Barrier(2)
+
+    @single_threaded
+    def work() -> None:
+        gate.wait(timeout=10)  # both threads inside at once
+        inside.append(_blas_threads())
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        threads = [threading.Thread(target=work) for _ in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(timeout=10)
+        assert len(inside) == 2
+        assert _blas_threads() == {2}
+
+
 def test_a_design_is_the_same_with_any_thread_setting() -> None:
     code = SCRIPT.format(tests=str(ROOT / "tests"))
     digests = set()

@@ -42,6 +42,7 @@ def test_an_old_module_path_is_the_new_module_with_a_warning(old: str) -> None:
     with pytest.warns(DeprecationWarning, match=MOVED[old].replace(".", r"\.")):
         mod = importlib.import_module(old)
     assert mod is importlib.import_module(MOVED[old])
+    assert mod.__spec__ is not None and mod.__spec__.name == MOVED[old]  # its own spec
 
 
 def test_old_attribute_paths_warn_and_give_the_paper_objects() -> None:

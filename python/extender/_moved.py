@@ -43,6 +43,9 @@ def _warn(old: str, new: str, stacklevel: int) -> None:
 class _AliasFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     """Finds an old path of :data:`MOVED` and loads it as the new module, with a warning."""
 
+    def __init__(self) -> None:
+        self._specs: dict[str, importlib.machinery.ModuleSpec | None] = {}
+
     def find_spec(
         self, fullname: str, path: object = None, target: ModuleType | None = None
     ) -> importlib.machinery.ModuleSpec | None:
@@ -53,12 +56,16 @@ class _AliasFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     def create_module(self, spec: importlib.machinery.ModuleSpec) -> ModuleType:
         # 3: this frame and _warn's; Python skips the import machinery's own frames
         _warn(spec.name, MOVED[spec.name], 3)
-        # the new module itself: importlib keeps its own __name__ and __spec__ (it only
-        # fills attributes that are missing), and binds it under the old name too
-        return importlib.import_module(MOVED[spec.name])
+        # the new module itself, bound under the old name too. importlib keeps its
+        # __name__ and __package__ but sets its __spec__ to the alias's, which
+        # exec_module undoes (relative imports inside it check __spec__.parent)
+        module = importlib.import_module(MOVED[spec.name])
+        self._specs[module.__name__] = module.__spec__
+        return module
 
     def exec_module(self, module: ModuleType) -> None:
-        """Nothing to run: the new module is already imported."""
+        """Nothing to run (the new module is imported): give it back its own spec."""
+        module.__spec__ = self._specs[module.__name__]
 
 
 def moved_attribute(module: str, name: str, new_module: str) -> object:

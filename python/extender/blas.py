@@ -18,6 +18,7 @@ The caller's own setting is restored on return.
 from __future__ import annotations
 
 import functools
+import sys
 import threading
 import types
 from collections.abc import Callable
@@ -27,25 +28,47 @@ __all__ = ["single_threaded"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-_state = threading.local()
-_controller: Any = None
+# Per thread: each thread sets the limit on its first call in and restores it on its last
+# call out, so two threads never interleave one save/restore pair. (The scipy-openblas
+# builds here apply a count set from the main thread and ignore one set from another
+# thread: the limit is certain on the main thread, where the toolbox's callers run it.)
+_local = threading.local()
 _lock = threading.Lock()
+_controller: Any = None
+_modules_seen = -1
 
 
-def _limit() -> Any:
-    """threadpoolctl's limit to one BLAS thread, on a controller made once.
+def _controller_now() -> Any:
+    """The threadpoolctl controller, made again only when Python has imported something.
 
-    The controller lists the BLAS libraries loaded when it is made; it is made at the
-    first call, after the toolbox's modules (and so slycot's and scipy's libraries) are
-    imported. Making one per call would cost a scan of every loaded library each time.
+    It lists the BLAS libraries loaded when it is made (~2 ms: a scan of every loaded
+    library), so it is made once and again only after an import (a new extension module
+    may bring its own BLAS).
     """
-    global _controller
+    global _controller, _modules_seen
     with _lock:
-        if _controller is None:
+        if _controller is None or len(sys.modules) != _modules_seen:
             from threadpoolctl import ThreadpoolController
 
             _controller = ThreadpoolController()
-    return _controller.limit(limits=1, user_api="blas")
+            _modules_seen = len(sys.modules)
+        return _controller
+
+
+def _enter() -> None:
+    """Count a call in on this thread; the first one limits BLAS to one thread."""
+    depth = getattr(_local, "depth", 0)
+    if depth == 0:
+        _local.limiter = _controller_now().limit(limits=1, user_api="blas")
+    _local.depth = depth + 1
+
+
+def _leave() -> None:
+    """Count a call out on this thread; the last one restores the caller's setting."""
+    _local.depth -= 1
+    if _local.depth == 0:
+        _local.limiter.restore_original_limits()
+        _local.limiter = None
 
 
 def single_threaded(fn: F) -> F:
@@ -62,17 +85,14 @@ def single_threaded(fn: F) -> F:
     {1}
     """
 
-    state, limit = _state, _limit  # closure cells: the wrapper reads no global (below)
+    enter, leave = _enter, _leave  # closure cells: the wrapper reads no global (below)
 
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        if getattr(state, "depth", 0):
+        enter()
+        try:
             return fn(*args, **kwargs)
-        with limit():
-            state.depth = 1
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                state.depth = 0
+        finally:
+            leave()
 
     # The wrapper is rebuilt with the wrapped function's module globals, so that doctest
     # (which takes a function for its module's only when their globals are the same
