@@ -14,8 +14,8 @@ use extender_core::safety::Fault;
 use extender_core::sim::Simulator;
 use extender_core::testing::spring_sine;
 use extender_core::udp::{
-    bind_server, serve, Auth, ConnectError, Packet, PlantFailure, ServeOptions, ServeStats,
-    UdpConfig, UdpIo, PACKET_LEN, STATUS_FAULT,
+    bind_server, serve, Auth, ConnectError, Cookie, Packet, PlantFailure, ServeOptions, ServeStats,
+    UdpConfig, UdpIo, COOKIE_LEN, PACKET_LEN, STATUS_FAULT,
 };
 use extender_core::Controller;
 use std::net::{SocketAddr, UdpSocket};
@@ -54,6 +54,36 @@ fn recv_frame(s: &UdpSocket, auth: &Auth) -> (u64, SensorFrame, u32) {
     }
 }
 
+/// The cookie of the plant's answer to a cookie-less hello.
+fn recv_challenge(s: &UdpSocket, auth: &Auth, session: u64) -> Cookie {
+    let mut b = [0u8; 128];
+    let n = s.recv(&mut b).expect("a challenge within 2 s");
+    match Packet::decode(&b[..n], auth).unwrap() {
+        Packet::Challenge {
+            session: id,
+            cookie,
+        } if id == session => cookie,
+        p => panic!("expected a challenge for session {session}, got {p:?}"),
+    }
+}
+
+fn hello(session: u64, cookie: Cookie) -> Packet {
+    Packet::Hello { session, cookie }
+}
+
+/// The two-step hello by hand: asks for a cookie, answers the challenge;
+/// returns the second hello as sent (to replay it) and frame 0.
+fn handshake(s: &UdpSocket, auth: &Auth, session: u64) -> ([u8; PACKET_LEN], SensorFrame) {
+    s.send(&hello(session, [0; COOKIE_LEN]).encode(auth))
+        .unwrap();
+    let cookie = recv_challenge(s, auth, session);
+    let second = hello(session, cookie).encode(auth);
+    s.send(&second).unwrap();
+    let (id, f, status) = recv_frame(s, auth);
+    assert_eq!((id, f.seq, status), (session, 0, 0));
+    (second, f)
+}
+
 fn command(session: u64, cmd_seq: u64, u: f64) -> Packet {
     Packet::Command {
         session,
@@ -85,9 +115,7 @@ fn attack_the_server(keyed: bool) {
     // With a key the attacker cannot seal; without one it seals like anyone can.
     let attacker_auth = if keyed { wrong.clone() } else { Auth::none() };
     let session = 0x5eed_0000_0000_0001u64;
-    host.send(&Packet::Hello { session }.encode(&auth)).unwrap();
-    let (s, mut f, _) = recv_frame(&host, &auth);
-    assert_eq!(s, session);
+    let (host_hello, mut f) = handshake(&host, &auth, session);
     let mut reference = Simulator::new(spring_sine(10.0, 0.5)).unwrap();
     let mut sent = Vec::new();
     for k in 0..200u64 {
@@ -99,9 +127,18 @@ fn attack_the_server(keyed: bool) {
         reference.step(u);
         if k == 50 {
             // A second hello from another port: must not take the live session.
+            // Without a key the attacker completes the handshake (it can read
+            // and seal); with one it cannot even get a challenge.
             attacker
-                .send(&Packet::Hello { session: 99 }.encode(&attacker_auth))
+                .send(&hello(99, [0; COOKIE_LEN]).encode(&attacker_auth))
                 .unwrap();
+            if !keyed {
+                let cookie = recv_challenge(&attacker, &auth, 99);
+                attacker.send(&hello(99, cookie).encode(&auth)).unwrap();
+            }
+            // The host's own second hello, replayed from another address: its
+            // cookie is bound to the host's address.
+            attacker.send(&host_hello).unwrap();
             // The right session id from the wrong address, and a wrong id.
             attacker
                 .send(&command(session, 1000, 10.0).encode(&attacker_auth))
@@ -129,7 +166,14 @@ fn attack_the_server(keyed: bool) {
     host.send(&Packet::Bye { session }.encode(&auth)).unwrap();
     let st = server.join().unwrap();
     assert_eq!((st.sessions, st.commands), (1, 200), "{st:?}");
-    assert_eq!((st.stale, st.out_of_window, st.bad), (1, 1, 2), "{st:?}");
+    // Garbage is bad; the version-1 datagram is refused as another version.
+    assert_eq!(
+        (st.stale, st.out_of_window, st.bad, st.old_version),
+        (1, 1, 1, 1),
+        "{st:?}"
+    );
+    assert_eq!(st.bad_cookie, 1, "{st:?}");
+    assert_eq!(st.challenges, if keyed { 1 } else { 2 }, "{st:?}");
     if keyed {
         // Everything the attacker sealed with the wrong key fails the tag.
         assert_eq!(
@@ -165,11 +209,12 @@ fn new_hello_takes_over_only_after_the_session_timed_out() {
     });
     let auth = Auth::none();
     let (a, b) = (socket(addr), socket(addr));
-    a.send(&Packet::Hello { session: 1 }.encode(&auth)).unwrap();
-    recv_frame(&a, &auth);
+    handshake(&a, &auth, 1);
     a.send(&command(1, 0, 0.0).encode(&auth)).unwrap();
     recv_frame(&a, &auth);
-    b.send(&Packet::Hello { session: 2 }.encode(&auth)).unwrap();
+    b.send(&hello(2, [0; COOKIE_LEN]).encode(&auth)).unwrap();
+    let cookie = recv_challenge(&b, &auth, 2);
+    b.send(&hello(2, cookie).encode(&auth)).unwrap();
     b.set_read_timeout(Some(Duration::from_millis(100)))
         .unwrap();
     let mut buf = [0u8; 128];
@@ -178,7 +223,8 @@ fn new_hello_takes_over_only_after_the_session_timed_out() {
         "refused while A's session is live"
     );
     std::thread::sleep(Duration::from_millis(200));
-    b.send(&Packet::Hello { session: 2 }.encode(&auth)).unwrap();
+    // The same cookie, retried (it lives 1-2 s): now it binds.
+    b.send(&hello(2, cookie).encode(&auth)).unwrap();
     b.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
     let (s, f, _) = recv_frame(&b, &auth);
     assert_eq!((s, f.seq), (2, 0), "a fresh simulator for the new session");
@@ -211,9 +257,20 @@ fn forge_frames_to_the_host(keyed: bool) {
         let mut b = [0u8; 128];
         let (_, _) = plant.recv_from(&mut b).unwrap(); // first hello: "lost"
         let (n, host) = plant.recv_from(&mut b).unwrap();
-        let Packet::Hello { session } = Packet::decode(&b[..n], &pa).unwrap() else {
+        let Packet::Hello { session, cookie } = Packet::decode(&b[..n], &pa).unwrap() else {
             panic!("expected a hello")
         };
+        assert_eq!(cookie, [0; COOKIE_LEN], "the first hello asks for a cookie");
+        let cookie = [7; COOKIE_LEN];
+        plant
+            .send_to(&Packet::Challenge { session, cookie }.encode(&pa), host)
+            .unwrap();
+        let (n, _) = plant.recv_from(&mut b).unwrap();
+        assert_eq!(
+            Packet::decode(&b[..n], &pa).unwrap(),
+            hello(session, cookie),
+            "the second hello carries the cookie"
+        );
         let frame = |seq: u64, f_h: f64| SensorFrame {
             seq,
             t_ns: 0,
@@ -238,7 +295,8 @@ fn forge_frames_to_the_host(keyed: bool) {
             bad_tag,
             sensor(session, u64::MAX, 300.0, 0, &pa), // seq 2^64−1
             f0,                                       // replay
-            Packet::Hello { session }.encode(&pa),    // not a sensor frame
+            hello(session, cookie).encode(&pa),       // not a sensor frame
+            Packet::Challenge { session, cookie }.encode(&pa), // not now
         ] {
             plant.send_to(&d, host).unwrap();
         }
@@ -297,7 +355,7 @@ fn forge_frames_to_the_host(keyed: bool) {
             s.stale,
             s.bad_datagrams
         ),
-        (2, 1, 1, 1, 1, 2),
+        (2, 1, 1, 1, 1, 3),
         "{s:?}"
     );
     assert_eq!((s.frames, s.plant_fault_frames), (3, 1));
@@ -479,4 +537,138 @@ fn a_restarted_host_gets_back_in_by_retrying_the_hello() {
     let st = shut_down(new, &stop, server);
     assert_eq!(st.sessions, 2);
     assert_eq!(st.hello_refused, hellos - 1);
+}
+
+/// Every datagram `s` receives within `for_ms`, decoded (sensor frames are the
+/// ones that would mean a bound session).
+fn drain_for(s: &UdpSocket, auth: &Auth, for_ms: u64) -> Vec<Packet> {
+    s.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+    let t0 = Instant::now();
+    let mut got = Vec::new();
+    let mut b = [0u8; 128];
+    while t0.elapsed() < Duration::from_millis(for_ms) {
+        if let Ok(n) = s.recv(&mut b) {
+            got.push(Packet::decode(&b[..n], auth).unwrap());
+        }
+    }
+    got
+}
+
+/// A session by hand (handshake, five commands, bye); returns both recorded hellos.
+fn record_a_session(s: &UdpSocket, auth: &Auth, session: u64) -> [[u8; PACKET_LEN]; 2] {
+    let first = hello(session, [0; COOKIE_LEN]).encode(auth);
+    let (second, _) = handshake(s, auth, session);
+    for k in 0..5 {
+        s.send(&command(session, k, 0.1).encode(auth)).unwrap();
+        recv_frame(s, auth);
+    }
+    s.send(&Packet::Bye { session }.encode(auth)).unwrap();
+    [first, second]
+}
+
+/// The hellos of an ended session, replayed from a third address and from the
+/// session's own (a spoofed source): nothing binds (no reset), no frame is sent.
+fn replayed_hellos_bind_nothing(keyed: bool) {
+    let auth = if keyed {
+        Auth::with_key(KEY).unwrap()
+    } else {
+        Auth::none()
+    };
+    let (addr, stop, server) = start_server(ServeOptions {
+        auth: auth.clone(),
+        ..Default::default()
+    });
+    let host = socket(addr);
+    let [first, second] = record_a_session(&host, &auth, 0x5eed_0000_0000_0002);
+    let attacker = socket(addr);
+    attacker.send(&second).unwrap(); // cookie bound to the host's address
+    attacker.send(&first).unwrap(); // asks for a cookie: gets a challenge, for its own address
+    host.send(&second).unwrap(); // the right address, but the session id is spent
+    let to_attacker = drain_for(&attacker, &auth, 300);
+    let to_host = drain_for(&host, &auth, 50);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let st = server.join().unwrap();
+    assert!(to_host.is_empty(), "{to_host:?}");
+    // Only the challenge: with a key the attacker cannot seal the second hello.
+    assert!(
+        matches!(to_attacker[..], [Packet::Challenge { .. }]),
+        "{to_attacker:?}"
+    );
+    assert_eq!(
+        (st.sessions, st.bad_cookie, st.challenges, st.commands),
+        (1, 2, 2, 5),
+        "{st:?}"
+    );
+}
+
+#[test]
+fn a_replayed_hello_binds_nothing_and_gets_no_frames_keyed() {
+    replayed_hellos_bind_nothing(true);
+}
+
+#[test]
+fn a_replayed_hello_binds_nothing_and_gets_no_frames_unkeyed() {
+    replayed_hellos_bind_nothing(false);
+}
+
+/// An ended session's hellos replayed at 1 kHz from a third address and from
+/// the old address, plus unauthenticated hellos, while a keyed host connects
+/// to a plant with a 3 s session timeout: the host's first hello gets it in,
+/// and its run is the legitimate-only lock-step run.
+#[test]
+fn a_hello_replay_flood_never_locks_out_a_keyed_host() {
+    let auth = Auth::with_key(KEY).unwrap();
+    let wrong = Auth::with_key(b"another key, another key, another").unwrap();
+    let (addr, stop, server) = start_server(ServeOptions {
+        auth: auth.clone(),
+        session_timeout_ns: 3_000_000_000,
+        ..Default::default()
+    });
+    let old = socket(addr);
+    let [first, second] = record_a_session(&old, &auth, 0x5eed_0000_0000_0003);
+    let flooding = Arc::new(AtomicBool::new(true));
+    let f2 = flooding.clone();
+    let flood = std::thread::spawn(move || {
+        let attacker = socket(addr);
+        let mut sent = 0u64;
+        while f2.load(std::sync::atomic::Ordering::Relaxed) {
+            let _ = attacker.send(&first);
+            let _ = attacker.send(&second);
+            let _ = old.send(&second);
+            let _ = attacker.send(&hello(sent + 1, [1; COOKIE_LEN]).encode(&wrong));
+            sent += 1;
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        sent
+    });
+    std::thread::sleep(Duration::from_millis(100));
+    let t0 = Instant::now();
+    let cfg = UdpConfig {
+        wait: Duration::from_secs(2),
+        auth,
+        ..Default::default()
+    };
+    let mut io = UdpIo::connect(addr, cfg).expect("the keyed host gets in");
+    let took = t0.elapsed();
+    let mut reference = Simulator::new(spring_sine(10.0, 0.5)).unwrap();
+    for k in 0..200 {
+        let f = io.read().unwrap().expect("frame");
+        assert_eq!(f, reference.frame(), "sample {k}");
+        io.write(0.2, f.seq).unwrap();
+        reference.step(0.2);
+    }
+    flooding.store(false, std::sync::atomic::Ordering::Relaxed);
+    let rounds = flood.join().unwrap();
+    // One attempt normally; a second only if a loaded machine delayed the first by 100 ms.
+    let hellos = io.stats().hellos;
+    assert!(
+        hellos <= 2 && took < Duration::from_millis(400),
+        "{hellos} hellos in {took:?}"
+    );
+    let st = shut_down(io, &stop, server);
+    assert!(rounds > 100, "{rounds} flood rounds");
+    assert_eq!((st.sessions, st.hello_refused), (2, 0), "{st:?}");
+    // Every replayed second hello dropped without a change; every forged one fails the tag.
+    assert!(st.bad_cookie >= 2 * rounds - 2, "{st:?}");
+    assert!(st.bad_auth >= rounds - 1, "{st:?}");
 }

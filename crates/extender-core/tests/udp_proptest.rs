@@ -37,7 +37,10 @@ fn arb_packet() -> impl Strategy<Value = Packet> {
                 }
             }
         ),
-        any::<u64>().prop_map(|session| Packet::Hello { session }),
+        (any::<u64>(), any::<[u8; 16]>())
+            .prop_map(|(session, cookie)| Packet::Hello { session, cookie }),
+        (any::<u64>(), any::<[u8; 16]>())
+            .prop_map(|(session, cookie)| Packet::Challenge { session, cookie }),
         any::<u64>().prop_map(|session| Packet::Bye { session }),
     ]
 }
@@ -125,6 +128,11 @@ proptest! {
         let attacker_auth = if keyed { Auth::with_key(b"not the key, not the key, not it!").unwrap() } else { Auth::none() };
         let session = 0xabad_1dea_u64;
         let mut buf = [0u8; 128];
+        host.send(&Packet::Hello { session, cookie: [0; 16] }.encode(&auth)).unwrap();
+        let n = host.recv(&mut buf).unwrap();
+        let Packet::Challenge { cookie, .. } = Packet::decode(&buf[..n], &auth).unwrap() else {
+            panic!("expected a challenge")
+        };
         let mut recv = || {
             let n = host.recv(&mut buf).unwrap();
             match Packet::decode(&buf[..n], &auth).unwrap() {
@@ -132,7 +140,7 @@ proptest! {
                 p => panic!("{p:?}"),
             }
         };
-        host.send(&Packet::Hello { session }.encode(&auth)).unwrap();
+        host.send(&Packet::Hello { session, cookie }.encode(&auth)).unwrap();
         let mut f = recv();
         let mut reference = Simulator::new(spring_sine(10.0, 0.5)).unwrap();
         for k in 0..40u64 {

@@ -15,7 +15,7 @@ pub enum ConnectError {
     #[error("--plant is {0}, not a loopback address; expected --key FILE (HMAC-SHA256 authentication is required off loopback)")]
     Unauthenticated(SocketAddr),
     /// No answer to the hellos.
-    #[error("the plant at {peer} did not answer {attempts} hello(s) within {waited_ms} ms ({bad} datagrams rejected; check the address, that plant-server runs, and that both sides use the same --key)")]
+    #[error("the plant at {peer} did not answer {attempts} hello(s) within {waited_ms} ms ({bad} datagrams rejected; check the address, that plant-server runs, that both sides use the same --key, and the same extender-rt: UDP protocol version {PROTOCOL_VERSION})")]
     NoAnswer {
         /// The plant address.
         peer: SocketAddr,
@@ -92,8 +92,11 @@ pub struct UdpStats {
     pub out_of_window: u64,
     /// Resyncs after a run of frames beyond the window.
     pub resyncs: u64,
-    /// Hellos sent (1 + retries).
+    /// Hello attempts (1 + retries); each sends a cookie-less hello and answers
+    /// the plant's challenge with a second hello carrying the cookie.
     pub hellos: u64,
+    /// Challenges received and answered during the handshake.
+    pub challenges: u64,
     /// Frames with the status fault bit.
     pub plant_fault_frames: u64,
     /// Valid frames accepted.
@@ -113,6 +116,9 @@ pub struct UdpIo {
     last_frame_ns: u64,
     failure: Option<PlantFailure>,
     stats: UdpStats,
+    /// During the handshake: the cookie of the last challenge, to be answered.
+    cookie: Option<Cookie>,
+    handshaking: bool,
 }
 
 impl UdpIo {
@@ -146,8 +152,11 @@ impl UdpIo {
             last_frame_ns: 0,
             failure: None,
             stats: UdpStats::default(),
+            cookie: None,
+            handshaking: true,
         };
         io.handshake()?;
+        io.handshaking = false;
         Ok(io)
     }
 
@@ -157,6 +166,7 @@ impl UdpIo {
         for _ in 0..self.cfg.hello_attempts.max(1) {
             self.send(&Packet::Hello {
                 session: self.session,
+                cookie: [0; COOKIE_LEN],
             })?;
             self.stats.hellos += 1;
             let deadline = now_ns() + interval;
@@ -164,6 +174,13 @@ impl UdpIo {
                 if let Some(f) = self.drain()? {
                     self.pending = Some(f);
                     return Ok(());
+                }
+                if let Some(cookie) = self.cookie.take() {
+                    // The plant's challenge: prove we receive at our address.
+                    self.send(&Packet::Hello {
+                        session: self.session,
+                        cookie,
+                    })?;
                 }
                 let now = now_ns();
                 if now >= deadline || !wait_readable(&self.sock, deadline - now) {
@@ -248,6 +265,14 @@ impl UdpIo {
                     }
                     // The window only accepts increasing numbers: the last accepted is the newest.
                     newest = Some(frame);
+                }
+                Ok(Packet::Challenge { session, cookie }) if self.handshaking => {
+                    if session == self.session {
+                        self.stats.challenges += 1;
+                        self.cookie = Some(cookie);
+                    } else {
+                        self.stats.wrong_session += 1;
+                    }
                 }
                 Err(DecodeError::BadTag) => self.stats.bad_auth += 1,
                 _ => self.stats.bad_datagrams += 1,

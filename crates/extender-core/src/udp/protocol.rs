@@ -1,11 +1,12 @@
-//! The datagrams of protocol version 2 (fixed 88 bytes, little-endian), their
-//! HMAC-SHA256 seal and the sequence window that rejects replays
-//! (`docs/udp-protocol.md`). Pure data: no sockets here.
+//! The datagrams of protocol version 3 (fixed 88 bytes, little-endian), their
+//! HMAC-SHA256 seal, the plant's stateless hello cookies and the sequence
+//! window that rejects replays (`docs/udp-protocol.md`). Pure data: no sockets here.
 
 use crate::bounded_read::{read_capped, ReadError};
 use crate::io::SensorFrame;
 use hmac::{Hmac, Mac};
 use sha2::Sha256;
+use std::net::SocketAddr;
 use std::path::Path;
 use thiserror::Error;
 
@@ -16,9 +17,9 @@ pub const SEALED_LEN: usize = 56;
 /// HMAC-SHA256 tag length, bytes.
 pub const TAG_LEN: usize = 32;
 /// Magic at offset 0 of every datagram: `EXT` and the protocol version.
-pub const MAGIC: [u8; 4] = *b"EXT2";
+pub const MAGIC: [u8; 4] = *b"EXT3";
 /// Protocol version (the last byte of [`MAGIC`]).
-pub const PROTOCOL_VERSION: u8 = 2;
+pub const PROTOCOL_VERSION: u8 = 3;
 /// Status bit 0 of a sensor frame: the plant reports a fault.
 pub const STATUS_FAULT: u32 = 1;
 /// Shortest accepted key, bytes (256 bits: HMAC-SHA256's full strength).
@@ -29,6 +30,13 @@ pub const MAX_KEY_BYTES: u64 = 4096;
 pub const MAX_SEQ_JUMP: u64 = 1000;
 /// Consecutive in-order datagrams beyond the window after which the receiver resyncs.
 pub const RESYNC_RUN: u32 = 3;
+/// Length of a hello cookie, bytes (offsets 16..32 of a hello or challenge).
+pub const COOKIE_LEN: usize = 16;
+/// A hello cookie; all zeros in the host's first hello of an attempt.
+pub type Cookie = [u8; COOKIE_LEN];
+/// The plant's cookie secret rotates every this many ns; a cookie is accepted in
+/// the period it was made and the next one (so it lives 1 to 2 s).
+pub const COOKIE_PERIOD_NS: u64 = 1_000_000_000;
 
 /// Datagram kinds (byte 4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -38,10 +46,13 @@ pub enum Kind {
     Sensor = 1,
     /// Host → plant: a voltage command.
     Command = 2,
-    /// Host → plant: start a session (the server resets and sends frame 0).
+    /// Host → plant: ask for a cookie (cookie zero), or start a session with the
+    /// cookie the plant gave (the server resets and sends frame 0).
     Hello = 3,
     /// Host → plant: end of session (the server outputs 0 V).
     Bye = 4,
+    /// Plant → host: the answer to a cookie-less hello, with the cookie.
+    Challenge = 5,
 }
 
 /// A decoded datagram. `session` is the host's random session id.
@@ -71,10 +82,21 @@ pub enum Packet {
         /// Bit 0: output enabled (0 → the plant outputs 0 V).
         flags: u8,
     },
-    /// Session start.
+    /// Session start: without a cookie (all zeros) it asks for a [`Packet::Challenge`];
+    /// with the challenge's cookie it starts the session.
     Hello {
         /// Session id chosen by the host.
         session: u64,
+        /// The plant's cookie for this session id and the host's address, or zeros.
+        cookie: Cookie,
+    },
+    /// The plant's answer to a cookie-less hello (it keeps no state for it).
+    Challenge {
+        /// The session id of the hello.
+        session: u64,
+        /// MAC of the host's address, the session id and the time period under
+        /// the plant's secret (see [`CookieJar`]).
+        cookie: Cookie,
     },
     /// Session end.
     Bye {
@@ -89,14 +111,17 @@ pub enum DecodeError {
     /// Wrong size.
     #[error("datagram is {0} bytes; expected {PACKET_LEN}")]
     Length(usize),
-    /// Wrong magic (another protocol, or another version of this one).
+    /// Wrong magic (another protocol).
     #[error("datagram magic is {0:?}; expected {MAGIC:?} (protocol version {PROTOCOL_VERSION})")]
     Magic([u8; 4]),
+    /// `EXT` and another version: a peer of an older (or newer) extender-rt.
+    #[error("the peer speaks extender-rt UDP protocol version {0}; this side speaks version {PROTOCOL_VERSION} (run the same extender-rt on both sides)")]
+    Version(u8),
     /// The tag does not verify (wrong key, tampered or forged datagram).
     #[error("datagram authentication tag does not verify (wrong key or forged datagram)")]
     BadTag,
     /// Unknown kind.
-    #[error("datagram kind is {0}; expected 1 (sensor), 2 (command), 3 (hello) or 4 (bye)")]
+    #[error("datagram kind is {0}; expected 1 (sensor), 2 (command), 3 (hello), 4 (bye) or 5 (challenge)")]
     Kind(u8),
 }
 
@@ -228,6 +253,83 @@ fn get_u64(b: &[u8], at: usize) -> u64 {
 fn get_f64(b: &[u8], at: usize) -> f64 {
     f64::from_bits(get_u64(b, at))
 }
+fn get_cookie(b: &[u8]) -> Cookie {
+    let mut c = [0u8; COOKIE_LEN];
+    c.copy_from_slice(&b[16..16 + COOKIE_LEN]);
+    c
+}
+
+/// The plant's hello cookies: stateless, like DTLS's HelloVerifyRequest. A
+/// cookie is HMAC-SHA256 (truncated to [`COOKIE_LEN`] bytes) under a random
+/// secret drawn at start, over the time period, the host's address and the
+/// session id. It proves that the hello's sender receives datagrams at its
+/// address and asked within the last 1-2 s, so a recorded hello is worthless
+/// from another address and, after 2 s, from any. The plant keeps no state
+/// per cookie-less hello: a hello flood costs it one MAC per datagram.
+pub struct CookieJar {
+    mac: Hmac<Sha256>,
+}
+
+impl std::fmt::Debug for CookieJar {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("CookieJar")
+    }
+}
+
+impl CookieJar {
+    /// A jar with a fresh secret from the OS CSPRNG.
+    pub fn random() -> Result<Self, getrandom::Error> {
+        let mut secret = [0u8; 32];
+        getrandom::fill(&mut secret)?;
+        Ok(Self::with_secret(&secret))
+    }
+
+    /// A jar with a given secret (tests).
+    pub fn with_secret(secret: &[u8; 32]) -> Self {
+        // HMAC takes keys of any length: the error branch cannot happen.
+        let mac = Hmac::<Sha256>::new_from_slice(secret).unwrap_or_else(|_| unreachable!());
+        CookieJar { mac }
+    }
+
+    fn make_in(&self, period: u64, from: SocketAddr, session: u64) -> Cookie {
+        let mut m = self.mac.clone();
+        m.update(&period.to_le_bytes());
+        match from {
+            SocketAddr::V4(a) => m.update(&a.ip().octets()),
+            SocketAddr::V6(a) => m.update(&a.ip().octets()),
+        }
+        m.update(&from.port().to_le_bytes());
+        m.update(&session.to_le_bytes());
+        let tag = m.finalize().into_bytes();
+        let mut c = [0u8; COOKIE_LEN];
+        c.copy_from_slice(&tag[..COOKIE_LEN]);
+        c
+    }
+
+    /// The cookie for a hello of `session` from `from` at time `now_ns`.
+    pub fn make(&self, now_ns: u64, from: SocketAddr, session: u64) -> Cookie {
+        self.make_in(now_ns / COOKIE_PERIOD_NS, from, session)
+    }
+
+    /// Whether `cookie` was made for `session` and `from` in this period or the
+    /// previous one (compared in constant time).
+    pub fn verify(&self, now_ns: u64, from: SocketAddr, session: u64, cookie: &Cookie) -> bool {
+        if *cookie == [0; COOKIE_LEN] {
+            return false;
+        }
+        let p = now_ns / COOKIE_PERIOD_NS;
+        // Constant time: every byte of both candidates is compared.
+        let differs = |q: u64| {
+            let want = self.make_in(q, from, session);
+            want.iter()
+                .zip(cookie)
+                .fold(0u8, |acc, (a, b)| acc | (a ^ b))
+                != 0
+        };
+        let (now, before) = (differs(p), differs(p.saturating_sub(1)));
+        !(now & before)
+    }
+}
 
 impl Packet {
     /// Encodes and seals into an 88-byte datagram (f64 bit patterns are sent as
@@ -265,9 +367,15 @@ impl Packet {
                 put_f64(&mut b, 32, u);
                 put_u64(&mut b, 40, cmd_seq);
             }
-            Packet::Hello { session } => {
+            Packet::Hello { session, cookie } => {
                 b[4] = Kind::Hello as u8;
                 put_u64(&mut b, 8, session);
+                b[16..16 + COOKIE_LEN].copy_from_slice(&cookie);
+            }
+            Packet::Challenge { session, cookie } => {
+                b[4] = Kind::Challenge as u8;
+                put_u64(&mut b, 8, session);
+                b[16..16 + COOKIE_LEN].copy_from_slice(&cookie);
             }
             Packet::Bye { session } => {
                 b[4] = Kind::Bye as u8;
@@ -284,6 +392,11 @@ impl Packet {
             return Err(DecodeError::Length(b.len()));
         }
         let magic = [b[0], b[1], b[2], b[3]];
+        if magic[..3] == MAGIC[..3] && magic[3] != MAGIC[3] {
+            // "EXT1", "EXT2": our own protocol, another version (the version byte
+            // is ASCII: '2' is version 2).
+            return Err(DecodeError::Version(magic[3].wrapping_sub(b'0')));
+        }
         if magic != MAGIC {
             return Err(DecodeError::Magic(magic));
         }
@@ -308,8 +421,15 @@ impl Packet {
                 cmd_seq: get_u64(b, 40),
                 flags: b[5],
             },
-            3 => Packet::Hello { session },
+            3 => Packet::Hello {
+                session,
+                cookie: get_cookie(b),
+            },
             4 => Packet::Bye { session },
+            5 => Packet::Challenge {
+                session,
+                cookie: get_cookie(b),
+            },
             k => return Err(DecodeError::Kind(k)),
         })
     }

@@ -59,6 +59,9 @@ pub enum ServeError {
     /// The simulator settings were rejected.
     #[error(transparent)]
     Sim(#[from] SimError),
+    /// The cookie secret could not be drawn from the OS.
+    #[error("cannot draw the plant's cookie secret from the OS: {0}")]
+    Random(String),
     /// A socket operation failed.
     #[error(transparent)]
     Io(#[from] IoError),
@@ -81,6 +84,13 @@ pub struct ServeStats {
     pub bad_auth: u64,
     /// Hellos refused because another session is live.
     pub hello_refused: u64,
+    /// Challenges sent (answers to cookie-less hellos; no state kept).
+    pub challenges: u64,
+    /// Hellos dropped without any change: a cookie made for another address or
+    /// session, expired, or of a session id already bound (a replayed hello).
+    pub bad_cookie: u64,
+    /// Datagrams of another version of this protocol (an older extender-rt).
+    pub old_version: u64,
     /// Commands or byes with another session id or from another address.
     pub wrong_session: u64,
     /// Duplicate or old commands (ignored).
@@ -135,7 +145,7 @@ pub fn serve(
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => break,
                 Err(e) => return Err(sock_err("receive")(e).into()),
             };
-            if server.on_datagram(&buf[..n], from)? == Flow::Done {
+            if server.on_datagram(sock, &buf[..n], from)? == Flow::Done {
                 return Ok(server.stats);
             }
         }
@@ -162,7 +172,15 @@ struct Server<'a> {
     stats: ServeStats,
     /// (send at ns, datagram): preallocated for a second of frames in flight.
     queue: VecDeque<(u64, [u8; PACKET_LEN])>,
+    cookies: CookieJar,
+    /// The ids of the last sessions bound (a ring): a cookie lives up to 2 s, and
+    /// within that time a recorded hello of an ended session must not bind again.
+    bound: [u64; BOUND_RING],
+    bound_next: usize,
 }
+
+/// Session ids remembered against replayed hellos (sessions bound within a cookie's life).
+const BOUND_RING: usize = 32;
 
 impl<'a> Server<'a> {
     fn new(cfg: &'a ExtenderSimConfig, opts: &'a ServeOptions) -> Result<Self, ServeError> {
@@ -174,6 +192,9 @@ impl<'a> Server<'a> {
             session: None,
             stats: ServeStats::default(),
             queue: VecDeque::with_capacity(1024),
+            cookies: CookieJar::random().map_err(|e| ServeError::Random(e.to_string()))?,
+            bound: [0; BOUND_RING],
+            bound_next: 0,
         })
     }
 
@@ -218,12 +239,24 @@ impl<'a> Server<'a> {
         self.session.is_some_and(|s| s.id == id && s.addr == from)
     }
 
-    fn on_datagram(&mut self, datagram: &[u8], from: SocketAddr) -> Result<Flow, ServeError> {
+    fn on_datagram(
+        &mut self,
+        sock: &UdpSocket,
+        datagram: &[u8],
+        from: SocketAddr,
+    ) -> Result<Flow, ServeError> {
         let now = now_ns();
         let packet = match Packet::decode(datagram, &self.opts.auth) {
             Ok(p) => p,
             Err(DecodeError::BadTag) => {
                 self.stats.bad_auth += 1;
+                return Ok(Flow::Continue);
+            }
+            Err(e @ DecodeError::Version(_)) => {
+                if self.stats.old_version == 0 {
+                    eprintln!("extender-rt: plant-server: datagram from {from} refused: {e}");
+                }
+                self.stats.old_version += 1;
                 return Ok(Flow::Continue);
             }
             Err(_) => {
@@ -232,7 +265,10 @@ impl<'a> Server<'a> {
             }
         };
         match packet {
-            Packet::Hello { session: id } => self.on_hello(id, from, now)?,
+            Packet::Hello {
+                session: id,
+                cookie,
+            } => self.on_hello(sock, id, cookie, from, now)?,
             Packet::Command {
                 session: id,
                 u,
@@ -248,12 +284,22 @@ impl<'a> Server<'a> {
                 }
             }
             Packet::Command { .. } | Packet::Bye { .. } => self.stats.wrong_session += 1,
-            Packet::Sensor { .. } => self.stats.bad += 1,
+            Packet::Sensor { .. } | Packet::Challenge { .. } => self.stats.bad += 1,
         }
         Ok(Flow::Continue)
     }
 
-    fn on_hello(&mut self, id: u64, from: SocketAddr, now: u64) -> Result<(), ServeError> {
+    /// A hello: the live session's repeated one is answered with the current
+    /// frame; a cookie-less one gets a challenge (no state); one with a valid,
+    /// unused cookie binds a session if none is live; anything else is dropped.
+    fn on_hello(
+        &mut self,
+        sock: &UdpSocket,
+        id: u64,
+        cookie: Cookie,
+        from: SocketAddr,
+        now: u64,
+    ) -> Result<(), ServeError> {
         if self.ours(id, from) {
             // A retried hello (the answer was lost): answer again
             // while nothing has been applied; never reset a live run.
@@ -264,6 +310,21 @@ impl<'a> Server<'a> {
                 self.queue.clear();
                 self.enqueue(&s);
             }
+            return Ok(());
+        }
+        if cookie == [0; COOKIE_LEN] {
+            let c = Packet::Challenge {
+                session: id,
+                cookie: self.cookies.make(now, from, id),
+            };
+            // Not counted as sent frames; a full send buffer just loses it (the host retries).
+            if sock.send_to(&c.encode(&self.opts.auth), from).is_ok() {
+                self.stats.challenges += 1;
+            }
+            return Ok(());
+        }
+        if !self.cookies.verify(now, from, id, &cookie) || self.bound.contains(&id) {
+            self.stats.bad_cookie += 1;
             return Ok(());
         }
         let live = self
@@ -282,6 +343,8 @@ impl<'a> Server<'a> {
             heard_ns: now,
         };
         self.session = Some(s);
+        self.bound[self.bound_next] = id;
+        self.bound_next = (self.bound_next + 1) % BOUND_RING;
         self.queue.clear();
         self.stats.sessions += 1;
         self.enqueue(&s);

@@ -23,7 +23,7 @@ fn packets_round_trip_bit_exactly() {
     }
     .encode(&auth);
     // Little-endian: the low byte of seq comes first, at offset 16.
-    assert_eq!(&b[..5], b"EXT2\x01");
+    assert_eq!(&b[..5], b"EXT3\x01");
     assert_eq!(b[16], 0x08);
     assert_eq!(&b[32..40], &(-0.125f64).to_le_bytes());
     match Packet::decode(&b, &auth).unwrap() {
@@ -149,7 +149,7 @@ fn documented_example() {
         q: 0.5,
         f_h: -2.0,
     };
-    let doc = "45 58 54 32 01 00 00 00  ef cd ab 89 67 45 23 01 \
+    let doc = "45 58 54 33 01 00 00 00  ef cd ab 89 67 45 23 01 \
                01 00 00 00 00 00 00 00  40 42 0f 00 00 00 00 00 \
                00 00 00 00 00 00 e0 3f  00 00 00 00 00 00 00 c0 \
                00 00 00 00 00 00 00 00";
@@ -216,4 +216,57 @@ fn loopback_lockstep_matches_in_process() {
         let stats = server.join().unwrap();
         assert_eq!((stats.sessions, stats.commands), (1, 300));
     }
+}
+
+/// A cookie holds for its address, session id and 1-2 cookie periods only.
+#[test]
+fn cookies_are_bound_to_address_session_and_time() {
+    let jar = CookieJar::with_secret(&[9; 32]);
+    let a: std::net::SocketAddr = "127.0.0.1:4000".parse().unwrap();
+    let b: std::net::SocketAddr = "127.0.0.1:4001".parse().unwrap();
+    let c6: std::net::SocketAddr = "[::1]:4000".parse().unwrap();
+    let p = COOKIE_PERIOD_NS;
+    let t = 5 * p;
+    let c = jar.make(t, a, 7);
+    assert_ne!(c, [0; COOKIE_LEN]);
+    assert!(jar.verify(t, a, 7, &c));
+    assert!(jar.verify(t + 2 * p - 1, a, 7, &c), "the next period too");
+    assert!(!jar.verify(t + 2 * p, a, 7, &c), "expired");
+    assert!(!jar.verify(t - 1, a, 7, &c), "not before it was made");
+    assert!(!jar.verify(t, b, 7, &c), "another port");
+    assert!(!jar.verify(t, c6, 7, &c), "another address");
+    assert!(!jar.verify(t, a, 8, &c), "another session");
+    assert!(!jar.verify(t, a, 7, &[0; COOKIE_LEN]), "no cookie");
+    assert!(
+        !CookieJar::with_secret(&[8; 32]).verify(t, a, 7, &c),
+        "another secret"
+    );
+    let h = Packet::Hello {
+        session: 7,
+        cookie: c,
+    };
+    assert_eq!(
+        Packet::decode(&h.encode(&Auth::none()), &Auth::none()).unwrap(),
+        h
+    );
+}
+
+/// A version-2 (or -1) datagram is refused as another version, with a message
+/// that says so; foreign magic stays a magic error.
+#[test]
+fn older_protocol_versions_are_refused_by_name() {
+    let mut b = Packet::Bye { session: 1 }.encode(&Auth::none());
+    b[3] = b'2';
+    let e = Packet::decode(&b, &Auth::none()).unwrap_err();
+    assert_eq!(e, DecodeError::Version(2));
+    assert!(
+        e.to_string()
+            .contains("protocol version 2; this side speaks version 3"),
+        "{e}"
+    );
+    b[..4].copy_from_slice(b"XYZ3");
+    assert!(matches!(
+        Packet::decode(&b, &Auth::none()),
+        Err(DecodeError::Magic(_))
+    ));
 }

@@ -52,7 +52,8 @@ pub(super) fn cmd_serve(a: ServeArgs) -> Result<(), String> {
     let st = serve(&sock, &cfg, &opts, stop).map_err(|e| e.to_string())?;
     println!(
         "served {} session(s): {} commands, {} frames sent, {} dropped, {} bad datagrams, \
-         {} bad tags, {} hellos refused, {} wrong session, {} stale, {} out of window",
+         {} bad tags, {} hellos refused, {} challenges, {} bad cookies, {} wrong session, \
+         {} stale, {} out of window, {} of another protocol version",
         st.sessions,
         st.commands,
         st.sent,
@@ -60,9 +61,12 @@ pub(super) fn cmd_serve(a: ServeArgs) -> Result<(), String> {
         st.bad,
         st.bad_auth,
         st.hello_refused,
+        st.challenges,
+        st.bad_cookie,
         st.wrong_session,
         st.stale,
-        st.out_of_window
+        st.out_of_window,
+        st.old_version
     );
     Ok(())
 }
