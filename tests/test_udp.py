@@ -1,7 +1,7 @@
 """The authenticated UDP bridge through the ``extender-rt`` binary, on 127.0.0.1 only.
 
 The protocol's hostile-client cases (spoofed source, wrong session, bad HMAC, replay,
-seq 2^64−1, garbage, a second hello) are in ``crates/extender-core/tests/udp_hostile.rs``;
+seq 2^64−1, garbage, a second hello, replayed hellos and a hello flood) are in ``crates/extender-core/tests/udp_hostile.rs``;
 here the CLI wiring: keys, the off-loopback rule, the plant fault bit, the dead-plant
 bound and the counters in the JSON summary. Each run is 0.2-1 s of simulated time.
 """
@@ -118,6 +118,13 @@ def test_unkeyed_host_against_a_keyed_plant_is_refused(
         (["run", "--plant", "udp:127.0.0.1:9", "--key", "/dev/zero"], "a character device"),
         (["run", "--plant", "udp:127.0.0.1:9", "--udp-dead-ms", "0"], "--udp-dead-ms is 0"),
         (["plant-server", "--listen", "127.0.0.1:0", "--session-timeout-ms", "-1"], "-1"),
+        # Refused at argument parsing, naming the flag, the value and what is expected.
+        (
+            ["run", "--plant", "udp:127.0.0.1:0"],
+            "invalid value 'udp:127.0.0.1:0' for '--plant <PLANT>': port 0 is not a plant's "
+            "port; expected udp:HOST:PORT with PORT in 1..=65535",
+        ),
+        (["run", "--plant", "udp:127.0.0.1"], "has no port in 1..=65535"),
     ],
 )
 def test_key_and_address_errors(
@@ -128,7 +135,10 @@ def test_key_and_address_errors(
     argv = [a.replace("{short}", str(short)) for a in args]
     if argv[0] == "run":
         argv += ["--controller", str(k_path), "--duration", "0.1"]
+    t0 = time.monotonic()
     res = _run(rt_bin, *argv, timeout=20)
+    if "udp:127.0.0.1:0" in argv or "udp:127.0.0.1" in argv:
+        assert time.monotonic() - t0 < 1.0  # refused at once, no 2 s of hellos
     assert res.returncode != 0
     assert message in res.stderr, res.stderr
 

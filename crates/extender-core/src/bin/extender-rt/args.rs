@@ -85,7 +85,7 @@ pub(super) struct RunArgs {
     #[arg(long)]
     pub(super) controller: PathBuf,
     /// Plant: sim | udp:HOST:PORT | lti:FILE.json (a plant file from extender.export_plant).
-    #[arg(long, default_value = "sim")]
+    #[arg(long, default_value = "sim", value_parser = parse_plant)]
     pub(super) plant: String,
     /// With --plant lti: the signal driving an exogenous plant input, NAME=SPEC with SPEC
     /// zero | const:V | step:AMP[:T0] | sine:AMP:OMEGA (the input's unit, s, rad/s);
@@ -227,6 +227,30 @@ fn parse_alpha(s: &str) -> Result<f64, String> {
     Ok(v)
 }
 
+/// `--plant`: a `udp:` plant needs a real port (1..=65535): port 0 would have the
+/// host say hello to nowhere for 2 s. The address itself is resolved at connect.
+pub(super) fn parse_plant(s: &str) -> Result<String, String> {
+    if let Some(addr) = s.strip_prefix("udp:") {
+        let port = addr.rsplit_once(':').map(|(_, p)| p);
+        match port.map(str::parse::<u16>) {
+            Some(Ok(p)) if p != 0 => {}
+            Some(Ok(_)) => {
+                return Err(
+                    "port 0 is not a plant's port; expected udp:HOST:PORT with PORT \
+                     in 1..=65535 (the port plant-server prints as `listening on HOST:PORT`)"
+                        .to_string(),
+                )
+            }
+            _ => {
+                return Err(format!(
+                    "`{s}` has no port in 1..=65535; expected udp:HOST:PORT"
+                ))
+            }
+        }
+    }
+    Ok(s.to_string())
+}
+
 /// A float flag in a range; the message names the value and the range (clap names the flag).
 fn parse_in(s: &str, ok: impl Fn(f64) -> bool, expected: &str) -> Result<f64, String> {
     let v: f64 = s
@@ -301,4 +325,41 @@ pub(super) fn samples_of(duration: f64, dt: f64) -> Result<u64, String> {
         ));
     }
     Ok((duration / dt).round().max(1.0) as u64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_plant;
+
+    #[test]
+    fn a_udp_plant_needs_a_real_port() {
+        for ok in [
+            "sim",
+            "lti:p.json",
+            "udp:127.0.0.1:9000",
+            "udp:[::1]:1",
+            "udp:host:65535",
+        ] {
+            assert_eq!(parse_plant(ok).as_deref(), Ok(ok));
+        }
+        let e = parse_plant("udp:127.0.0.1:0").unwrap_err();
+        assert!(
+            e.starts_with(
+                "port 0 is not a plant's port; expected udp:HOST:PORT with PORT in 1..=65535"
+            ),
+            "{e}"
+        );
+        for bad in [
+            "udp:127.0.0.1",
+            "udp:127.0.0.1:",
+            "udp:127.0.0.1:65536",
+            "udp:[::1]",
+        ] {
+            let e = parse_plant(bad).unwrap_err();
+            assert!(
+                e.contains("has no port in 1..=65535; expected udp:HOST:PORT"),
+                "{bad}: {e}"
+            );
+        }
+    }
 }
