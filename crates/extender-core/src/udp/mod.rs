@@ -1,5 +1,5 @@
 //! The UDP bridge between the runtime and the plant (hardware I/O or the
-//! simulator served by `extender-rt plant-server`), protocol version 2.
+//! simulator served by `extender-rt plant-server`), protocol version 3.
 //! Frame layout and session rules: `docs/udp-protocol.md`. All fields
 //! little-endian, fixed 88-byte datagrams, each sealed with HMAC-SHA256.
 //!
@@ -7,6 +7,10 @@
 //! - a **session**: the host's hello carries a random 64-bit id (OS CSPRNG); the
 //!   plant accepts commands only with that id and from that address, and a new
 //!   hello takes over only after the session has been silent for the timeout;
+//! - a **two-step hello**: the plant answers a hello with a stateless cookie
+//!   ([`CookieJar`]: a MAC of the sender's address, the session id and the time)
+//!   and binds only on a second hello carrying it, for an id not bound before, so
+//!   a recorded hello is worthless and a hello flood neither binds nor locks out;
 //! - **authentication**: HMAC-SHA256 with a pre-shared key over every datagram,
 //!   verified in constant time (required off loopback);
 //! - **replay protection**: sequence numbers must increase, within a bounded
