@@ -66,6 +66,8 @@ def check_extender_controller(ctrl: Any, *, dt: float = LOOP_DT) -> None:
         f"the extender loop measures {_describe(list(EXTENDER_INPUTS))} (1 channel, or 2: "
         f"[Fs f_h, f̂_e] in N) and commands {_describe(list(EXTENDER_OUTPUTS))}"
     )
+    # The same rule as extender-rt's `run --plant sim|udp:` (extender_core::runtime::
+    # check_extender_channels, crates/extender-core/src/runtime.rs): change both together.
     bad_in = [c for c in ins if c[1] and c[1] != "N"]
     bad_out = [c for c in outs if c[1] and c[1] != "V"]
     if len(ins) not in (1, 2) or len(outs) != 1 or bad_in or bad_out:

@@ -8,8 +8,8 @@ use crate::estimator::{DeadZone, EstimatorConfig};
 use crate::format::StateSpaceMatrices;
 use crate::plant::{Encoder, LinkParams, PlantError};
 use crate::runtime::{
-    run_loop, LinkEstimator, LogRecord, LoopConfig, Pipeline, PipelineConfig, PipelineError,
-    RunStats,
+    check_log_size, run_loop, LinkEstimator, LogRecord, LogSizeError, LoopConfig, Pipeline,
+    PipelineConfig, PipelineError, RunStats, EXTENDER_LOG_COLUMNS,
 };
 use crate::safety::SafetyConfig;
 use crate::sim::{
@@ -32,6 +32,9 @@ pub enum ClosedLoopError {
     /// Estimator settings.
     #[error(transparent)]
     Estimator(#[from] PlantError),
+    /// The record would exceed `MAX_LOG_BYTES`.
+    #[error(transparent)]
+    LogSize(#[from] LogSizeError),
     /// An integer or a name of [`ClosedLoopSettings`] outside its range.
     #[error("{field} is {value}; expected {expected}")]
     Argument {
@@ -67,6 +70,8 @@ pub fn simulate_closed_loop(
     samples: u64,
 ) -> Result<(Vec<LogRecord>, RunStats), ClosedLoopError> {
     injection.validate()?;
+    // Before anything is allocated: the record is reserved for the whole run.
+    check_log_size(samples, EXTENDER_LOG_COLUMNS)?;
     let est = LinkEstimator::new(&estimator.cfg, &estimator.link, estimator.dead_zone)?;
     let mut p = Pipeline::new(pipeline, controller, est)?;
     let mut io = SimIo::with_injection(Simulator::new(plant)?, injection);
@@ -115,14 +120,37 @@ pub fn controller_from_matrices(
     if !(dt > 0.0 && dt.is_finite()) {
         return Err(invalid("dt", dt, "a finite period > 0 s"));
     }
+    check_limits(limits)?;
+    Ok(Controller::new(ss, dt, limits))
+}
+
+/// Output limits (min, max) as the controller clamps to them: each given bound
+/// finite, and min <= max when both are. `f64::clamp` panics on a NaN bound (a
+/// Rust panic across the FFI): refused here, naming the output and the side.
+pub fn check_limits(limits: &[(Option<f64>, Option<f64>)]) -> Result<(), SimError> {
     for (i, (lo, hi)) in limits.iter().enumerate() {
+        for (side, v) in [("min", lo), ("max", hi)] {
+            if let Some(v) = v {
+                if !v.is_finite() {
+                    return Err(SimError::Spec {
+                        field: "limits",
+                        value: format!("{v} for the {side} of output {i}"),
+                        expected: "finite bounds (None: unbounded on that side)",
+                    });
+                }
+            }
+        }
         if let (Some(lo), Some(hi)) = (lo, hi) {
-            if lo > hi || lo.is_nan() || hi.is_nan() {
-                return Err(invalid("limits", i as f64, "min <= max for every output"));
+            if lo > hi {
+                return Err(SimError::Spec {
+                    field: "limits",
+                    value: format!("min {lo} > max {hi} for output {i}"),
+                    expected: "min <= max for every output",
+                });
             }
         }
     }
-    Ok(Controller::new(ss, dt, limits))
+    Ok(())
 }
 
 /// Everything a closed-loop run takes, as `extender._core.simulate_closed_loop`
@@ -259,4 +287,55 @@ fn integer<T: TryFrom<i64>>(
         value: value.to_string(),
         expected,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::format::Matrix;
+
+    fn static_gain() -> StateSpaceMatrices {
+        let m = |rows, cols, data: Vec<f64>| Matrix { rows, cols, data };
+        StateSpaceMatrices {
+            a: m(0, 0, vec![]),
+            b: m(0, 1, vec![]),
+            c: m(1, 0, vec![]),
+            d: m(1, 1, vec![0.01]),
+        }
+    }
+
+    #[test]
+    fn non_finite_or_crossed_limits_are_an_error_not_a_panic() {
+        let ss = static_gain();
+        for (lim, want) in [
+            ((None, Some(f64::NAN)), "NaN for the max of output 0"),
+            ((Some(f64::NAN), None), "NaN for the min of output 0"),
+            ((Some(f64::INFINITY), None), "inf for the min of output 0"),
+            ((Some(1.0), Some(-1.0)), "min 1 > max -1 for output 0"),
+        ] {
+            let e = controller_from_matrices(&ss, 1e-3, &[lim])
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with("limits is `") && e.contains(want), "{e}");
+        }
+        assert!(controller_from_matrices(&ss, 1e-3, &[(Some(-1.0), None)]).is_ok());
+    }
+
+    #[test]
+    fn a_run_beyond_the_log_cap_is_refused_before_it_starts() {
+        let e = simulate_closed_loop(
+            controller_from_matrices(&static_gain(), 1e-3, &[]).unwrap(),
+            PipelineConfig::default(),
+            ExtenderSimConfig::default(),
+            EstimatorSetup {
+                link: LinkParams::table1(),
+                cfg: EstimatorConfig::default(),
+                dead_zone: DeadZone::Paper,
+            },
+            Injection::default(),
+            10_000_000_000,
+        )
+        .unwrap_err();
+        assert!(matches!(e, ClosedLoopError::LogSize(_)), "{e}");
+    }
 }

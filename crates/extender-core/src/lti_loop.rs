@@ -40,14 +40,16 @@
 //! the extender's own loop ([`crate::runtime`]) and are not used here: a generic
 //! plant has no link to estimate forces on.
 //!
-//! Everything is allocated in [`LtiLoop::new`] (and the log before the run):
-//! [`LtiLoop::step`] allocates nothing.
+//! Everything is allocated in [`LtiLoop::new`] (and the log before the run: an
+//! [`LtiLog`] reserved for it, or an [`LtiCsvLog`]'s buffer): [`LtiLoop::step`]
+//! and the sinks' `record` allocate nothing.
 
 use crate::format::{Channel, ControllerFile};
 use crate::lti_plant::{LtiPlant, PlantFile};
-use crate::runtime::{drive, LoopBody, LoopConfig, RunStats};
+use crate::runtime::{check_log_size, drive, LogSizeError, LoopBody, LoopConfig, RunStats};
 use crate::safety::{Fault, FaultCounts, Safety, SafetyConfig};
 use crate::Controller;
+use std::io::Write as _;
 use std::sync::atomic::AtomicBool;
 use thiserror::Error;
 
@@ -221,6 +223,19 @@ pub enum LtiLoopError {
         /// Its unit.
         unit: String,
     },
+    /// Two columns of the CSV log would have one name.
+    #[error("--log: {first} and {second} would both be column `{column}`; expected unique column names (rename one of them in its file)")]
+    LogColumns {
+        /// The column name.
+        column: String,
+        /// What gives the first column, e.g. "plant output `t`".
+        first: String,
+        /// What gives the second, e.g. "the time column".
+        second: String,
+    },
+    /// The in-memory record would exceed `MAX_LOG_BYTES`.
+    #[error(transparent)]
+    LogSize(#[from] LogSizeError),
     /// A safety setting is out of range.
     #[error("{field} is {value}; expected {expected}")]
     Setting {
@@ -671,8 +686,17 @@ impl LtiLog {
             fault: Vec::with_capacity(samples),
         }
     }
+}
 
-    fn push(&mut self, lp: &LtiLoop, t: f64, fault: u8) {
+/// Where the LTI loop hands each sample (outside the timed compute section);
+/// implementations must not allocate per sample.
+pub trait LtiSink {
+    /// The sample just run: `lp`'s outputs, inputs and commands, its time and fault code.
+    fn record(&mut self, lp: &LtiLoop, t: f64, fault: u8);
+}
+
+impl LtiSink for LtiLog {
+    fn record(&mut self, lp: &LtiLoop, t: f64, fault: u8) {
         // Only within the reserved capacity: the hot loop never reallocates.
         if self.t.len() < self.t.capacity() {
             self.t.push(t);
@@ -684,25 +708,146 @@ impl LtiLog {
     }
 }
 
+/// One CSV field per RFC 4180: quoted (quotes doubled) when it holds a comma, a
+/// quote, CR or LF, as is otherwise.
+pub fn csv_field(s: &str) -> std::borrow::Cow<'_, str> {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\"")).into()
+    } else {
+        s.into()
+    }
+}
+
+/// The CSV log's column names: `t`, the plant outputs, the plant inputs,
+/// `cmd:NAME` per controller output, `fault`. Two columns of one name (a plant
+/// output named `t`, an input and an output of one name, ...) are refused,
+/// naming both.
+pub fn lti_csv_columns(
+    plant: &PlantFile,
+    controller: &ControllerFile,
+) -> Result<Vec<String>, LtiLoopError> {
+    let mut cols: Vec<(String, String)> = vec![("t".into(), "the time column".into())];
+    cols.extend(
+        plant
+            .outputs
+            .iter()
+            .map(|c| (c.name.clone(), format!("plant output `{}`", c.name))),
+    );
+    cols.extend(
+        plant
+            .inputs
+            .iter()
+            .map(|c| (c.name.clone(), format!("plant input `{}`", c.name))),
+    );
+    cols.extend(controller.outputs.iter().map(|c| {
+        (
+            format!("cmd:{}", c.name),
+            format!("controller output `{}` (as `cmd:{}`)", c.name, c.name),
+        )
+    }));
+    cols.push(("fault".into(), "the fault column".into()));
+    for (i, (name, what)) in cols.iter().enumerate() {
+        if let Some((_, first)) = cols[..i].iter().find(|(n, _)| n == name) {
+            return Err(LtiLoopError::LogColumns {
+                column: name.clone(),
+                first: first.clone(),
+                second: what.clone(),
+            });
+        }
+    }
+    Ok(cols.into_iter().map(|(n, _)| n).collect())
+}
+
+/// The CSV header line of `columns` (RFC 4180 quoting, no newline).
+fn csv_header(columns: &[String]) -> String {
+    columns
+        .iter()
+        .map(|c| csv_field(c))
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// One row: t, outputs, inputs, commands, fault (no allocation).
+fn write_lti_row<W: std::io::Write>(
+    w: &mut W,
+    t: f64,
+    outputs: &[f64],
+    inputs: &[f64],
+    commands: &[f64],
+    fault: u8,
+) -> std::io::Result<()> {
+    write!(w, "{t}")?;
+    for v in outputs.iter().chain(inputs).chain(commands) {
+        write!(w, ",{v}")?;
+    }
+    writeln!(w, ",{fault}")
+}
+
+/// An LTI run's CSV log streamed to `W` as the run goes (the extender's
+/// [`crate::runtime::CsvLog`] has the same design and hot-path rules: a buffer of
+/// [`crate::runtime::LOG_BUFFER_BYTES`] allocated before the run, rows formatted
+/// into it with `write!` between the sample's compute and the next deadline, one
+/// `write(2)` when it is full; the first I/O error is kept and reported by
+/// [`LtiCsvLog::finish`]).
+#[derive(Debug)]
+pub struct LtiCsvLog<W: std::io::Write> {
+    w: std::io::BufWriter<W>,
+    error: Option<std::io::Error>,
+    rows: u64,
+}
+
+impl<W: std::io::Write> LtiCsvLog<W> {
+    /// Checks the column names ([`lti_csv_columns`]) and writes the header.
+    pub fn new(w: W, plant: &PlantFile, controller: &ControllerFile) -> Result<Self, LtiLoopError> {
+        let header = csv_header(&lti_csv_columns(plant, controller)?);
+        let mut w = std::io::BufWriter::with_capacity(crate::runtime::LOG_BUFFER_BYTES, w);
+        let error = writeln!(w, "{header}").err();
+        Ok(LtiCsvLog { w, error, rows: 0 })
+    }
+
+    /// Flushes what is buffered; the rows written, or the first error.
+    pub fn finish(mut self) -> std::io::Result<u64> {
+        if let Some(e) = self.error.take() {
+            return Err(std::io::Error::new(
+                e.kind(),
+                format!("{e} (after {} rows)", self.rows),
+            ));
+        }
+        self.w.flush()?;
+        Ok(self.rows)
+    }
+}
+
+impl<W: std::io::Write> LtiSink for LtiCsvLog<W> {
+    fn record(&mut self, lp: &LtiLoop, t: f64, fault: u8) {
+        if self.error.is_none() {
+            match write_lti_row(&mut self.w, t, &lp.y, &lp.u_full, &lp.u_cmd, fault) {
+                Ok(()) => self.rows += 1,
+                Err(e) => self.error = Some(e),
+            }
+        }
+    }
+}
+
 /// Runs `lp` for `cfg.samples` samples (or until `stop`), on deadlines of
 /// `cfg.period_ns` when `cfg.realtime`, else as fast as possible; the timing
 /// report is the extender loop's ([`crate::runtime::run_loop`]).
 pub fn run_lti_loop(
     lp: &mut LtiLoop,
     cfg: &LoopConfig,
-    log: Option<&mut LtiLog>,
+    log: Option<&mut dyn LtiSink>,
     stop: &AtomicBool,
 ) -> RunStats {
     drive(&mut LtiLoopBody { lp, log }, cfg, stop)
 }
 
 /// The LTI loop as the shared driver runs it.
-struct LtiLoopBody<'a> {
+struct LtiLoopBody<'a, 'l> {
     lp: &'a mut LtiLoop,
-    log: Option<&'a mut LtiLog>,
+    log: Option<&'a mut (dyn LtiSink + 'l)>,
 }
 
-impl LoopBody for LtiLoopBody<'_> {
+impl LoopBody for LtiLoopBody<'_, '_> {
     /// The sample's time and fault code.
     type Out = (f64, u8);
 
@@ -717,7 +862,7 @@ impl LoopBody for LtiLoopBody<'_> {
 
     fn record(&mut self, (t, fault): Self::Out) {
         if let Some(l) = self.log.as_deref_mut() {
-            l.push(self.lp, t, fault);
+            l.record(self.lp, t, fault);
         }
     }
 
@@ -746,6 +891,10 @@ pub fn simulate_lti(
             }
         }
     }
+    // Before anything is allocated: t, outputs, inputs, commands and the fault code,
+    // one 8-byte column each (as python/extender/simulate.py counts them).
+    let columns = 2 + plant.outputs.len() + plant.inputs.len() + controller.outputs.len();
+    check_log_size(samples, columns)?;
     let mut lp = LtiLoop::new(controller, plant, opts, signals)?;
     let cfg = LoopConfig {
         samples,
@@ -760,38 +909,33 @@ pub fn simulate_lti(
 }
 
 /// Writes an LTI run's log as CSV: `t`, one column per plant output, per plant
-/// input (as applied) and per controller command (`cmd:NAME`), and `fault`.
-/// Numbers are printed in Rust's shortest round-trip form, so the file holds
-/// exactly the values computed.
+/// input (as applied) and per controller command (`cmd:NAME`), and `fault`
+/// ([`lti_csv_columns`]: duplicate names are an `InvalidInput` error; names are
+/// quoted per RFC 4180). Numbers are printed in Rust's shortest round-trip form,
+/// so the file holds exactly the values computed.
 pub fn write_lti_csv<W: std::io::Write>(
     w: &mut W,
     log: &LtiLog,
     plant: &PlantFile,
     controller: &ControllerFile,
 ) -> std::io::Result<()> {
-    let mut header = vec!["t".to_string()];
-    header.extend(plant.outputs.iter().map(|c| c.name.clone()));
-    header.extend(plant.inputs.iter().map(|c| c.name.clone()));
-    header.extend(controller.outputs.iter().map(|c| format!("cmd:{}", c.name)));
-    header.push("fault".into());
-    writeln!(w, "{}", header.join(","))?;
+    let columns = lti_csv_columns(plant, controller)
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()))?;
+    writeln!(w, "{}", csv_header(&columns))?;
     let (p, m, mc) = (
         plant.outputs.len(),
         plant.inputs.len(),
         controller.outputs.len(),
     );
     for (k, t) in log.t.iter().enumerate() {
-        write!(w, "{t}")?;
-        for v in &log.outputs[k * p..(k + 1) * p] {
-            write!(w, ",{v}")?;
-        }
-        for v in &log.inputs[k * m..(k + 1) * m] {
-            write!(w, ",{v}")?;
-        }
-        for v in &log.commands[k * mc..(k + 1) * mc] {
-            write!(w, ",{v}")?;
-        }
-        writeln!(w, ",{}", log.fault[k])?;
+        write_lti_row(
+            w,
+            *t,
+            &log.outputs[k * p..(k + 1) * p],
+            &log.inputs[k * m..(k + 1) * m],
+            &log.commands[k * mc..(k + 1) * mc],
+            log.fault[k],
+        )?;
     }
     w.flush()
 }
@@ -923,6 +1067,83 @@ mod tests {
             Ok(Signal::Step { amp: 0.01, t0: 0.0 })
         );
         assert!(Signal::parse("step:nan").is_err() && Signal::parse("ramp:1").is_err());
+    }
+
+    #[test]
+    fn csv_names_are_quoted_and_duplicate_columns_refused() {
+        assert_eq!(csv_field("x"), "x");
+        assert_eq!(csv_field("a,b"), "\"a,b\"");
+        assert_eq!(csv_field("a\nb"), "\"a\nb\"");
+        assert_eq!(csv_field("say \"hi\""), "\"say \"\"hi\"\"\"");
+        let k = gain(1.0, 1.0);
+        let mut p = plant("");
+        p.outputs[1].name = "x,y\nz".into();
+        let cols = lti_csv_columns(&p, &k).unwrap();
+        assert_eq!(cols, ["t", "e", "x,y\nz", "f", "r", "cmd:f", "fault"]);
+        assert_eq!(csv_header(&cols), "t,e,\"x,y\nz\",f,r,cmd:f,fault");
+        for (field, name, want) in [
+            (
+                "out",
+                "t",
+                "the time column and plant output `t` would both be column `t`",
+            ),
+            ("out", "fault", "plant output `fault` and the fault column"),
+            (
+                "out",
+                "r",
+                "plant output `r` and plant input `r` would both be column `r`",
+            ),
+            (
+                "out",
+                "cmd:f",
+                "plant output `cmd:f` and controller output `f` (as `cmd:f`)",
+            ),
+        ] {
+            let mut p = plant("");
+            assert_eq!(field, "out");
+            p.outputs[1].name = name.into();
+            let e = lti_csv_columns(&p, &k).unwrap_err().to_string();
+            assert!(e.contains(want) && e.starts_with("--log: "), "{e}");
+        }
+    }
+
+    #[test]
+    fn streamed_lti_csv_is_the_buffered_csv() {
+        let (k, p) = (gain(2.0, 100.0), plant(""));
+        let sig = || vec![("r".into(), Signal::Step { amp: 1.0, t0: 0.0 })];
+        let (log, _) = simulate_lti(&k, &p, &LtiOptions::default(), sig(), 200).unwrap();
+        let mut whole = Vec::new();
+        write_lti_csv(&mut whole, &log, &p, &k).unwrap();
+        let mut lp = LtiLoop::new(&k, &p, &LtiOptions::default(), sig()).unwrap();
+        let mut csv = LtiCsvLog::new(Vec::new(), &p, &k).unwrap();
+        let cfg = LoopConfig {
+            samples: 200,
+            realtime: false,
+            spin_ns: 0,
+            period_ns: 1_000_000,
+        };
+        run_lti_loop(&mut lp, &cfg, Some(&mut csv), &AtomicBool::new(false));
+        assert_eq!(csv.rows, 200);
+        let bytes = csv.w.into_inner().unwrap();
+        assert_eq!(
+            String::from_utf8(bytes).unwrap(),
+            String::from_utf8(whole).unwrap()
+        );
+    }
+
+    #[test]
+    fn simulate_lti_refuses_a_record_beyond_the_cap() {
+        // 7 columns (t, 2 outputs, 2 inputs, 1 command, fault): 2^40 samples are 56 TiB.
+        let e = simulate_lti(
+            &gain(1.0, 1.0),
+            &plant(""),
+            &LtiOptions::default(),
+            vec![],
+            1 << 40,
+        )
+        .unwrap_err();
+        assert!(matches!(e, LtiLoopError::LogSize(_)), "{e}");
+        assert!(e.to_string().contains("2 GiB"), "{e}");
     }
 
     #[test]

@@ -21,7 +21,9 @@
 //! the two-measurement option `[Fs f_h; Ef f_e]`, here `[Fs f_h; f̂_e]`.
 //!
 //! Per sample nothing is allocated: filters, estimator and controller own fixed
-//! state, and the log is a `Vec` reserved for the whole run before it starts.
+//! state, and the log is a [`RecordSink`]: a `Vec` reserved for the whole run
+//! before it starts (in-memory runs, capped by [`MAX_LOG_BYTES`]), or a
+//! [`CsvLog`] streaming rows to a file through a buffer allocated before the run.
 
 use crate::estimator::{DeadZone, Ef4, EstimatorConfig, ForceEstimator, MAX_LOOKAHEAD};
 use crate::filters::{butterworth2, ef4, Sos};
@@ -29,6 +31,7 @@ use crate::plant::{LinkParams, PlantError};
 use crate::safety::{Fault, FaultCounts, Safety, SafetyConfig};
 use crate::timing::{now_ns, Histogram, PeriodicTimer};
 use crate::Controller;
+use std::io::Write as _;
 use std::sync::atomic::{AtomicBool, Ordering};
 use thiserror::Error;
 
@@ -538,18 +541,15 @@ pub fn install_stop_handler() -> &'static AtomicBool {
 }
 
 /// Runs the pipeline against `io` for `cfg.samples` samples (or until `stop`),
-/// appending one record per sample to `log` if given (reserve it first: see
-/// [`LogRecord`]). On exit 0 V is written once more.
+/// handing one record per sample to `log` if given (a `Vec` must be reserved
+/// first: it never grows in the loop). On exit 0 V is written once more.
 pub fn run_loop<E: ExternalForceEstimator, P: PlantIo>(
     io: &mut P,
     pipeline: &mut Pipeline<E>,
     cfg: &LoopConfig,
-    mut log: Option<&mut Vec<LogRecord>>,
+    log: Option<&mut dyn RecordSink<LogRecord>>,
     stop: &AtomicBool,
 ) -> RunStats {
-    if let Some(l) = log.as_deref_mut() {
-        l.reserve(cfg.samples as usize);
-    }
     let mut body = PipelineLoop {
         io,
         pipeline,
@@ -618,14 +618,14 @@ pub(crate) fn drive<B: LoopBody>(body: &mut B, cfg: &LoopConfig, stop: &AtomicBo
 }
 
 /// The extender's loop: read → pipeline → write, against any [`PlantIo`].
-struct PipelineLoop<'a, E, P> {
+struct PipelineLoop<'a, 'l, E, P> {
     io: &'a mut P,
     pipeline: &'a mut Pipeline<E>,
-    log: Option<&'a mut Vec<LogRecord>>,
+    log: Option<&'a mut (dyn RecordSink<LogRecord> + 'l)>,
     dt: f64,
 }
 
-impl<E: ExternalForceEstimator, P: PlantIo> LoopBody for PipelineLoop<'_, E, P> {
+impl<E: ExternalForceEstimator, P: PlantIo> LoopBody for PipelineLoop<'_, '_, E, P> {
     type Out = (Sample, Option<Truth>);
 
     fn trip_stop(&mut self) {
@@ -656,13 +656,11 @@ impl<E: ExternalForceEstimator, P: PlantIo> LoopBody for PipelineLoop<'_, E, P> 
 
     fn record(&mut self, (s, truth): Self::Out) {
         if let Some(l) = self.log.as_deref_mut() {
-            if l.len() < l.capacity() {
-                l.push(LogRecord {
-                    t: s.k as f64 * self.dt,
-                    sample: s,
-                    truth,
-                });
-            }
+            l.record(&LogRecord {
+                t: s.k as f64 * self.dt,
+                sample: s,
+                truth,
+            });
         }
     }
 
@@ -678,39 +676,212 @@ impl<E: ExternalForceEstimator, P: PlantIo> LoopBody for PipelineLoop<'_, E, P> 
     }
 }
 
+/// The CSV log's header (the extender's columns are fixed: no channel names).
+pub const CSV_HEADER: &str =
+    "t,fresh,q,f_h,f_h_filt,f_ex_hat,f_e_hat,y,u_cmd,u,fault,q_true,qd_true,f_h_true,f_e_true,u_n,u_motor";
+
+/// One CSV line of a record (no allocation: numbers are formatted on the stack).
+fn write_row<W: std::io::Write>(w: &mut W, r: &LogRecord) -> std::io::Result<()> {
+    let s = &r.sample;
+    write!(
+        w,
+        "{},{},{},{},{},{},{},{},{},{},{}",
+        r.t,
+        s.fresh as u8,
+        s.q,
+        s.f_h,
+        s.f_h_filt,
+        s.f_ex_hat,
+        s.f_e_hat,
+        s.y,
+        s.u_cmd,
+        s.u,
+        s.fault
+    )?;
+    match r.truth {
+        Some(t) => writeln!(
+            w,
+            ",{},{},{},{},{},{}",
+            t.q, t.qd, t.f_h, t.f_e, t.u_n, t.u_motor
+        ),
+        None => writeln!(w, ",,,,,,"),
+    }
+}
+
 /// Writes the log as CSV (header + one line per sample).
 pub fn write_csv<W: std::io::Write>(w: &mut W, log: &[LogRecord]) -> std::io::Result<()> {
-    writeln!(
-        w,
-        "t,fresh,q,f_h,f_h_filt,f_ex_hat,f_e_hat,y,u_cmd,u,fault,q_true,qd_true,f_h_true,f_e_true,u_n,u_motor"
-    )?;
+    writeln!(w, "{CSV_HEADER}")?;
     for r in log {
-        let s = &r.sample;
-        write!(
-            w,
-            "{},{},{},{},{},{},{},{},{},{},{}",
-            r.t,
-            s.fresh as u8,
-            s.q,
-            s.f_h,
-            s.f_h_filt,
-            s.f_ex_hat,
-            s.f_e_hat,
-            s.y,
-            s.u_cmd,
-            s.u,
-            s.fault
-        )?;
-        match r.truth {
-            Some(t) => writeln!(
-                w,
-                ",{},{},{},{},{},{}",
-                t.q, t.qd, t.f_h, t.f_e, t.u_n, t.u_motor
-            )?,
-            None => writeln!(w, ",,,,,,")?,
-        }
+        write_row(w, r)?;
     }
     w.flush()
+}
+
+/// Where a loop hands each sample's record (outside the timed compute section).
+/// Implementations must not allocate per record.
+pub trait RecordSink<R> {
+    /// One sample's record.
+    fn record(&mut self, r: &R);
+}
+
+/// A reserved `Vec` keeps records up to its capacity and never grows (the loop
+/// must not allocate): reserve it for the run (checked by [`check_log_size`]).
+impl<R: Copy> RecordSink<R> for Vec<R> {
+    fn record(&mut self, r: &R) {
+        if self.len() < self.capacity() {
+            self.push(*r);
+        }
+    }
+}
+
+/// Capacity of a streamed log's buffer, bytes (1 MiB: ~10 000 rows of the
+/// extender's log, i.e. one `write(2)` every ~10 s at 1 kHz).
+pub const LOG_BUFFER_BYTES: usize = 1 << 20;
+
+/// A CSV log streamed to `W` as the run goes, so a long run (a day at 1 kHz)
+/// needs no memory for its log.
+///
+/// Hot path: the buffer ([`LOG_BUFFER_BYTES`]) is allocated in [`CsvLog::new`],
+/// before the run; a row is formatted straight into it with `write!` (numbers on
+/// the stack, nothing on the heap), after the sample's compute time is taken and
+/// before the next deadline is waited for. When the buffer is full it is handed
+/// to the OS with one `write(2)` (into the page cache; no allocation). The first
+/// I/O error is kept, no further rows are written, and [`CsvLog::finish`]
+/// reports it with the number of rows that made it.
+#[derive(Debug)]
+pub struct CsvLog<W: std::io::Write> {
+    w: std::io::BufWriter<W>,
+    error: Option<std::io::Error>,
+    rows: u64,
+}
+
+impl<W: std::io::Write> CsvLog<W> {
+    /// Writes the header into the buffer and returns the log.
+    pub fn new(w: W) -> std::io::Result<Self> {
+        let mut w = std::io::BufWriter::with_capacity(LOG_BUFFER_BYTES, w);
+        writeln!(w, "{CSV_HEADER}")?;
+        Ok(CsvLog {
+            w,
+            error: None,
+            rows: 0,
+        })
+    }
+
+    /// Flushes what is buffered; the rows written, or the first error.
+    pub fn finish(mut self) -> std::io::Result<u64> {
+        if let Some(e) = self.error.take() {
+            return Err(std::io::Error::new(
+                e.kind(),
+                format!("{e} (after {} rows)", self.rows),
+            ));
+        }
+        self.w.flush()?;
+        Ok(self.rows)
+    }
+}
+
+impl<W: std::io::Write> RecordSink<LogRecord> for CsvLog<W> {
+    fn record(&mut self, r: &LogRecord) {
+        if self.error.is_none() {
+            match write_row(&mut self.w, r) {
+                Ok(()) => self.rows += 1,
+                Err(e) => self.error = Some(e),
+            }
+        }
+    }
+}
+
+/// Largest per-sample record an in-memory run may allocate, bytes (2 GiB):
+/// samples × channels × 8. The same cap as Python's `extender.simulate.MAX_LOG_BYTES`
+/// (python/extender/simulate.py), here so that direct `extender._core` callers
+/// (`simulate_closed_loop`, `simulate_lti`) are refused before any allocation
+/// rather than aborted by it.
+pub const MAX_LOG_BYTES: u64 = 2 * 1024 * 1024 * 1024;
+
+/// A run whose in-memory record would exceed [`MAX_LOG_BYTES`].
+#[derive(Debug, Error, PartialEq)]
+#[error("samples is {samples}: {samples} samples x {columns} channels x 8 bytes = {bytes} bytes of record; expected at most {max} bytes (MAX_LOG_BYTES, 2 GiB): run a shorter simulation")]
+pub struct LogSizeError {
+    /// Samples asked for.
+    pub samples: u64,
+    /// Channels per sample (8-byte columns).
+    pub columns: u64,
+    /// samples × columns × 8.
+    pub bytes: u128,
+    /// [`MAX_LOG_BYTES`].
+    pub max: u64,
+}
+
+/// Refuses a record of `samples` × `columns` 8-byte values beyond [`MAX_LOG_BYTES`]
+/// (checked u128 arithmetic, saturating: no overflow whatever the inputs).
+pub fn check_log_size(samples: u64, columns: usize) -> Result<(), LogSizeError> {
+    let bytes = (samples as u128)
+        .checked_mul(columns as u128)
+        .and_then(|v| v.checked_mul(8))
+        .unwrap_or(u128::MAX);
+    if bytes > MAX_LOG_BYTES as u128 {
+        return Err(LogSizeError {
+            samples,
+            columns: columns as u64,
+            bytes,
+            max: MAX_LOG_BYTES,
+        });
+    }
+    Ok(())
+}
+
+/// 8-byte columns of the extender loop's in-memory record as the binding returns
+/// it (the same count as `_EXTENDER_COLUMNS` in python/extender/simulate.py).
+pub const EXTENDER_LOG_COLUMNS: usize = 17;
+
+/// A controller whose channels are not the extender loop's (see
+/// [`check_extender_channels`]).
+#[derive(Debug, Error, PartialEq)]
+#[error("controller `{name}` maps {inputs} to {outputs}, but the extender loop measures force measurement [N] (1 channel, or 2: [Fs f_h, f_e_hat] in N) and commands motor voltage [V]; it is not a controller for this plant")]
+pub struct ChannelMismatch {
+    /// Controller name.
+    pub name: String,
+    /// The controller's inputs, as `name [unit]`.
+    pub inputs: String,
+    /// The controller's outputs, as `name [unit]`.
+    pub outputs: String,
+}
+
+/// Does a controller's file fit the extender loop? 1 or 2 inputs in N, 1 output
+/// in V; a channel without a unit is accepted (the file says nothing), and names
+/// are free. The same rule as Python's `extender.compat.check_extender_controller`
+/// (python/extender/compat.py): change both together.
+pub fn check_extender_channels(
+    name: &str,
+    inputs: &[crate::format::Channel],
+    outputs: &[crate::format::Channel],
+) -> Result<(), ChannelMismatch> {
+    let describe = |ch: &[crate::format::Channel]| {
+        if ch.is_empty() {
+            return "none".to_string();
+        }
+        ch.iter()
+            .map(|c| {
+                let unit = if c.unit.is_empty() {
+                    "no unit"
+                } else {
+                    &c.unit
+                };
+                format!("{} [{unit}]", c.name)
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let bad_in = inputs.iter().any(|c| !c.unit.is_empty() && c.unit != "N");
+    let bad_out = outputs.iter().any(|c| !c.unit.is_empty() && c.unit != "V");
+    if !(inputs.len() == 1 || inputs.len() == 2) || outputs.len() != 1 || bad_in || bad_out {
+        return Err(ChannelMismatch {
+            name: name.to_owned(),
+            inputs: describe(inputs),
+            outputs: describe(outputs),
+        });
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -857,6 +1028,76 @@ mod tests {
             Pipeline::new(cfg, gain(1.0, 1), NoEstimator::new(50.0, 1e-3)),
             Err(PipelineError::Period { .. })
         ));
+    }
+
+    #[test]
+    fn streamed_csv_is_the_buffered_csv_and_keeps_every_row() {
+        let mut p = pipeline(1.0);
+        let recs: Vec<LogRecord> = (0..300)
+            .map(|k| LogRecord {
+                t: k as f64 * 1e-3,
+                sample: p.step(frame(k, 0.0, 1.0), 0),
+                truth: None,
+            })
+            .collect();
+        let mut whole = Vec::new();
+        write_csv(&mut whole, &recs).unwrap();
+        let mut streamed = CsvLog::new(Vec::new()).unwrap();
+        for r in &recs {
+            streamed.record(r);
+        }
+        let rows = streamed.rows;
+        let bytes = streamed.w.into_inner().unwrap();
+        assert_eq!(rows, 300);
+        assert_eq!(
+            String::from_utf8(bytes).unwrap(),
+            String::from_utf8(whole).unwrap()
+        );
+    }
+
+    #[test]
+    fn log_size_is_capped_before_any_allocation() {
+        assert!(check_log_size(1000, EXTENDER_LOG_COLUMNS).is_ok());
+        // 1e7 s at 1 kHz: 1e10 samples x 17 x 8 = 1.36e12 bytes.
+        let e = check_log_size(10_000_000_000, EXTENDER_LOG_COLUMNS).unwrap_err();
+        assert_eq!(e.bytes, 1_360_000_000_000);
+        let m = e.to_string();
+        assert!(
+            m.contains("samples is 10000000000") && m.contains("2 GiB"),
+            "{m}"
+        );
+        assert!(check_log_size(u64::MAX, usize::MAX).is_err(), "no overflow");
+        // exactly at the cap is allowed
+        assert!(check_log_size(MAX_LOG_BYTES / 8, 1).is_ok());
+        assert!(check_log_size(MAX_LOG_BYTES / 8 + 1, 1).is_err());
+    }
+
+    #[test]
+    fn extender_channels_follow_the_compat_rule() {
+        let ch = |n: &str, u: &str| crate::format::Channel {
+            name: n.into(),
+            unit: u.into(),
+            min: None,
+            max: None,
+        };
+        assert!(check_extender_channels("k", &[ch("y", "N")], &[ch("u", "V")]).is_ok());
+        assert!(check_extender_channels("k", &[ch("y", "")], &[ch("u", "")]).is_ok());
+        assert!(
+            check_extender_channels("k", &[ch("a", "N"), ch("b", "N")], &[ch("u", "V")]).is_ok()
+        );
+        let e = check_extender_channels("k", &[ch("f", "kN")], &[ch("valve_position", "mV")])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("controller `k` maps f [kN] to valve_position [mV]")
+                && e.contains("force measurement [N]")
+                && e.contains("motor voltage [V]"),
+            "{e}"
+        );
+        assert!(
+            check_extender_channels("k", &[ch("y", "N")], &[ch("u", "V"), ch("v", "V")]).is_err()
+        );
+        assert!(check_extender_channels("k", &[], &[ch("u", "V")]).is_err());
     }
 
     /// Random 2-state controllers (stable or not), random frames including NaN,

@@ -186,7 +186,9 @@ fn loop_error(e: LtiLoopError) -> PyErr {
         LtiLoopError::Setting { .. }
         | LtiLoopError::BadSignal { .. }
         | LtiLoopError::NotExogenous { .. }
-        | LtiLoopError::NoBound { .. } => PyValueError::new_err(e.to_string()),
+        | LtiLoopError::NoBound { .. }
+        | LtiLoopError::LogSize(_)
+        | LtiLoopError::LogColumns { .. } => PyValueError::new_err(e.to_string()),
         _ => LoopMismatchError::new_err(e.to_string()),
     }
 }
