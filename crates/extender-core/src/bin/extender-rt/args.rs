@@ -293,12 +293,100 @@ pub(super) fn resolve(spec: &str, field: &str) -> Result<SocketAddr, String> {
         .ok_or_else(|| format!("{field} is `{spec}`; expected HOST:PORT that resolves"))
 }
 
-/// Samples of period `dt` (s) in `duration` (s), at least one.
+/// Most samples one run may have: a day (the longest `--duration`) at 1 kHz is
+/// 86.4 million; 100 million leaves room for that and refuses the runs that would
+/// not end (dt = 1e-9 s for 10 s is 10 billion samples; dt = 1e-300 s overflows).
+pub(super) const MAX_RUN_SAMPLES: u64 = 100_000_000;
+
+/// The sample periods `--realtime` can keep, s: below 10 µs the OS's wake-up
+/// latency alone is longer than a period; above 1 s a deadline is a long sleep
+/// (dt = 1e6 s would wait 11 days for its first sample).
+pub(super) const REALTIME_DT_RANGE: (f64, f64) = (1e-5, 1.0);
+
+/// Samples of period `dt` (s) in `duration` (s), at least one, computed up front:
+/// `--duration` in (0, 86400] s, `dt` (the controller file's, named `dt_source`)
+/// finite and > 0, samples at most [`MAX_RUN_SAMPLES`], and with `--realtime` dt
+/// within [`REALTIME_DT_RANGE`].
+pub(super) fn run_samples(
+    duration: f64,
+    dt: f64,
+    dt_source: &str,
+    realtime: bool,
+) -> Result<u64, String> {
+    if !(dt > 0.0 && dt.is_finite()) {
+        return Err(format!(
+            "{dt_source} is {} s; expected a finite sample period > 0 s",
+            num(dt)
+        ));
+    }
+    let (lo, hi) = REALTIME_DT_RANGE;
+    if realtime && !(lo..=hi).contains(&dt) {
+        return Err(format!(
+            "--realtime with {dt_source} = {} s; expected a sample period in [{}, {hi}] s for real-time deadlines (run without --realtime, or export the controller at another dt)",
+            num(dt),
+            num(lo)
+        ));
+    }
+    let samples = samples_of(duration, dt)?;
+    if samples > MAX_RUN_SAMPLES {
+        return Err(format!(
+            "--duration {duration} s at {dt_source} = {} s is {} samples; expected at most {MAX_RUN_SAMPLES} (a day at 1 kHz): run for less than {} s",
+            num(dt),
+            num((duration / dt).round()),
+            num(MAX_RUN_SAMPLES as f64 * dt)
+        ));
+    }
+    Ok(samples)
+}
+
+/// A number for a message: plain, or in e-notation when tiny or huge (1e-300).
+fn num(v: f64) -> String {
+    if v != 0.0 && !(1e-4..1e12).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+/// Samples of period `dt` (s) in `duration` (s), at least one (saturating: a
+/// quotient beyond u64 is u64::MAX, for the caller's cap to refuse).
 pub(super) fn samples_of(duration: f64, dt: f64) -> Result<u64, String> {
     if !(duration > 0.0 && duration.is_finite() && duration <= 86_400.0) {
         return Err(format!(
             "--duration is {duration}; expected a duration in (0, 86400] s"
         ));
     }
-    Ok((duration / dt).round().max(1.0) as u64)
+    let n = (duration / dt).round().max(1.0);
+    // `as` saturates (inf -> u64::MAX); NaN cannot occur (both finite, dt > 0).
+    Ok(if n.is_finite() { n as u64 } else { u64::MAX })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dt_extremes_are_refused_before_the_run() {
+        let e = run_samples(10.0, 1e-300, "--controller dt", false).unwrap_err();
+        assert!(
+            e.contains("dt = 1e-300 s is 9.999999999999999e300 samples") && e.contains("at most 100000000"),
+            "{e}"
+        );
+        assert!(e.len() < 300, "{e}");
+        let e = run_samples(10.0, 1e-9, "--controller dt", false).unwrap_err();
+        assert!(
+            e.contains("10000000000 samples") && e.contains("less than 0.1 s"),
+            "{e}"
+        );
+        let e = run_samples(10.0, 1e6, "--controller dt", true).unwrap_err();
+        assert!(
+            e.contains("--realtime with --controller dt = 1000000 s") && e.contains("[1e-5, 1]"),
+            "{e}"
+        );
+        let e = run_samples(10.0, 1e-6, "--controller dt", true).unwrap_err();
+        assert!(e.contains("--realtime"), "{e}");
+        assert_eq!(run_samples(10.0, 1e6, "dt", false), Ok(1));
+        assert_eq!(run_samples(86_400.0, 1e-3, "dt", true), Ok(86_400_000));
+        assert!(run_samples(1.0, f64::NAN, "dt", false).is_err());
+    }
 }

@@ -2,13 +2,13 @@
 //! estimator, Fs/Ef filters, controller, safety) against the in-process
 //! simulator or a plant over UDP.
 
-use super::args::{auth_from, resolve, samples_of, RunArgs, AMPLIFIER_RANGE_V};
+use super::args::{auth_from, resolve, run_samples, RunArgs, AMPLIFIER_RANGE_V};
 use super::loop_setup::{baseline, open_log, safety_from_flags, start};
 use super::summary::{json_summary, print_summary, Finished, UdpReport};
 use extender_core::estimator::{DeadZone, EstimatorConfig};
 use extender_core::runtime::{
-    check_alpha, run_loop, write_csv, LinkEstimator, LogRecord, LoopConfig, Pipeline,
-    PipelineConfig, PlantIo, RunStats,
+    check_alpha, check_extender_channels, run_loop, CsvLog, LinkEstimator, LogRecord, LoopConfig,
+    Pipeline, PipelineConfig, PlantIo, RecordSink, RunStats,
 };
 use extender_core::sim::{ExtenderSimConfig, SimIo, Simulator};
 use extender_core::udp::{Auth, UdpConfig, UdpIo};
@@ -29,7 +29,11 @@ pub(super) fn cmd_run_extender(a: &RunArgs, file: &ControllerFile) -> Result<(),
             a.inputs[0]
         ));
     }
-    let samples = samples_of(a.duration, DT)?;
+    // The controller's channels must be the extender's (forces in N, volts out),
+    // by the rule of python/extender/compat.py (`check_extender_channels`).
+    check_extender_channels(&file.name, &file.inputs, &file.outputs)
+        .map_err(|e| format!("--controller: {e}"))?;
+    let samples = run_samples(a.duration, DT, "the extender's period", a.realtime)?;
     let u_max = a.u_max.unwrap_or(AMPLIFIER_RANGE_V);
     if u_max > AMPLIFIER_RANGE_V {
         return Err(format!(
@@ -61,21 +65,21 @@ pub(super) fn cmd_run_extender(a: &RunArgs, file: &ControllerFile) -> Result<(),
         spin_ns: spin_us * 1000,
         period_ns: 1_000_000,
     };
-    let mut log: Vec<LogRecord> =
-        Vec::with_capacity(if a.log.is_some() { samples as usize } else { 0 });
-    let logref = if a.log.is_some() {
-        Some(&mut log)
-    } else {
-        None
+    // The log is streamed to the file as the run goes (`CsvLog`: a buffer allocated
+    // here, rows formatted into it between samples), never held for the whole run.
+    let log_err = |e: std::io::Error| {
+        let path = a.log.as_deref().unwrap_or(Path::new(""));
+        format!("--log `{}`: {e}", path.display())
     };
+    let mut log = log_file.map(CsvLog::new).transpose().map_err(log_err)?;
+    let logref = log.as_mut().map(|l| l as &mut dyn RecordSink<LogRecord>);
     let plant = Plant { sim_cfg, auth };
     let (stats, udp) = plant.run(a, &mut pipeline, &lcfg, logref, stop)?;
-    let baseline = baseline(a, 1_000_000, samples, stop);
-    // Flush the log even after a stop request.
-    if let (Some(path), Some(f)) = (&a.log, log_file) {
-        let mut w = std::io::BufWriter::new(f);
-        write_csv(&mut w, &log).map_err(|e| format!("--log `{}`: {e}", path.display()))?;
+    // Flush the log even after a stop request or a trip.
+    if let Some(l) = log {
+        l.finish().map_err(log_err)?;
     }
+    let baseline = baseline(a, 1_000_000, samples, stop);
     let kind = if udp.is_some() { "udp" } else { "sim" };
     let run = Finished {
         stats,
@@ -133,7 +137,7 @@ impl Plant {
         a: &RunArgs,
         pipeline: &mut Pipeline<LinkEstimator>,
         lcfg: &LoopConfig,
-        logref: Option<&mut Vec<LogRecord>>,
+        logref: Option<&mut dyn RecordSink<LogRecord>>,
         stop: &AtomicBool,
     ) -> Result<(RunStats, Option<UdpReport>), String> {
         if a.plant == "sim" {

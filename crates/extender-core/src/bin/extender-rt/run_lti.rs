@@ -1,9 +1,11 @@
 //! `run --plant lti:FILE`: the controller against the user's discrete LTI plant.
 
-use super::args::{samples_of, RunArgs};
+use super::args::{run_samples, RunArgs};
 use super::loop_setup::{baseline, open_log, safety_from_flags, start};
 use super::summary::{json_summary, print_summary, Finished};
-use extender_core::lti_loop::{run_lti_loop, write_lti_csv, LtiLog, LtiLoop, LtiOptions, Signal};
+use extender_core::lti_loop::{
+    lti_csv_columns, run_lti_loop, LtiCsvLog, LtiLoop, LtiOptions, LtiSink, Signal,
+};
 use extender_core::lti_plant::PlantFile;
 use extender_core::runtime::LoopConfig;
 use extender_core::ControllerFile;
@@ -20,7 +22,11 @@ pub(super) fn cmd_run_lti(a: &RunArgs, file: &ControllerFile, path: &Path) -> Re
         eprintln!("extender-rt: warning: --key is used only with --plant udp:HOST:PORT");
     }
     let dt = file.dt;
-    let samples = samples_of(a.duration, dt)?;
+    let samples = run_samples(a.duration, dt, "--controller dt", a.realtime)?;
+    if a.log.is_some() {
+        // The column names, before the file is created (a refused run leaves it as it was).
+        lti_csv_columns(&plant, file).map_err(|e| e.to_string())?;
+    }
     let log_file = match &a.log {
         Some(log) => Some(open_log(
             log,
@@ -48,19 +54,22 @@ pub(super) fn cmd_run_lti(a: &RunArgs, file: &ControllerFile, path: &Path) -> Re
         spin_ns: spin_us * 1000,
         period_ns: (dt * 1e9).round() as u64,
     };
-    let mut log = LtiLog::with_capacity(&lp, if a.log.is_some() { samples as usize } else { 0 });
-    let logref = if a.log.is_some() {
-        Some(&mut log)
-    } else {
-        None
+    // Streamed to the file as the run goes (`LtiCsvLog`: its buffer allocated here,
+    // rows formatted into it between samples), never held for the whole run.
+    let log_err = |e: String| {
+        let p = a.log.as_deref().unwrap_or(Path::new(""));
+        format!("--log `{}`: {e}", p.display())
     };
+    let mut log = match log_file {
+        Some(f) => Some(LtiCsvLog::new(f, &plant, file).map_err(|e| log_err(e.to_string()))?),
+        None => None,
+    };
+    let logref = log.as_mut().map(|l| l as &mut dyn LtiSink);
     let stats = run_lti_loop(&mut lp, &lcfg, logref, stop);
-    let baseline = baseline(a, lcfg.period_ns, samples, stop);
-    if let (Some(log_path), Some(f)) = (&a.log, log_file) {
-        let mut w = std::io::BufWriter::new(f);
-        write_lti_csv(&mut w, &log, &plant, file)
-            .map_err(|e| format!("--log `{}`: {e}", log_path.display()))?;
+    if let Some(l) = log {
+        l.finish().map_err(|e| log_err(e.to_string()))?;
     }
+    let baseline = baseline(a, lcfg.period_ns, samples, stop);
     let run = Finished {
         stats,
         baseline,
@@ -98,11 +107,21 @@ fn report(a: &RunArgs, path: &Path, dt: f64, plant: &PlantFile, lp: &LtiLoop, ru
         .exogenous()
         .map(|i| plant.inputs[i].name.clone())
         .collect();
+    // A non-finite final output is no value: null in JSON, `n/a` in the text, and
+    // both say why (`final_outputs_note`), the same way.
+    let note = final_outputs_note(plant, lp, run);
     let outputs: serde_json::Map<String, serde_json::Value> = plant
         .outputs
         .iter()
         .zip(lp.outputs())
-        .map(|(c, v)| (c.name.clone(), (*v).into()))
+        .map(|(c, v)| {
+            let v = if v.is_finite() {
+                (*v).into()
+            } else {
+                serde_json::Value::Null
+            };
+            (c.name.clone(), v)
+        })
         .collect();
     let info = serde_json::json!({
         "kind": "lti",
@@ -114,6 +133,7 @@ fn report(a: &RunArgs, path: &Path, dt: f64, plant: &PlantFile, lp: &LtiLoop, ru
         "outputs": plant.outputs.iter().map(|c| serde_json::json!({"name": c.name, "unit": c.unit})).collect::<Vec<_>>(),
         "exogenous": exo,
         "final_outputs": outputs,
+        "final_outputs_note": note,
         "estimator": serde_json::Value::Null,
         "estimator_note": LTI_ESTIMATOR_NOTE,
     });
@@ -143,8 +163,40 @@ fn report(a: &RunArgs, path: &Path, dt: f64, plant: &PlantFile, lp: &LtiLoop, ru
             .outputs
             .iter()
             .zip(lp.outputs())
-            .map(|(c, v)| format!("{} {v:.6} {}", c.name, c.unit))
+            .map(|(c, v)| {
+                if v.is_finite() {
+                    format!("{} {v:.6} {}", c.name, c.unit)
+                } else {
+                    format!("{} n/a {}", c.name, c.unit)
+                }
+            })
             .collect();
         println!("final outputs  {}", finals.join(", "));
+        if let Some(n) = note {
+            println!("               {n}");
+        }
     }
+}
+
+/// Why some final outputs are not reported (None when all are finite): which
+/// ones were non-finite, and the trip that stopped the loop, if any.
+fn final_outputs_note(plant: &PlantFile, lp: &LtiLoop, run: &Finished) -> Option<String> {
+    let bad: Vec<String> = plant
+        .outputs
+        .iter()
+        .zip(lp.outputs())
+        .filter(|(_, v)| !v.is_finite())
+        .map(|(c, v)| format!("`{}` ({v})", c.name))
+        .collect();
+    if bad.is_empty() {
+        return None;
+    }
+    let trip = match run.stats.latched {
+        Some((f, k)) => format!("; the run tripped {} at sample {k}", f.name()),
+        None => String::new(),
+    };
+    Some(format!(
+        "not finite, so not reported: {}{trip}",
+        bad.join(", ")
+    ))
 }
