@@ -369,7 +369,8 @@ mod tests {
     fn dt_extremes_are_refused_before_the_run() {
         let e = run_samples(10.0, 1e-300, "--controller dt", false).unwrap_err();
         assert!(
-            e.contains("dt = 1e-300 s is 9.999999999999999e300 samples") && e.contains("at most 100000000"),
+            e.contains("dt = 1e-300 s is 9.999999999999999e300 samples")
+                && e.contains("at most 100000000"),
             "{e}"
         );
         assert!(e.len() < 300, "{e}");
