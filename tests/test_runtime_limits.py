@@ -37,8 +37,14 @@ def _run(rt_bin: Path, *args: str, timeout: float = 120.0) -> subprocess.Complet
     )
 
 
-def _plant(path: Path, *, dt: float = DT, outputs: tuple[str, str] = ("e", "x"),
-           a: float = 0.9, x0: float = 0.0) -> Path:
+def _plant(
+    path: Path,
+    *,
+    dt: float = DT,
+    outputs: tuple[str, str] = ("e", "x"),
+    a: float = 0.9,
+    x0: float = 0.0,
+) -> Path:
     """x+ = a x + 0.1 f, e = r - x, x = x (inputs f [N], r [m]; outputs in m)."""
     doc = {
         "format": "extender.plant", "version": 1, "dt": dt, "name": "p",
@@ -103,10 +109,19 @@ def test_duplicate_log_columns_are_refused_naming_both(
 @pytest.mark.parametrize(
     ("dt", "flags", "want"),
     [
-        (1e-300, [], "--controller dt = 1e-300 s is 9.999999999999999e300 samples; expected at most 100000000"),  # noqa: E501
+        (
+            1e-300,
+            [],
+            "--controller dt = 1e-300 s is 9.999999999999999e300 samples; "
+            "expected at most 100000000",
+        ),
         (1e-300, ["--log", "LOG"], "expected at most 100000000"),
         (1e-9, ["--log", "LOG"], "is 10000000000 samples; expected at most 100000000"),
-        (1e6, ["--realtime"], "--realtime with --controller dt = 1000000 s; expected a sample period in [1e-5, 1] s"),  # noqa: E501
+        (
+            1e6,
+            ["--realtime"],
+            "--realtime with --controller dt = 1000000 s; expected a sample period in [1e-5, 1] s",
+        ),
     ],
 )
 def test_dt_extremes_are_refused_up_front(
@@ -139,7 +154,8 @@ def _peak_rss_of_child(args: list[str]) -> tuple[subprocess.CompletedProcess[str
         "import resource, subprocess, sys\n"
         "r = subprocess.run(sys.argv[1:], capture_output=True, text=True)\n"
         "sys.stdout.write(r.stdout); sys.stderr.write(r.stderr)\n"
-        "sys.stderr.write('\\nMAXRSS %d' % resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)\n"
+        "rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss\n"
+        "sys.stderr.write('\\nMAXRSS %d' % rss)\n"
         "sys.exit(r.returncode)\n"
     )
     r = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
@@ -191,7 +207,8 @@ def test_non_finite_final_outputs_are_null_with_the_reason(rt_bin: Path, tmp_pat
     assert t.returncode == 0, t.stderr
     assert "final outputs  e n/a m, x n/a m" in t.stdout
     assert note in t.stdout and "inf" not in t.stdout.split("final outputs")[1].split("\n")[0]
-    ok = _run(rt_bin, "run", "--controller", str(k), "--plant", f"lti:{_plant(tmp_path / 'f.json')}",
+    fine = _plant(tmp_path / "f.json")
+    ok = _run(rt_bin, "run", "--controller", str(k), "--plant", f"lti:{fine}",
               "--duration", "0.1", "--json")  # fmt: skip
     assert json.loads(ok.stdout)["plant"]["final_outputs_note"] is None
 
@@ -227,7 +244,9 @@ def test_the_core_caps_the_record_for_direct_callers(k_path: Path, tmp_path: Pat
         _core.simulate_closed_loop(A, B, C, D, k.dt, [(-10.0, 10.0)], samples=10**10)
     kc = extender.load_controller(_gain(tmp_path / "k.json"))
     g = _core.LtiPlant.from_file(_plant(tmp_path / "g.json"))
-    with pytest.raises(ValueError, match=r"samples is 10000000000: 10000000000 samples x 7 channels"):
+    with pytest.raises(
+        ValueError, match=r"samples is 10000000000: 10000000000 samples x 7 channels"
+    ):
         _core.simulate_lti(kc, g, samples=10**10)
     # the same cap as the Python guard: 2 GiB
     assert MAX_LOG_BYTES == 2 * 1024**3
