@@ -414,11 +414,6 @@ mod tests {
         assert_eq!(run_samples(86_400.0, 1e-3, "dt", true), Ok(86_400_000));
         assert!(run_samples(1.0, f64::NAN, "dt", false).is_err());
     }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::parse_plant;
 
     #[test]
     fn a_udp_plant_needs_a_real_port() {
