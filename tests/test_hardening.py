@@ -351,3 +351,24 @@ def test_a_huge_grid_is_refused_with_its_size() -> None:
         info.value
     )
     assert "expected at most 100000 (MAX_POINTS)" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"alpha": True}, r"alpha is True; expected a force feedback ratio"),
+        ({"noise_std": "0.1"}, r"noise_std is '0.1'; expected a number"),
+        ({"link": (4.48, 23.2, 35.01, True, 118.0, 17.4)}, r"link\[3\] is True"),
+        ({"human_params": (1.0, "d", 100.0)}, r"human_params\[1\] is 'd'"),
+    ],
+)
+def test_simulate_refuses_bools_and_strings_where_numbers_are_expected(
+    tmp_path: Path, kwargs: dict, match: str
+) -> None:
+    """True is an int to Python and '0.1' converts with float(): neither may pass as a
+    number (fault injection found alpha=True running as α = 1)."""
+    ctrl = extender.export_controller(
+        control.tf([0.1], [1.0, 1.0]), tmp_path / "K.json", dt=1e-3, limits=(-10.0, 10.0)
+    )
+    with pytest.raises(ValueError, match=match):
+        extender.simulate(ctrl, duration=0.01, **kwargs)

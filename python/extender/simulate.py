@@ -379,6 +379,14 @@ def _controller(controller: Any) -> _core.Controller:
     )
 
 
+def _number(name: str, v: object, expected: str) -> float:
+    """``v`` as a float, refused when it is a bool (``True`` is an int: it would silently
+    mean 1) or not a real number; the message names the argument."""
+    if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+        raise ValueError(f"{name} is {v!r}; expected {expected}")
+    return float(v)
+
+
 def simulate(
     controller: Any,
     *,
@@ -536,24 +544,31 @@ def simulate(
     slew = 20_000.0 if slew is None else slew
     # the controller must fit this loop (1 kHz; forces in, volts out), as extender-rt asks
     check_extender_controller(ctrl)
-    if not isinstance(alpha, int | float):
-        raise ValueError(f"alpha is {alpha!r}; expected a force feedback ratio 0 < alpha <= 1")
+    _number("alpha", alpha, "a force feedback ratio 0 < alpha <= 1")
     _core.check_alpha(float(alpha))  # the one α rule (extender-core): 0 < α ≤ 1
     samples = _samples(duration, ctrl.dt, _EXTENDER_COLUMNS)
     if len(link) != 6:
         raise ValueError(f"link has {len(link)} entries; expected (J, D, Mg, C, E, fs_max)")
-    lk = [float(v) for v in link]
+    lk = [_number(f"link[{i}]", v, "a number (J, D, Mg, C, E, fs_max)") for i, v in enumerate(link)]
     if not friction:
         lk[3] = 0.0
         lk[5] = 0.0
     if not gravity:
         lk[2] = 0.0
-    el = [float(v) for v in (estimator_link if estimator_link is not None else lk)]
+    el = [
+        _number(f"estimator_link[{i}]", v, "a number (J, D, Mg, C, E, fs_max)")
+        for i, v in enumerate(estimator_link if estimator_link is not None else lk)
+    ]
     if len(el) != 6:
         raise ValueError(f"estimator_link has {len(el)} entries; expected (J, D, Mg, C, E, fs_max)")
     link6 = (lk[0], lk[1], lk[2], lk[3], lk[4], lk[5])
     est = (el[0], el[1], el[2], el[3], el[4], el[5])
-    hm, hd, hk = (float(v) for v in human_params)
+    hm, hd, hk = (
+        _number(f"human_params[{i}]", v, "a number (kg, N s/m, N/m)")
+        for i, v in enumerate(human_params)
+    )
+    for name, v in (("noise_std", noise_std), ("u_sat", u_sat), ("seed", seed)):
+        _number(name, v, "a number")
     spec, table = human_spec(human)
     inj = dict(inject or {})
     allowed = {"nan_at", "silence_from", "drop_prob", "delay", "drop_seed", "bias", "bias_from"}
