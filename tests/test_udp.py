@@ -1,7 +1,8 @@
 """The authenticated UDP bridge through the ``extender-rt`` binary, on 127.0.0.1 only.
 
 The protocol's hostile-client cases (spoofed source, wrong session, bad HMAC, replay,
-seq 2^64−1, garbage, a second hello, replayed hellos and a hello flood) are in ``crates/extender-core/tests/udp_hostile.rs``;
+seq 2^64−1, garbage, a second hello, replayed hellos and a hello flood) are in
+``crates/extender-core/tests/udp_hostile.rs``;
 here the CLI wiring: keys, the off-loopback rule, the plant fault bit, the dead-plant
 bound and the counters in the JSON summary. Each run is 0.2-1 s of simulated time.
 """
