@@ -34,22 +34,29 @@ print(h.hexdigest(), repr(g))
 """
 
 
-def _blas_threads() -> set[int]:
-    return {int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"}
+def _blas_threads() -> dict[str, int]:
+    """Each loaded BLAS library's thread count, by file (some builds are single-threaded
+    and report 1 whatever is set: an SDP solver's bundled OpenBLAS, say)."""
+    return {
+        i["filepath"]: int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"
+    }
 
 
 def test_one_thread_inside_and_the_callers_setting_after() -> None:
     @single_threaded
-    def inner() -> set[int]:
+    def inner() -> dict[str, int]:
         return _blas_threads()
 
     @single_threaded
-    def outer() -> tuple[set[int], set[int]]:
+    def outer() -> tuple[dict[str, int], dict[str, int]]:
         return _blas_threads(), inner()  # nested: one limit, still one thread
 
     with threadpool_limits(limits=2, user_api="blas"):
-        assert outer() == ({1}, {1})
-        assert _blas_threads() == {2}  # restored
+        before = _blas_threads()
+        assert 2 in before.values()  # a threaded BLAS is there to limit
+        one = dict.fromkeys(before, 1)
+        assert outer() == (one, one)
+        assert _blas_threads() == before  # restored
 
 
 def test_calls_from_two_threads_restore_the_callers_setting() -> None:
@@ -59,7 +66,7 @@ def test_calls_from_two_threads_restore_the_callers_setting() -> None:
     other threads whatever is set there; the toolbox's work runs on the caller's thread.)"""
     import threading
 
-    inside: list[set[int]] = []
+    inside: list[dict[str, int]] = []
     gate = threading.Barrier(2)
 
     @single_threaded
@@ -68,13 +75,14 @@ def test_calls_from_two_threads_restore_the_callers_setting() -> None:
         inside.append(_blas_threads())
 
     with threadpool_limits(limits=2, user_api="blas"):
+        before = _blas_threads()
         threads = [threading.Thread(target=work) for _ in range(2)]
         for t in threads:
             t.start()
         for t in threads:
             t.join(timeout=10)
         assert len(inside) == 2
-        assert _blas_threads() == {2}
+        assert _blas_threads() == before
 
 
 def test_a_design_is_the_same_with_any_thread_setting() -> None:
