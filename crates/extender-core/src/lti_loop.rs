@@ -46,10 +46,11 @@
 
 use crate::format::{Channel, ControllerFile};
 use crate::lti_plant::{LtiPlant, PlantFile};
-use crate::runtime::{check_log_size, drive, LogSizeError, LoopBody, LoopConfig, RunStats};
+use crate::runtime::{
+    check_log_size, drive, CsvRows, LogSizeError, LoopBody, LoopConfig, RunStats,
+};
 use crate::safety::{Fault, FaultCounts, Safety, SafetyConfig};
 use crate::Controller;
-use std::io::Write as _;
 use std::sync::atomic::AtomicBool;
 use thiserror::Error;
 
@@ -790,42 +791,25 @@ fn write_lti_row<W: std::io::Write>(
 /// `write(2)` when it is full; the first I/O error is kept and reported by
 /// [`LtiCsvLog::finish`]).
 #[derive(Debug)]
-pub struct LtiCsvLog<W: std::io::Write> {
-    w: std::io::BufWriter<W>,
-    error: Option<std::io::Error>,
-    rows: u64,
-}
+pub struct LtiCsvLog<W: std::io::Write>(CsvRows<W>);
 
 impl<W: std::io::Write> LtiCsvLog<W> {
     /// Checks the column names ([`lti_csv_columns`]) and writes the header.
     pub fn new(w: W, plant: &PlantFile, controller: &ControllerFile) -> Result<Self, LtiLoopError> {
         let header = csv_header(&lti_csv_columns(plant, controller)?);
-        let mut w = std::io::BufWriter::with_capacity(crate::runtime::LOG_BUFFER_BYTES, w);
-        let error = writeln!(w, "{header}").err();
-        Ok(LtiCsvLog { w, error, rows: 0 })
+        Ok(LtiCsvLog(CsvRows::new(w, &header)))
     }
 
     /// Flushes what is buffered; the rows written, or the first error.
-    pub fn finish(mut self) -> std::io::Result<u64> {
-        if let Some(e) = self.error.take() {
-            return Err(std::io::Error::new(
-                e.kind(),
-                format!("{e} (after {} rows)", self.rows),
-            ));
-        }
-        self.w.flush()?;
-        Ok(self.rows)
+    pub fn finish(self) -> std::io::Result<u64> {
+        self.0.finish()
     }
 }
 
 impl<W: std::io::Write> LtiSink for LtiCsvLog<W> {
     fn record(&mut self, lp: &LtiLoop, t: f64, fault: u8) {
-        if self.error.is_none() {
-            match write_lti_row(&mut self.w, t, &lp.y, &lp.u_full, &lp.u_cmd, fault) {
-                Ok(()) => self.rows += 1,
-                Err(e) => self.error = Some(e),
-            }
-        }
+        self.0
+            .row(|w| write_lti_row(w, t, &lp.y, &lp.u_full, &lp.u_cmd, fault));
     }
 }
 
@@ -1123,8 +1107,8 @@ mod tests {
             period_ns: 1_000_000,
         };
         run_lti_loop(&mut lp, &cfg, Some(&mut csv), &AtomicBool::new(false));
-        assert_eq!(csv.rows, 200);
-        let bytes = csv.w.into_inner().unwrap();
+        assert_eq!(csv.0.rows, 200);
+        let bytes = csv.0.w.into_inner().unwrap();
         assert_eq!(
             String::from_utf8(bytes).unwrap(),
             String::from_utf8(whole).unwrap()

@@ -749,22 +749,55 @@ pub const LOG_BUFFER_BYTES: usize = 1 << 20;
 /// I/O error is kept, no further rows are written, and [`CsvLog::finish`]
 /// reports it with the number of rows that made it.
 #[derive(Debug)]
-pub struct CsvLog<W: std::io::Write> {
-    w: std::io::BufWriter<W>,
-    error: Option<std::io::Error>,
-    rows: u64,
-}
+pub struct CsvLog<W: std::io::Write>(CsvRows<W>);
 
 impl<W: std::io::Write> CsvLog<W> {
     /// Writes the header into the buffer and returns the log.
     pub fn new(w: W) -> std::io::Result<Self> {
+        Ok(CsvLog(CsvRows::new(w, CSV_HEADER)))
+    }
+
+    /// Flushes what is buffered; the rows written, or the first error.
+    pub fn finish(self) -> std::io::Result<u64> {
+        self.0.finish()
+    }
+}
+
+impl<W: std::io::Write> RecordSink<LogRecord> for CsvLog<W> {
+    fn record(&mut self, r: &LogRecord) {
+        self.0.row(|w| write_row(w, r));
+    }
+}
+
+/// A CSV file written row by row as a run goes, shared by the extender's log
+/// ([`CsvLog`]) and the LTI loop's (`lti_loop::LtiCsvLog`): a buffer of
+/// [`LOG_BUFFER_BYTES`] allocated before the run and written out in one `write(2)`
+/// when full (so a row costs no allocation), the first I/O error kept (no row after
+/// it) and reported by [`CsvRows::finish`] with the number of rows that made it.
+#[derive(Debug)]
+pub struct CsvRows<W: std::io::Write> {
+    // crate-visible for the tests of both logs, which read back what was written
+    pub(crate) w: std::io::BufWriter<W>,
+    error: Option<std::io::Error>,
+    pub(crate) rows: u64,
+}
+
+impl<W: std::io::Write> CsvRows<W> {
+    /// The file with its header line (`header`, without the newline) buffered.
+    pub fn new(w: W, header: &str) -> Self {
         let mut w = std::io::BufWriter::with_capacity(LOG_BUFFER_BYTES, w);
-        writeln!(w, "{CSV_HEADER}")?;
-        Ok(CsvLog {
-            w,
-            error: None,
-            rows: 0,
-        })
+        let error = writeln!(w, "{header}").err();
+        CsvRows { w, error, rows: 0 }
+    }
+
+    /// Writes one row with `write`, unless an earlier write failed.
+    pub fn row(&mut self, write: impl FnOnce(&mut std::io::BufWriter<W>) -> std::io::Result<()>) {
+        if self.error.is_none() {
+            match write(&mut self.w) {
+                Ok(()) => self.rows += 1,
+                Err(e) => self.error = Some(e),
+            }
+        }
     }
 
     /// Flushes what is buffered; the rows written, or the first error.
@@ -777,17 +810,6 @@ impl<W: std::io::Write> CsvLog<W> {
         }
         self.w.flush()?;
         Ok(self.rows)
-    }
-}
-
-impl<W: std::io::Write> RecordSink<LogRecord> for CsvLog<W> {
-    fn record(&mut self, r: &LogRecord) {
-        if self.error.is_none() {
-            match write_row(&mut self.w, r) {
-                Ok(()) => self.rows += 1,
-                Err(e) => self.error = Some(e),
-            }
-        }
     }
 }
 
@@ -1046,8 +1068,8 @@ mod tests {
         for r in &recs {
             streamed.record(r);
         }
-        let rows = streamed.rows;
-        let bytes = streamed.w.into_inner().unwrap();
+        let rows = streamed.0.rows;
+        let bytes = streamed.0.w.into_inner().unwrap();
         assert_eq!(rows, 300);
         assert_eq!(
             String::from_utf8(bytes).unwrap(),
