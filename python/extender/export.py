@@ -316,10 +316,12 @@ def export_controller(
     text = json.dumps(doc, indent=1)
     # Validated before anything is written: a refused export must leave the file it
     # would have replaced as it was. Then written atomically (a reader never sees half
-    # a file) and read back, so what is returned is what the runtime will load.
-    _core.Controller.from_json(text)
-    path = atomic_write_text(path, text)
-    return load_controller(path)
+    # a file). The loader on the text is the runtime's on the file (the same size cap
+    # and parser, extender-core's file_envelope), so the controller parsed here is what
+    # the runtime will load, without reading the file back.
+    ctrl = _core.Controller.from_json(text)
+    atomic_write_text(path, text)
+    return ctrl
 
 
 def load_controller(path: str | os.PathLike[str]) -> _core.Controller:
@@ -507,9 +509,8 @@ def export_plant(
     text = json.dumps(doc, indent=1)
     # Validated first (the same Rust loader, on the text): a refused export (duplicate
     # or empty channel names, an order above the cap, ...) leaves the old file intact.
-    _core.LtiPlant.from_json(text)
-    out = atomic_write_text(path, text)
-    plant = load_plant(out)
+    plant = _core.LtiPlant.from_json(text)  # what the runtime's loader makes of the file
+    atomic_write_text(path, text)
     for w in plant.warnings:
         warnings.warn(f"export_plant: {w}", systems.UnstableSystemWarning, stacklevel=2)
     return plant
