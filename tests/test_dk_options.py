@@ -38,6 +38,7 @@ from extender.robust.dk_options import MusynKeywords
         ({"start_iterations": 2.0}, r"start_iterations is 2.0"),
         ({"dfit_method": "lm"}, r"dfit_method is 'lm'; expected one of \('batch', 'trf'\)"),
         ({"slicot_fits": 1}, r"slicot_fits is 1; expected True or False"),
+        ({"use_parallel": "yes"}, r"use_parallel is 'yes'; expected True or False"),
     ],
 )
 def test_bad_option_names_field_value_and_expectation(kwargs, match):
@@ -89,6 +90,7 @@ def test_describe_generates_argparse_options():
         "iterations",
         "starts",
         "start_iterations",
+        "use_parallel",
     }
 
 
@@ -116,17 +118,18 @@ def test_fingerprint_follows_the_fingerprinted_fields():
         return fingerprint(P, BLK, 1, 1, o, **args)
 
     ref = fp(base)
-    for name in ("iterations", "starts", "start_iterations"):
-        other = {"iterations": 9, "starts": (0.5,), "start_iterations": 0}[name]
+    unprinted = ("iterations", "starts", "start_iterations", "use_parallel")
+    for name in unprinted:
+        other = {"iterations": 9, "starts": (0.5,), "start_iterations": 0, "use_parallel": True}[
+            name
+        ]
         assert fp(dataclasses.replace(base, **{name: other})) == ref, name
     changed = {
         "dscale_order": 4, "omega": tuple(OMEGA[:-1]), "mixed": True, "gscales": False,
         "fit_tol": 0.01, "stop_tol": 0.0, "patience": 3, "gamma_tol": 1e-4,
         "band_weight": None, "gamma_relax": 0.02, "dfit_method": "trf", "slicot_fits": False,
     }  # fmt: skip
-    assert set(changed) | {"iterations", "starts", "start_iterations"} == {
-        f.name for f in dataclasses.fields(MusynOptions)
-    }
+    assert set(changed) | set(unprinted) == {f.name for f in dataclasses.fields(MusynOptions)}
     for name, value in changed.items():
         assert fp(dataclasses.replace(base, **{name: value})) != ref, name
     assert fp(base, start=0.6) != ref

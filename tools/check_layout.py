@@ -55,6 +55,7 @@ LAYERS: dict[str, int] = {
     "robust.ties": 1,
     "robust.mu_real": 1,
     "robust.dfit_slicot": 1,
+    "robust.dk_parallel": 1,
     "uncertain": 1,
     "uncertain_file": 1,
     "uncertain_ops": 1,

@@ -26,7 +26,9 @@ corners fit that as an envelope. With the same K, SB10YD's order-4 fits (a pole 
 0.9783, dkpy's own path. SB10YD alone is not better everywhere (on that chain's iteration
 2 its bound was 1.0310 against 1.0097), so both are candidates of every D-step under the
 certified-bound rule, the real-corner rounds skipped when SB10YD's fits already certify
-the loop within 0.3 %. Measured (same code, ``slicot_fits`` True / False): Mackenroth μ
+the loop within 1 % (``dk.SLICOT_SKIP_RTOL``; 0.3 % when the figures below were measured,
+and the same on p325, Mackenroth and the paper's design at 1 %). Measured (same code,
+``slicot_fits`` True / False): Mackenroth μ
 0.9782 / 0.9851 (dkpy 0.9776; the rest is the K-steps' γ tolerance: ``gamma_tol`` 1e-4
 gave 0.97756, but cost p325 1.25× its CPU time, measured in one process, for 0.05 % of
 μ, so 1e-3 stays); S&P p325 (default starts) 0.9618

@@ -502,6 +502,20 @@ FIT_MARGIN_DECADES = 0.5
 LOW_EDGE_BINDING = 0.99
 #: Reweighting rounds of the D-fits (see :func:`_fit_block_scalings`).
 FIT_REWEIGHT_ROUNDS = 3
+#: An SB10YD candidate whose certified bound is within this fraction of the μ-step's
+#: peak is kept without the real-corner rounds (:func:`_fit_block_scalings`). Why a bound
+#: on what is forgone: every fit's certified bound is at least the grid's μ upper peak
+#: (the exact D minimise σ̄(D M D⁻¹) per frequency, up to the μ-step's accuracy), so the
+#: rounds could lower the next K-step's bound by at most this much. 1 %, not the rounds'
+#: own 0.3 % stopping test: where the rounds ran after a candidate within 1 % (p325 with
+#: 6 iterations, as the distillation table, and Mackenroth, benches/bench_hinfstruct.py),
+#: SB10YD's fits won in 5 of 6 D-steps and the sixth was a tie within the merit band
+#: (1.21822 against 1.21846), so the rounds only cost time there (p325:
+#: musyn 1.84x less CPU, measured in one process, the same controller to the bit; the
+#: same for Mackenroth). 2 % lost: the paper's design's first D-step had SB10YD's
+#: bound 1.39 % above the peak, the rounds reached 0.02 % and took μ of the full /
+#: reduced design from 1.0733 / 1.0813 to 1.0446 / 1.0548 (2 iterations).
+SLICOT_SKIP_RTOL = 0.01
 
 
 def _scaled_norms(
@@ -592,9 +606,10 @@ def _fit_block_scalings(
 
     ``slicot`` (musyn's ``slicot_fits``): one more candidate, every block fitted at order
     ``dscale_order`` by SLICOT SB10YD (:func:`_slicot_round`), made first. When its
-    fits certify the loop within 0.3 % of the μ peak (the rounds' own stopping test) they
-    are kept and the rounds skipped; otherwise the candidate joins the rounds' fits after
-    them (a tie goes to the real-corner fits) and :func:`_least_bound` ranks them all.
+    fits certify the loop within :data:`SLICOT_SKIP_RTOL` (1 %) of the μ peak they are
+    kept and the rounds skipped (no round can lower the bound by more); otherwise the
+    candidate joins the rounds' fits after them (a tie goes to the real-corner fits) and
+    :func:`_least_bound` ranks them all.
     """
     sizes = _block_sizes(blk)
     omega = np.asarray(sweep.omega, float)
@@ -611,13 +626,13 @@ def _fit_block_scalings(
     bounds: dict[int, float] = {}
     prev_round: list[DScaleFit | None] = []
     extra = _slicot_round(omega, d, dscale_order, fit_tol, M, sizes) if slicot else None
-    if extra is not None and certify is not None and extra[1] <= peak * 1.003:
-        # SB10YD's fits certify the loop within 0.3 % of μ on the grid: if they do off
-        # the grid too, no round can do better by more than that (the rounds stop at the
-        # same test), so they are skipped; this saved the real-corner rounds that
-        # followed SB10YD-shaped D's (all 4 rounds ran on p325's D-steps)
+    if extra is not None and certify is not None and extra[1] <= peak * (1 + SLICOT_SKIP_RTOL):
+        # SB10YD's fits certify the loop within SLICOT_SKIP_RTOL of μ on the grid: if
+        # they do off the grid too, no round can lower the bound by more than that, so
+        # they are skipped; this saved the real-corner rounds that followed SB10YD-shaped
+        # D's (all 4 rounds ran on p325's D-steps)
         b = certify(extra[0])
-        if b <= peak * 1.003:
+        if b <= peak * (1 + SLICOT_SKIP_RTOL):
             tried, bounds, rounds = [extra], {0: b}, -1
     for r in range(rounds + 1):
         # re-weighted rounds first refine the last round's fit at its order (one local
@@ -997,7 +1012,7 @@ def musyn(
         if pb.init is not None:
             fp = f"{fp}/init/{_ss_json(pb.init)}"
         chains.append(_Chain(pb, fp, _start_path(ckpt, i), c))
-    chosen, summary = _run_chains(chains, pb, opts.start_iterations, progress)
+    chosen, summary = _run_chains(chains, pb, opts.start_iterations, progress, opts.use_parallel)
     if chosen.best_K is None:
         raise RuntimeError("musyn finished without a controller")  # unreachable: total >= 1
     return MusynResult(
@@ -1068,10 +1083,12 @@ def _problem(
 
 
 def _run_chains(
-    chains: list[_Chain], pb: _Problem, start_iterations: int, progress: bool
-) -> tuple[_Chain, list[tuple[float, float]]]:
-    """The start phase (every chain to ``start_iterations + 1`` iterations), then the best
-    chain to the end: the chain chosen, and per start (scaling, its μ after the phase)."""
+    chains: list[_Chain], pb: _Problem, start_iterations: int, progress: bool,
+    parallel: bool = False,
+) -> tuple[_Chain, list[tuple[float, float]]]:  # fmt: skip
+    """The start phase (every chain to ``start_iterations + 1`` iterations; in worker
+    processes with ``parallel``), then the best chain to the end: the chain chosen, and
+    per start (scaling, its μ after the phase)."""
     probe = min(pb.total, start_iterations + 1) if len(chains) > 1 else pb.total
     bar = None
     if progress:
@@ -1082,8 +1099,11 @@ def _run_chains(
         bar = tqdm(total=n_bar, initial=done_bar, desc="D-K", unit="iter", leave=True)
 
     try:
-        for ch in chains:
-            _advance(ch, probe, bar, len(chains) > 1)
+        if parallel and len(chains) > 1:
+            chains = _start_phase_parallel(chains, probe, bar)
+        else:
+            for ch in chains:
+                _advance(ch, probe, bar, len(chains) > 1)
         chosen = chains[_chosen_chain([ch.rank(probe) for ch in chains])]
         summary = [(ch.start, ch.rank(probe)[1]) for ch in chains]
         _advance(chosen, pb.total, bar, len(chains) > 1)
@@ -1091,6 +1111,24 @@ def _run_chains(
         if bar is not None:
             bar.close()
     return chosen, summary
+
+
+def _start_phase_parallel(chains: list[_Chain], probe: int, bar: Any) -> list[_Chain]:
+    """The start phase with ``use_parallel`` (:mod:`.dk_parallel`): the first chain here,
+    the others in spawned workers, each to ``probe`` iterations; the same chains, to the
+    bit, as the serial loop of :func:`_run_chains` gives. One bar tick per iteration, as a
+    chain comes back."""
+    from .dk_parallel import check_picklable, run_parallel
+
+    check_picklable(chains[1], "accept, score or structure")
+    before = {ch.start: min(len(ch.history), probe) for ch in chains}  # starts: distinct
+
+    def tick(ch: _Chain) -> None:
+        if bar is not None:
+            bar.update(min(len(ch.history), probe) - before[ch.start])
+            bar.set_postfix({"start": f"{ch.start:g}", "mu": f"{ch.rank(probe)[1]:.4f}"})
+
+    return run_parallel(chains, probe, _advance, tick)
 
 
 def _chosen_chain(ranks: Sequence[tuple[bool, float]]) -> int:

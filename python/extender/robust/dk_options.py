@@ -164,6 +164,9 @@ class MusynOptions:
     slicot_fits : bool
         Also offer SLICOT SB10YD's fit of every D (complex poles and zeros) in each
         D-step; kept when its certified bound is the lowest.
+    use_parallel : bool
+        Run the start chains in worker processes (spawn; bit-identical to the serial
+        run; default False: a worker's start-up costs ~2 s of CPU).
 
     The help texts (:meth:`describe`) and :func:`~extender.robust.dk.musyn` say more.
 
@@ -258,6 +261,16 @@ class MusynOptions:
         "it took μ from 0.9851 to 0.9782 (dkpy: 0.9776); False: real-corner fits only.",
     )
 
+    use_parallel: bool = _opt(
+        False,
+        "Run the start chains (starts) in spawned worker processes, one per other core, "
+        "each on one BLAS thread, the first chain in this process; the numbers are the "
+        "serial run's to the bit. Off by default (as MATLAB's musynOptions UseParallel; "
+        "dkpy uses every core by default): each worker imports the toolbox, ~2 s of CPU, "
+        "about p325's whole start phase. Not fingerprinted: it does not change the numbers.",
+        fingerprint=False,
+    )
+
     def __post_init__(self) -> None:
         # frozen: the normalised values are set through object.__setattr__
         checked: dict[str, Any] = {
@@ -276,6 +289,7 @@ class MusynOptions:
             "starts": _starts(self.starts),
             "start_iterations": _integer("start_iterations", self.start_iterations, 0),
             "slicot_fits": _boolean("slicot_fits", self.slicot_fits),
+            "use_parallel": _boolean("use_parallel", self.use_parallel),
         }
         if self.band_weight is not None:
             checked["band_weight"] = _number(
@@ -342,3 +356,4 @@ class MusynKeywords(TypedDict, total=False):
     start_iterations: int
     dfit_method: str
     slicot_fits: bool
+    use_parallel: bool
