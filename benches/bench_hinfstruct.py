@@ -18,7 +18,9 @@ cvxpy solver), μ of each recomputed by ``mu_sweep`` on the same grid (target: m
 D of both, and the times.
 
 Part 3, Skogestad & Postlethwaite p. 325 (as ``bench_dk.py`` part 2): musyn at default
-settings against dkpy, the speed ratio (target ≥ 10×) and μ (target ≤ dkpy's); and the
+settings against dkpy, the speed ratio (target ≥ 10×) and μ (target ≤ dkpy's), and
+musyn with ``use_parallel=True`` (start chains in spawned workers: the same controller to
+the bit, its wall and CPU time with the workers' start-up); and the
 fixed-order designs (order 2 and 4 by ``musyn(order=k)``) against the balanced truncation
 of the full-order design to the same order.
 
@@ -37,6 +39,7 @@ Run: ``.venv/bin/python benches/bench_hinfstruct.py [--skip-dkpy] [--parts 1 2 3
 from __future__ import annotations
 
 import argparse
+import resource
 import time
 import warnings
 
@@ -142,8 +145,31 @@ def _dkpy_run(P: control.StateSpace, ny: int, nu: int, omega: np.ndarray, blk: n
     return control.ss(K.A, K.B, K.C, K.D), (t_wall, t_cpu, workers)
 
 
+def _compare_parallel(
+    name: str, P: control.StateSpace, ny: int, nu: int, omega: np.ndarray, blk: np.ndarray,
+    r: MusynResult, serial: tuple[float, float],
+) -> None:  # fmt: skip
+    """musyn(use_parallel=True) against the serial defaults run ``r`` (wall, CPU): the
+    same controller to the bit, and its wall and CPU time (this process's and its spawned
+    workers', which have ended and been waited for: RUSAGE_CHILDREN)."""
+    ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0, c0 = time.perf_counter(), time.process_time()
+    rp = musyn(P, blk, ny, nu, iterations=3, dscale_order=4, omega=omega, progress=False,
+               use_parallel=True)  # fmt: skip
+    t_p, c_p = time.perf_counter() - t0, time.process_time() - c0
+    ch1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    w_p = (ch1.ru_utime + ch1.ru_stime) - (ch0.ru_utime + ch0.ru_stime)
+    same = all(np.array_equal(getattr(r.K, m), getattr(rp.K, m)) for m in "ABCD")
+    print(
+        f"{name} musyn use_parallel=True: the same K to the bit: {same}; {t_p:.2f} s wall, "
+        f"{c_p + w_p:.2f} s CPU ({c_p:.2f} s here, {w_p:.2f} s in its spawned workers, their "
+        f"imports included); serial/parallel wall {serial[0] / t_p:.2f}x"
+    )
+
+
 def _compare(name: str, P: control.StateSpace, ny: int, nu: int, omega: np.ndarray,
-             blk: np.ndarray, skip_dkpy: bool) -> control.StateSpace:  # fmt: skip
+             blk: np.ndarray, skip_dkpy: bool, parallel: bool = False
+             ) -> control.StateSpace:  # fmt: skip
     t0, c0 = time.perf_counter(), time.process_time()
     r = musyn(P, blk, ny, nu, iterations=3, dscale_order=4, omega=omega, progress=False)
     t_m, c_m = time.perf_counter() - t0, time.process_time() - c0
@@ -163,6 +189,8 @@ def _compare(name: str, P: control.StateSpace, ny: int, nu: int, omega: np.ndarr
         f"{name} musyn slicot_fits=False: mu {mu_0:.4f}, order {r0.K.nstates}; defaults/this: "
         f"mu {mu_m / mu_0:.4f}, CPU time {c_m / c_0:.2f}x, wall {t_m / t_0:.2f}x"
     )
+    if parallel:
+        _compare_parallel(name, P, ny, nu, omega, blk, r, (t_m, c_m))
     if skip_dkpy:
         return r.K
     K_d, (t_d, c_d, w_d) = _dkpy_run(P, ny, nu, omega, blk)
@@ -199,7 +227,7 @@ def part3(skip_dkpy: bool, fixed_order: bool = True) -> None:
     ny, nu = eg["n_y"], eg["n_u"]
     omega = np.logspace(-3, 3, 61)
     blk = np.array([[1, 1], [1, 1], [2, 2]])
-    K_full = _compare("p325", P, ny, nu, omega, blk, skip_dkpy)
+    K_full = _compare("p325", P, ny, nu, omega, blk, skip_dkpy, parallel=True)
     for k in (2, 4) if fixed_order else ():
         t0 = time.perf_counter()
         r = musyn(P, blk, ny, nu, iterations=3, dscale_order=4, omega=omega, progress=False,

@@ -199,6 +199,16 @@ own per-iteration overhead), plus the ``certify`` H∞ norms. Now (``benches/ben
   is below every remaining grid peak (:func:`_least_bound`): 6 of 15 H∞ norms.
 - *K-step*: the γ search starts at the previous controller's certified bound on the newly
   scaled plant (``hinfsyn(gamma_hint=)``): 89 SB10AD solves instead of 130.
+- *SB10YD first* (:data:`SLICOT_SKIP_RTOL`): a D-step whose SB10YD candidate certifies
+  the loop within 1 % of the μ peak skips the real-corner rounds (no round can lower the
+  bound by more). On p325 at the bench's settings (3 iterations, order 4) the D-fits
+  fell from ~2/3 of musyn's profile (cProfile) to ~1/3, musyn's CPU time by 1.84x
+  (measured in one process), the controller the same to the bit; the μ-step and the
+  K-step now take a third each. An order-search stop rule (stop when the next order
+  does not lower the error) was looked at and not made: on p325's D-steps order 2 fits
+  worse than order 1 and order 3 halves order 1's error (1.17 / 1.26 / 0.49 / 0.39).
+- *Start chains in parallel* (``use_parallel``, :mod:`.dk_parallel`): off by default, a
+  spawned worker's imports (~2 s of CPU) cost more than p325's start phase.
 
 ``design()`` takes 9-15 s (this VM's speed varies by ~1.5x; in both bench runs of this
 release 14.3 s, the D-step 26 % of it, against 42-44 s with ``"trf"`` fits). The fits are
