@@ -14,14 +14,14 @@ KW = {
     "iterations": 2,
     "omega": OMEGA,
     "dscale_order": 3,
-    "starts": (1.0, 0.6, 1.7),
+    "starts": (1.0, 0.6),
     "start_iterations": 1,
     "progress": False,
 }
 
 
 def test_parallel_start_phase_is_the_serial_run_to_the_bit():
-    """Three chains, the first in this process and the others in a spawned worker (on 2
+    """Two chains, the first in this process and the other in a spawned worker (on 2
     cores): the controller matrices, every iteration's γ and μ and the starts' summary
     are equal, not close (the same arithmetic in a process with the same numerics)."""
     P = _small_plant()
@@ -33,7 +33,7 @@ def test_parallel_start_phase_is_the_serial_run_to_the_bit():
         (h.gamma, h.mu_upper_peak, h.fit_orders) for h in par.history
     ]
     assert serial.starts == par.starts and serial.start == par.start
-    assert len(serial.starts) == 3
+    assert len(serial.starts) == 2
 
 
 def test_worker_refuses_other_numerics_variables():

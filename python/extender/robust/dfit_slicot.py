@@ -37,6 +37,24 @@ iterations) 1.3070, 1.0037, 0.9608 after 2 D-fits against 1.3070, 1.0161, 0.9685
 paper's design (2 iterations) μ of the full / reduced controller 1.0446 / 1.0548 at 63 /
 12 states against 1.0416 / 1.0604 at 51 / 12 (the
 design's score, the worse of the two, 1.0548 against 1.0604).
+
+**Skipping the rounds** (``dk.SLICOT_SKIP_RTOL`` = 1 %, issue 26's speed target). Every
+fit's certified bound is at least the μ-step's grid peak (the exact D minimise
+σ̄(D M D⁻¹) per frequency, up to the μ-step's accuracy), so when SB10YD's fits certify the
+loop within a fraction τ of the peak, the real-corner rounds could lower the next K-step's
+bound by at most τ, and they are skipped. Measured at the rounds' own 0.3 % (before):
+where the rounds ran after a candidate within 1 % (p325 with 6 iterations, as the
+distillation table, and Mackenroth, 3 iterations, order 4), SB10YD's fits won in 5 of 6
+D-steps and the sixth was a tie within the merit band (1.21822 against 1.21846), so there
+the rounds only cost time: with τ = 1 % musyn on p325 took 1.84x less CPU (measured in
+one process, alternating), with the same controller to the bit on p325, Mackenroth and
+the paper's design (2 and 4 iterations: μ full / reduced 1.0446 / 1.0548 at 63 / 12
+states either way). τ = 2 % lost: the paper's design's first D-step had SB10YD's bound
+1.39 % above the peak where the rounds reached 0.02 %, and skipping them took μ full /
+reduced (2 iterations) from 1.0446 / 1.0548 to 1.0733 / 1.0813. An order-search stop
+rule (stop when the next order does not lower the error) would not help either: on
+p325's D-steps order 2 fits worse than order 1 and order 3 halves order 1's error
+(max errors 1.17 / 1.26 / 0.49 / 0.39 at orders 1-4).
 """
 
 from __future__ import annotations

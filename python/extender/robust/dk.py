@@ -199,16 +199,11 @@ own per-iteration overhead), plus the ``certify`` H∞ norms. Now (``benches/ben
   is below every remaining grid peak (:func:`_least_bound`): 6 of 15 H∞ norms.
 - *K-step*: the γ search starts at the previous controller's certified bound on the newly
   scaled plant (``hinfsyn(gamma_hint=)``): 89 SB10AD solves instead of 130.
-- *SB10YD first* (:data:`SLICOT_SKIP_RTOL`): a D-step whose SB10YD candidate certifies
-  the loop within 1 % of the μ peak skips the real-corner rounds (no round can lower the
-  bound by more). On p325 at the bench's settings (3 iterations, order 4) the D-fits
-  fell from ~2/3 of musyn's profile (cProfile) to ~1/3, musyn's CPU time by 1.84x
-  (measured in one process), the controller the same to the bit; the μ-step and the
-  K-step now take a third each. An order-search stop rule (stop when the next order
-  does not lower the error) was looked at and not made: on p325's D-steps order 2 fits
-  worse than order 1 and order 3 halves order 1's error (1.17 / 1.26 / 0.49 / 0.39).
-- *Start chains in parallel* (``use_parallel``, :mod:`.dk_parallel`): off by default, a
-  spawned worker's imports (~2 s of CPU) cost more than p325's start phase.
+- *SB10YD first* (:data:`SLICOT_SKIP_RTOL`, 1 %): p325's D-fits fell from ~2/3 of
+  musyn's profile to ~1/3 (the μ- and K-steps a third each), the same controller
+  (:mod:`.dfit_slicot`, "Skipping the rounds"). Start chains in worker processes
+  (``use_parallel``, :mod:`.dk_parallel`) are off by default: a worker's imports cost
+  more than p325's start phase.
 
 ``design()`` takes 9-15 s (this VM's speed varies by ~1.5x; in both bench runs of this
 release 14.3 s, the D-step 26 % of it, against 42-44 s with ``"trf"`` fits). The fits are
@@ -513,18 +508,9 @@ LOW_EDGE_BINDING = 0.99
 #: Reweighting rounds of the D-fits (see :func:`_fit_block_scalings`).
 FIT_REWEIGHT_ROUNDS = 3
 #: An SB10YD candidate whose certified bound is within this fraction of the μ-step's
-#: peak is kept without the real-corner rounds (:func:`_fit_block_scalings`). Why a bound
-#: on what is forgone: every fit's certified bound is at least the grid's μ upper peak
-#: (the exact D minimise σ̄(D M D⁻¹) per frequency, up to the μ-step's accuracy), so the
-#: rounds could lower the next K-step's bound by at most this much. 1 %, not the rounds'
-#: own 0.3 % stopping test: where the rounds ran after a candidate within 1 % (p325 with
-#: 6 iterations, as the distillation table, and Mackenroth, benches/bench_hinfstruct.py),
-#: SB10YD's fits won in 5 of 6 D-steps and the sixth was a tie within the merit band
-#: (1.21822 against 1.21846), so the rounds only cost time there (p325:
-#: musyn 1.84x less CPU, measured in one process, the same controller to the bit; the
-#: same for Mackenroth). 2 % lost: the paper's design's first D-step had SB10YD's
-#: bound 1.39 % above the peak, the rounds reached 0.02 % and took μ of the full /
-#: reduced design from 1.0733 / 1.0813 to 1.0446 / 1.0548 (2 iterations).
+#: peak is kept without the real-corner rounds (:func:`_fit_block_scalings`): every
+#: fit's bound is at least the peak, so the rounds could lower it by at most this much.
+#: Why 1 % (not 0.3 % or 2 %): :mod:`.dfit_slicot`'s docstring, "Skipping the rounds".
 SLICOT_SKIP_RTOL = 0.01
 
 
@@ -965,6 +951,11 @@ def musyn(
         (:func:`extender.robust.dfit_slicot.fit_dscale_sb10yd`: complex poles and
         zeros), kept when its certified bound is the lowest (default True; module
         docstring, "Mackenroth's aircraft": μ 0.9851 → 0.9782 there, dkpy 0.9776).
+    use_parallel : bool
+        Start chains in ``spawn``-ed worker processes (:mod:`extender.robust.dk_parallel`),
+        the serial run's result to the bit. Default False, as MATLAB's ``UseParallel``
+        (dkpy uses every core by default): a worker's imports (~2 s of CPU) cost more than
+        p325's start phase. ``accept`` and ``score`` must then be picklable.
 
     Returns
     -------
@@ -1110,7 +1101,9 @@ def _run_chains(
 
     try:
         if parallel and len(chains) > 1:
-            chains = _start_phase_parallel(chains, probe, bar)
+            from .dk_parallel import start_phase
+
+            chains = start_phase(chains, probe, _advance, bar)
         else:
             for ch in chains:
                 _advance(ch, probe, bar, len(chains) > 1)
@@ -1121,24 +1114,6 @@ def _run_chains(
         if bar is not None:
             bar.close()
     return chosen, summary
-
-
-def _start_phase_parallel(chains: list[_Chain], probe: int, bar: Any) -> list[_Chain]:
-    """The start phase with ``use_parallel`` (:mod:`.dk_parallel`): the first chain here,
-    the others in spawned workers, each to ``probe`` iterations; the same chains, to the
-    bit, as the serial loop of :func:`_run_chains` gives. One bar tick per iteration, as a
-    chain comes back."""
-    from .dk_parallel import check_picklable, run_parallel
-
-    check_picklable(chains[1], "accept, score or structure")
-    before = {ch.start: min(len(ch.history), probe) for ch in chains}  # starts: distinct
-
-    def tick(ch: _Chain) -> None:
-        if bar is not None:
-            bar.update(min(len(ch.history), probe) - before[ch.start])
-            bar.set_postfix({"start": f"{ch.start:g}", "mu": f"{ch.rank(probe)[1]:.4f}"})
-
-    return run_parallel(chains, probe, _advance, tick)
 
 
 def _chosen_chain(ranks: Sequence[tuple[bool, float]]) -> int:

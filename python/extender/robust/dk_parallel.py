@@ -36,7 +36,7 @@ from typing import Any, TypeVar
 from ..blas import single_threaded
 from ..reproducible import PINNED, SWITCH
 
-__all__ = ["check_picklable", "numerics_environment", "run_parallel"]
+__all__ = ["check_picklable", "numerics_environment", "run_parallel", "start_phase"]
 
 C = TypeVar("C")
 
@@ -116,3 +116,18 @@ def run_parallel(
                 on_done(ch)
             done.append(ch)
     return [chains[0], *done]
+
+
+def start_phase(chains: list[Any], probe: int, advance: Callable[..., None], bar: Any) -> list[Any]:
+    """musyn's start phase with ``use_parallel``: every chain (a ``robust.dk._Chain``) to
+    ``probe`` iterations by :func:`run_parallel`, the same chains to the bit as the serial
+    loop gives; ``bar`` (tqdm or None) ticks once per iteration as a chain comes back."""
+    check_picklable(chains[1], "accept, score or structure")
+    before = {ch.start: min(len(ch.history), probe) for ch in chains}  # starts: distinct
+
+    def tick(ch: Any) -> None:
+        if bar is not None:
+            bar.update(min(len(ch.history), probe) - before[ch.start])
+            bar.set_postfix({"start": f"{ch.start:g}", "mu": f"{ch.rank(probe)[1]:.4f}"})
+
+    return run_parallel(chains, probe, advance, tick)
