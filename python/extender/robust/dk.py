@@ -199,6 +199,11 @@ own per-iteration overhead), plus the ``certify`` H∞ norms. Now (``benches/ben
   is below every remaining grid peak (:func:`_least_bound`): 6 of 15 H∞ norms.
 - *K-step*: the γ search starts at the previous controller's certified bound on the newly
   scaled plant (``hinfsyn(gamma_hint=)``): 89 SB10AD solves instead of 130.
+- *SB10YD first* (:data:`SLICOT_SKIP_RTOL`, 1 %): p325's D-fits fell from ~2/3 of
+  musyn's profile to ~1/3 (the μ- and K-steps a third each), the same controller
+  (:mod:`.dfit_slicot`, "Skipping the rounds"). Start chains in worker processes
+  (``use_parallel``, :mod:`.dk_parallel`) are off by default: a worker's imports cost
+  more than p325's start phase.
 
 ``design()`` takes 9-15 s (this VM's speed varies by ~1.5x; in both bench runs of this
 release 14.3 s, the D-step 26 % of it, against 42-44 s with ``"trf"`` fits). The fits are
@@ -502,6 +507,11 @@ FIT_MARGIN_DECADES = 0.5
 LOW_EDGE_BINDING = 0.99
 #: Reweighting rounds of the D-fits (see :func:`_fit_block_scalings`).
 FIT_REWEIGHT_ROUNDS = 3
+#: An SB10YD candidate whose certified bound is within this fraction of the μ-step's
+#: peak is kept without the real-corner rounds (:func:`_fit_block_scalings`): every
+#: fit's bound is at least the peak, so the rounds could lower it by at most this much.
+#: Why 1 % (not 0.3 % or 2 %): :mod:`.dfit_slicot`'s docstring, "Skipping the rounds".
+SLICOT_SKIP_RTOL = 0.01
 
 
 def _scaled_norms(
@@ -592,9 +602,10 @@ def _fit_block_scalings(
 
     ``slicot`` (musyn's ``slicot_fits``): one more candidate, every block fitted at order
     ``dscale_order`` by SLICOT SB10YD (:func:`_slicot_round`), made first. When its
-    fits certify the loop within 0.3 % of the μ peak (the rounds' own stopping test) they
-    are kept and the rounds skipped; otherwise the candidate joins the rounds' fits after
-    them (a tie goes to the real-corner fits) and :func:`_least_bound` ranks them all.
+    fits certify the loop within :data:`SLICOT_SKIP_RTOL` (1 %) of the μ peak they are
+    kept and the rounds skipped (no round can lower the bound by more); otherwise the
+    candidate joins the rounds' fits after them (a tie goes to the real-corner fits) and
+    :func:`_least_bound` ranks them all.
     """
     sizes = _block_sizes(blk)
     omega = np.asarray(sweep.omega, float)
@@ -611,13 +622,13 @@ def _fit_block_scalings(
     bounds: dict[int, float] = {}
     prev_round: list[DScaleFit | None] = []
     extra = _slicot_round(omega, d, dscale_order, fit_tol, M, sizes) if slicot else None
-    if extra is not None and certify is not None and extra[1] <= peak * 1.003:
-        # SB10YD's fits certify the loop within 0.3 % of μ on the grid: if they do off
-        # the grid too, no round can do better by more than that (the rounds stop at the
-        # same test), so they are skipped; this saved the real-corner rounds that
-        # followed SB10YD-shaped D's (all 4 rounds ran on p325's D-steps)
+    if extra is not None and certify is not None and extra[1] <= peak * (1 + SLICOT_SKIP_RTOL):
+        # SB10YD's fits certify the loop within SLICOT_SKIP_RTOL of μ on the grid: if
+        # they do off the grid too, no round can lower the bound by more than that, so
+        # they are skipped; this saved the real-corner rounds that followed SB10YD-shaped
+        # D's (all 4 rounds ran on p325's D-steps)
         b = certify(extra[0])
-        if b <= peak * 1.003:
+        if b <= peak * (1 + SLICOT_SKIP_RTOL):
             tried, bounds, rounds = [extra], {0: b}, -1
     for r in range(rounds + 1):
         # re-weighted rounds first refine the last round's fit at its order (one local
@@ -940,6 +951,11 @@ def musyn(
         (:func:`extender.robust.dfit_slicot.fit_dscale_sb10yd`: complex poles and
         zeros), kept when its certified bound is the lowest (default True; module
         docstring, "Mackenroth's aircraft": μ 0.9851 → 0.9782 there, dkpy 0.9776).
+    use_parallel : bool
+        Start chains in ``spawn``-ed worker processes (:mod:`extender.robust.dk_parallel`),
+        the serial run's result to the bit. Default False, as MATLAB's ``UseParallel``
+        (dkpy uses every core by default): a worker's imports (~2 s of CPU) cost more than
+        p325's start phase. ``accept`` and ``score`` must then be picklable.
 
     Returns
     -------
@@ -997,7 +1013,7 @@ def musyn(
         if pb.init is not None:
             fp = f"{fp}/init/{_ss_json(pb.init)}"
         chains.append(_Chain(pb, fp, _start_path(ckpt, i), c))
-    chosen, summary = _run_chains(chains, pb, opts.start_iterations, progress)
+    chosen, summary = _run_chains(chains, pb, opts.start_iterations, progress, opts.use_parallel)
     if chosen.best_K is None:
         raise RuntimeError("musyn finished without a controller")  # unreachable: total >= 1
     return MusynResult(
@@ -1068,10 +1084,12 @@ def _problem(
 
 
 def _run_chains(
-    chains: list[_Chain], pb: _Problem, start_iterations: int, progress: bool
-) -> tuple[_Chain, list[tuple[float, float]]]:
-    """The start phase (every chain to ``start_iterations + 1`` iterations), then the best
-    chain to the end: the chain chosen, and per start (scaling, its μ after the phase)."""
+    chains: list[_Chain], pb: _Problem, start_iterations: int, progress: bool,
+    parallel: bool = False,
+) -> tuple[_Chain, list[tuple[float, float]]]:  # fmt: skip
+    """The start phase (every chain to ``start_iterations + 1`` iterations; in worker
+    processes with ``parallel``), then the best chain to the end: the chain chosen, and
+    per start (scaling, its μ after the phase)."""
     probe = min(pb.total, start_iterations + 1) if len(chains) > 1 else pb.total
     bar = None
     if progress:
@@ -1082,8 +1100,13 @@ def _run_chains(
         bar = tqdm(total=n_bar, initial=done_bar, desc="D-K", unit="iter", leave=True)
 
     try:
-        for ch in chains:
-            _advance(ch, probe, bar, len(chains) > 1)
+        if parallel and len(chains) > 1:
+            from .dk_parallel import start_phase
+
+            chains = start_phase(chains, probe, _advance, bar)
+        else:
+            for ch in chains:
+                _advance(ch, probe, bar, len(chains) > 1)
         chosen = chains[_chosen_chain([ch.rank(probe) for ch in chains])]
         summary = [(ch.start, ch.rank(probe)[1]) for ch in chains]
         _advance(chosen, pb.total, bar, len(chains) > 1)
