@@ -2,7 +2,8 @@
 //! other): its URDF, rigid-body dynamics and a fixed-step simulator, in pure Rust.
 //!
 //! Layers, each using only those before it: [`error`], [`spatial`] (poses, spatial
-//! inertias) → [`urdf`] (the reader) → [`model`] (RNEA, CRBA, forward dynamics) →
+//! inertias) → [`urdf`] (the reader) → [`planar`] (the same on a planar chain's fixed-size buffers) →
+//! [`model`] (RNEA, CRBA, forward dynamics, choosing the path at load) →
 //! [`sim`] (RK4 with joint damping), [`kinematics`] (the tool's planar x, z, θ and Jacobian); [`model_file`] (← model, urdf): the JSON model file
 //! `extender design-arm` writes. Conventions are pinocchio's: the root link is
 //! fixed to the world, gravity is 9.81 m/s² along the world's −z, torques in N m,
@@ -12,6 +13,7 @@ pub mod error;
 pub mod kinematics;
 pub mod model;
 pub mod model_file;
+pub mod planar;
 pub mod sim;
 pub mod spatial;
 pub mod urdf;

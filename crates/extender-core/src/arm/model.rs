@@ -9,6 +9,7 @@
 //! model owns, so after construction nothing allocates.
 
 use super::error::ArmError;
+use super::planar::PlanarChain;
 use super::spatial::{cross_force, Inertia, Pose};
 use super::urdf::{self, ArmDescription};
 use crate::bounded_read::read_capped;
@@ -30,11 +31,19 @@ struct Work {
 }
 
 /// A serial arm of revolute joints with its dynamics.
+///
+/// Two paths compute the same quantities: the general 3-D one (any chain) and, for a
+/// chain whose joints all turn about parallel axes ([`PlanarChain::of`]: every axis
+/// ±y, every placement a rotation about y), the planar one on fixed-size buffers
+/// (`planar`), chosen at construction; [`ArmModel::set_planar`] turns it off (the
+/// benches' and tests' reference).
 #[derive(Debug, Clone)]
 pub struct ArmModel {
     desc: ArmDescription,
     gravity: Vector3<f64>,
     work: Work,
+    planar: Option<PlanarChain>,
+    use_planar: bool,
 }
 
 fn check(field: &'static str, x: &[f64], n: usize) -> Result<(), ArmError> {
@@ -66,10 +75,41 @@ impl ArmModel {
             composite: vec![Inertia::zero(); n],
             mass: DMatrix::zeros(n, n),
         };
+        let planar = PlanarChain::of(&desc);
         ArmModel {
             desc,
             gravity: Vector3::from(GRAVITY),
             work,
+            use_planar: planar.is_some(),
+            planar,
+        }
+    }
+
+    /// Whether the planar path computes the dynamics (the chain is planar and the path
+    /// is on).
+    pub fn is_planar(&self) -> bool {
+        self.use_planar
+    }
+
+    /// Turns the planar path on (where the chain is planar) or off (the general 3-D
+    /// path for every call); returns [`ArmModel::is_planar`].
+    pub fn set_planar(&mut self, on: bool) -> bool {
+        self.use_planar = on && self.planar.is_some();
+        self.use_planar
+    }
+
+    /// The planar chain when its path is on, with gravity's (x, z) (gravity along y
+    /// moves no planar joint: see `planar`).
+    #[inline(always)]
+    fn planar_mut(&mut self, with_gravity: bool) -> Option<(&mut PlanarChain, [f64; 2])> {
+        let g = if with_gravity {
+            [self.gravity.x, self.gravity.z]
+        } else {
+            [0.0; 2]
+        };
+        match (&mut self.planar, self.use_planar) {
+            (Some(p), true) => Some((p, g)),
+            _ => None,
         }
     }
 
@@ -131,6 +171,10 @@ impl ArmModel {
         with_gravity: bool,
         tau: &mut [f64],
     ) {
+        if let Some((p, g)) = self.planar_mut(with_gravity) {
+            p.rnea(q, dq, ddq, g, tau);
+            return;
+        }
         self.poses(q);
         let n = self.dof();
         let g = if with_gravity {
@@ -204,6 +248,10 @@ impl ArmModel {
         let n = self.dof();
         check("q", q, n)?;
         check_out(out, n * n)?;
+        if let Some((p, _)) = self.planar_mut(false) {
+            p.mass_matrix(q, out);
+            return Ok(());
+        }
         self.crba_into(q);
         for r in 0..n {
             for c in 0..n {
@@ -278,19 +326,29 @@ impl ArmModel {
         tau: &[f64],
         out: &mut [f64],
     ) -> Result<(), ArmError> {
+        if let Some((p, g)) = self.planar_mut(true) {
+            if p.forward(q, dq, tau, g, out) {
+                return Ok(());
+            }
+            return Err(not_positive_definite(q));
+        }
         self.bias_into(q, dq, out);
         for (o, t) in out.iter_mut().zip(tau) {
             *o = t - *o;
         }
         self.crba_at_poses(); // the RNEA above computed the poses at this q
         if !cholesky_solve_in_place(&mut self.work.mass, out) {
-            return Err(ArmError::Argument {
-                field: "q",
-                value: format!("{q:?}"),
-                expected: "a pose where the mass matrix is positive definite".into(),
-            });
+            return Err(not_positive_definite(q));
         }
         Ok(())
+    }
+}
+
+fn not_positive_definite(q: &[f64]) -> ArmError {
+    ArmError::Argument {
+        field: "q",
+        value: format!("{q:?}"),
+        expected: "a pose where the mass matrix is positive definite".into(),
     }
 }
 

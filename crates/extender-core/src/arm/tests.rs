@@ -208,3 +208,106 @@ fn model_file_carries_the_designs_person() {
         "{e}"
     );
 }
+
+/// A random planar chain of `n` joints (seeded): placements translated in 3-D and
+/// turned about y, axes ±y, bodies with off-diagonal inertias (a turned centre-of-mass
+/// frame) and centres of mass off the plane.
+fn planar_chain(n: usize, rng: &mut crate::testing::Lcg) -> String {
+    let mut r = || rng.centered();
+    let mut s = String::from(r#"<robot name="p"><link name="l0"/>"#);
+    for i in 1..=n {
+        let sign = if r() > 0.0 { 1 } else { -1 };
+        s += &format!(
+            r#"<joint name="j{i}" type="revolute"><parent link="l{}"/><child link="l{i}"/>
+            <origin xyz="{} {} {}" rpy="0 {} 0"/><axis xyz="0 {sign} 0"/></joint>
+            <link name="l{i}"><inertial><origin xyz="{} {} {}" rpy="{} {} {}"/>
+            <mass value="{}"/><inertia ixx="{}" ixy="0" ixz="0" iyy="{}" iyz="0" izz="{}"/>
+            </inertial></link>"#,
+            i - 1,
+            0.6 * r(),
+            0.2 * r(),
+            0.6 * r(),
+            6.0 * r(),
+            0.4 * r(),
+            0.1 * r(),
+            0.4 * r(),
+            3.0 * r(),
+            3.0 * r(),
+            3.0 * r(),
+            2.0 + 2.0 * r(),
+            0.02 + 0.02 * r(),
+            0.03 + 0.02 * r(),
+            0.04 + 0.02 * r(),
+        );
+    }
+    s + "</robot>"
+}
+
+fn rel_err(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b.iter().fold(1e-300f64, |m, v| m.max(v.abs()));
+    a.iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
+        / scale
+}
+
+#[test]
+fn planar_path_matches_general_path() {
+    // 1e-12 relative: both paths compute the same Featherstone recursions, the planar one
+    // without the products by the structural zeros; they differ by rounding only
+    // (observed ≤ 1e-14), so 1e-12 leaves a wide margin yet catches any wrong term (a
+    // dropped Coriolis product changes b by O(1)).
+    let mut rng = crate::testing::Lcg::new(0x5eed_a4b1);
+    let mut worst = 0.0f64;
+    for n in 1..=planar::PLANAR_MAX {
+        let text = planar_chain(n, &mut rng);
+        let mut fast = model(&text);
+        assert!(fast.is_planar(), "{n} joints: not taken as planar");
+        let mut slow = fast.clone();
+        assert!(!slow.set_planar(false));
+        for m in [&mut fast, &mut slow] {
+            m.set_gravity([1.3, -0.7, -9.81]).unwrap(); // gravity along y moves nothing
+        }
+        for _ in 0..20 {
+            let mut v = |s: f64| (0..n).map(|_| s * rng.centered()).collect::<Vec<_>>();
+            let (q, dq, ddq, tau) = (v(6.0), v(8.0), v(20.0), v(40.0));
+            let mut pair = |f: &mut dyn FnMut(&mut ArmModel, &mut [f64]), len: usize| {
+                let (mut a, mut b) = (vec![0.0; len], vec![0.0; len]);
+                f(&mut fast, &mut a);
+                f(&mut slow, &mut b);
+                worst = worst.max(rel_err(&a, &b));
+            };
+            pair(&mut |m, o| m.rnea(&q, &dq, &ddq, o).unwrap(), n);
+            pair(&mut |m, o| m.bias(&q, &dq, o).unwrap(), n);
+            pair(&mut |m, o| m.gravity(&q, o).unwrap(), n);
+            pair(&mut |m, o| m.mass_matrix(&q, o).unwrap(), n * n);
+            pair(
+                &mut |m, o| m.forward_dynamics(&q, &dq, &tau, o).unwrap(),
+                n,
+            );
+        }
+    }
+    println!("planar vs general, worst relative difference: {worst:e}");
+    assert!(worst < 1e-12, "planar vs general: {worst:e}");
+}
+
+#[test]
+fn planar_path_is_taken_only_for_planar_chains() {
+    let mut rng = crate::testing::Lcg::new(7);
+    let text = planar_chain(3, &mut rng);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/arm3.urdf");
+    assert!(ArmModel::from_urdf(&path).unwrap().is_planar());
+    // an axis off y, or a placement rolled about x, leaves the general path
+    let tilted = text.replacen(r#"<axis xyz="0 1 0"/>"#, r#"<axis xyz="0 1 0.01"/>"#, 1);
+    let tilted = tilted.replacen(r#"<axis xyz="0 -1 0"/>"#, r#"<axis xyz="0 -1 0.01"/>"#, 1);
+    assert!(!model(&tilted).is_planar());
+    let rolled = text.replacen(r#"rpy="0 "#, r#"rpy="0.2 "#, 1);
+    assert!(!model(&rolled).is_planar());
+    assert!(model(PENDULUM).is_planar());
+    // a non-planar chain still agrees with itself through the general path
+    let mut m = model(&rolled);
+    let mut out = [0.0; 3];
+    m.forward_dynamics(&[0.1, 0.2, 0.3], &[0.0; 3], &[0.0; 3], &mut out)
+        .unwrap();
+    assert!(out.iter().all(|v| v.is_finite()));
+}
