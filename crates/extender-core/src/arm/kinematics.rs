@@ -6,11 +6,13 @@
 //! i−1 · placement_i · Rot(axis_i, q_i)); a revolute joint's Jacobian column is
 //! (ω_i × (p_tool − p_i), ω_i) with ω_i its world axis (Featherstone 2008, ch. 4), of
 //! which the planar rows (v_x, v_z, ω_y) are kept. Hand-written (a few lines over the
-//! poses the URDF reader already builds). Checked against central differences of the
+//! poses the URDF reader already builds); on a chain whose placements all turn about
+//! y, the same from x-z poses (`planar::PlanarTool`, chosen at construction). Checked against central differences of the
 //! position (`arm_loop::tests`) and the planar closed form of arm3's tool position
 //! (`tests/test_arm_runtime.py`). Buffers are made once: no allocation per call.
 
 use super::error::{element, ArmError};
+use super::planar::PlanarTool;
 use super::spatial::Pose;
 use super::urdf::ArmDescription;
 use nalgebra::{Rotation3, Unit, Vector3};
@@ -34,6 +36,9 @@ pub struct PlanarKinematics {
     sign: Vec<f64>,
     /// Joint origins in the world at the last call, m.
     origin: Vec<Vector3<f64>>,
+    /// The same on x-z poses where the chain and its tool are planar (`planar`).
+    planar: Option<PlanarTool>,
+    use_planar: bool,
 }
 
 impl PlanarKinematics {
@@ -58,11 +63,32 @@ impl PlanarKinematics {
             }
             sign.push(a.y.signum());
         }
-        Ok(PlanarKinematics {
+        let mut kin = PlanarKinematics {
             desc: desc.clone(),
             sign,
             origin: vec![Vector3::zeros(); n],
-        })
+            planar: None,
+            use_planar: false,
+        };
+        // the planar path's constant pitch: the general path's θ at q = 0
+        let mut at0 = kin.state();
+        kin.eval(&vec![0.0; n], &vec![0.0; n], &mut at0);
+        kin.planar = PlanarTool::of(desc, at0.x[2]);
+        kin.use_planar = kin.planar.is_some();
+        Ok(kin)
+    }
+
+    /// Whether the planar path evaluates (the chain and its tool are planar and the
+    /// path is on).
+    pub fn is_planar(&self) -> bool {
+        self.use_planar
+    }
+
+    /// Turns the planar path on (where it applies) or off; returns
+    /// [`PlanarKinematics::is_planar`].
+    pub fn set_planar(&mut self, on: bool) -> bool {
+        self.use_planar = on && self.planar.is_some();
+        self.use_planar
     }
 
     /// A state buffer for this arm.
@@ -82,6 +108,10 @@ impl PlanarKinematics {
     /// (x, z, θ), their rates and the Jacobian at (q, dq) into `out` (lengths unchecked:
     /// q, dq hold one value per joint).
     pub fn eval(&mut self, q: &[f64], dq: &[f64], out: &mut TaskState) {
+        if let (Some(p), true) = (&self.planar, self.use_planar) {
+            p.eval(q, dq, &mut out.x, &mut out.xd, &mut out.jac);
+            return;
+        }
         let mut world = Pose::identity();
         let mut theta = 0.0;
         for (i, j) in self.desc.joints.iter().enumerate() {

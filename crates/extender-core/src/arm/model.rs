@@ -101,13 +101,13 @@ impl ArmModel {
     /// The planar chain when its path is on, with gravity's (x, z) (gravity along y
     /// moves no planar joint: see `planar`).
     #[inline(always)]
-    fn planar_mut(&mut self, with_gravity: bool) -> Option<(&mut PlanarChain, [f64; 2])> {
+    fn planar(&self, with_gravity: bool) -> Option<(&PlanarChain, [f64; 2])> {
         let g = if with_gravity {
             [self.gravity.x, self.gravity.z]
         } else {
             [0.0; 2]
         };
-        match (&mut self.planar, self.use_planar) {
+        match (&self.planar, self.use_planar) {
             (Some(p), true) => Some((p, g)),
             _ => None,
         }
@@ -171,7 +171,7 @@ impl ArmModel {
         with_gravity: bool,
         tau: &mut [f64],
     ) {
-        if let Some((p, g)) = self.planar_mut(with_gravity) {
+        if let Some((p, g)) = self.planar(with_gravity) {
             p.rnea(q, dq, ddq, g, tau);
             return;
         }
@@ -248,7 +248,7 @@ impl ArmModel {
         let n = self.dof();
         check("q", q, n)?;
         check_out(out, n * n)?;
-        if let Some((p, _)) = self.planar_mut(false) {
+        if let Some((p, _)) = self.planar(false) {
             p.mass_matrix(q, out);
             return Ok(());
         }
@@ -326,7 +326,7 @@ impl ArmModel {
         tau: &[f64],
         out: &mut [f64],
     ) -> Result<(), ArmError> {
-        if let Some((p, g)) = self.planar_mut(true) {
+        if let Some((p, g)) = self.planar(true) {
             if p.forward(q, dq, tau, g, out) {
                 return Ok(());
             }

@@ -12,8 +12,8 @@
 //! constraint reactions) and any gravity along y never feed back into them. So the
 //! spatial products of `spatial` reduce to the 3-vectors (n_y, f_x, f_z) and
 //! (ω_y, v_x, v_z) and 2-D rotations: the same RNEA (ch. 5.3), CRBA (ch. 6.2) and
-//! Cholesky solve, in a few dozen flops per body, on fixed-size arrays (no allocation,
-//! no bounds the compiler cannot see). Checked against the general path to 1e-12
+//! Cholesky solve, in a few dozen flops per body, on stack arrays sized by the joint
+//! count as a const generic (no allocation; loops the compiler unrolls). Checked against the general path to 1e-12
 //! (`arm::tests`) and against pinocchio (`tests/test_arm.py`).
 //!
 //! Hand-written: no library has a planar RNEA over our URDF chain (pinocchio's is
@@ -133,7 +133,7 @@ fn cross_force(m: [f64; 3], f: [f64; 3]) -> [f64; 3] {
     [m[2] * f[1] - m[1] * f[2], m[0] * f[2], -m[0] * f[1]]
 }
 
-/// A planar chain's constants and its per-call buffers.
+/// A planar chain's constants (placements, axis signs, bodies), made once at load.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlanarChain {
     n: usize,
@@ -141,9 +141,23 @@ pub struct PlanarChain {
     sign: [f64; PLANAR_MAX],
     placement: [Pose2; PLANAR_MAX],
     body: [Inertia2; PLANAR_MAX],
-    pose: [Pose2; PLANAR_MAX],
-    force: [[f64; 3]; PLANAR_MAX],
-    mass: [[f64; PLANAR_MAX]; PLANAR_MAX],
+}
+
+/// Calls `$f::<N>` with N the chain's joint count (a compile-time loop bound for the
+/// compiler to unroll and to drop bounds checks on the fixed-size locals).
+macro_rules! by_dof {
+    ($self:ident, $f:ident($($arg:expr),*)) => {
+        match $self.n {
+            1 => $self.$f::<1>($($arg),*),
+            2 => $self.$f::<2>($($arg),*),
+            3 => $self.$f::<3>($($arg),*),
+            4 => $self.$f::<4>($($arg),*),
+            5 => $self.$f::<5>($($arg),*),
+            6 => $self.$f::<6>($($arg),*),
+            7 => $self.$f::<7>($($arg),*),
+            _ => $self.$f::<PLANAR_MAX>($($arg),*),
+        }
+    };
 }
 
 impl PlanarChain {
@@ -161,9 +175,6 @@ impl PlanarChain {
             sign: [0.0; PLANAR_MAX],
             placement: [Pose2::default(); PLANAR_MAX],
             body: [Inertia2::default(); PLANAR_MAX],
-            pose: [Pose2::default(); PLANAR_MAX],
-            force: [[0.0; 3]; PLANAR_MAX],
-            mass: [[0.0; PLANAR_MAX]; PLANAR_MAX],
         };
         for (i, j) in desc.joints.iter().enumerate() {
             let (a, r) = (j.axis, j.placement.rot);
@@ -204,49 +215,80 @@ impl PlanarChain {
 
     /// Each joint's pose in its parent at q (one sin-cos per joint).
     #[inline(always)]
-    fn poses(&mut self, q: &[f64]) {
-        for i in 0..self.n {
+    fn poses<const N: usize>(&self, q: &[f64]) -> [Pose2; N] {
+        let q = &q[..N];
+        let mut pose = [Pose2::default(); N];
+        for i in 0..N {
             let (s, c) = (self.sign[i] * q[i]).sin_cos();
-            self.pose[i] = self.placement[i].turned(s, c);
+            pose[i] = self.placement[i].turned(s, c);
         }
+        pose
     }
 
     /// RNEA into `tau` (lengths unchecked, ≥ n): `dq`, `ddq` None for zero; `g` the
-    /// world's gravity (x, z), m/s², or zeros. Leaves the poses at q for `crba`.
+    /// world's gravity (x, z), m/s², or zeros.
     pub fn rnea(
-        &mut self,
+        &self,
         q: &[f64],
         dq: Option<&[f64]>,
         ddq: Option<&[f64]>,
         g: [f64; 2],
         tau: &mut [f64],
     ) {
-        self.poses(q);
-        let n = self.n;
+        by_dof!(self, rnea_n(q, dq, ddq, g, tau));
+    }
+
+    fn rnea_n<const N: usize>(
+        &self,
+        q: &[f64],
+        dq: Option<&[f64]>,
+        ddq: Option<&[f64]>,
+        g: [f64; 2],
+        tau: &mut [f64],
+    ) {
+        let pose = self.poses::<N>(q);
+        let zero = [0.0; N];
+        let dq = dq.map_or(&zero[..], |d| &d[..N]);
+        let ddq = ddq.map_or(&zero[..], |d| &d[..N]);
+        self.rnea_at::<N>(&pose, dq, ddq, g, &mut tau[..N]);
+    }
+
+    /// The RNEA's passes at the poses `pose` (Featherstone 2008, Table 5.1).
+    #[inline(always)]
+    fn rnea_at<const N: usize>(
+        &self,
+        pose: &[Pose2; N],
+        dq: &[f64],
+        ddq: &[f64],
+        g: [f64; 2],
+        tau: &mut [f64],
+    ) {
+        let (dq, ddq, tau) = (&dq[..N], &ddq[..N], &mut tau[..N]);
+        let mut force = [[0.0; 3]; N];
         // the base's acceleration is −g (gravity as a fictitious upward acceleration)
         let (mut v, mut a) = ([0.0; 3], [0.0, -g[0], -g[1]]);
-        for i in 0..n {
-            let (x, s, body) = (&self.pose[i], self.sign[i], &self.body[i]);
-            let (dqi, ddqi) = (dq.map_or(0.0, |d| d[i]), ddq.map_or(0.0, |d| d[i]));
+        for i in 0..N {
+            let (x, s, body) = (&pose[i], self.sign[i], &self.body[i]);
             let mut vi = x.motion_to_child(v);
             let mut ai = x.motion_to_child(a);
             // a_i = X a_p + S ddq + v_i × S dq: (ω e_y) × (s e_y) = 0, v × (s e_y) =
-            // (−v_z s, ·, v_x s), with v the linear velocity before the joint's turn
-            ai[0] += s * ddqi;
-            ai[1] -= vi[2] * s * dqi;
-            ai[2] += vi[1] * s * dqi;
-            vi[0] += s * dqi;
+            // (−v_z s, ·, v_x s), with v the linear velocity (the joint turns ω only)
+            let sdq = s * dq[i];
+            ai[0] += s * ddq[i];
+            ai[1] -= vi[2] * sdq;
+            ai[2] += vi[1] * sdq;
+            vi[0] += sdq;
             let (h, ia) = (body.apply(vi), body.apply(ai));
             let c = cross_force(vi, h);
-            self.force[i] = [ia[0] + c[0], ia[1] + c[1], ia[2] + c[2]];
+            force[i] = [ia[0] + c[0], ia[1] + c[1], ia[2] + c[2]];
             (v, a) = (vi, ai);
         }
-        for i in (0..n).rev() {
-            let f = self.force[i];
+        for i in (0..N).rev() {
+            let f = force[i];
             tau[i] = self.sign[i] * f[0];
             if i > 0 {
-                let p = self.pose[i].force_to_parent(f);
-                let fp = &mut self.force[i - 1];
+                let p = pose[i].force_to_parent(f);
+                let fp = &mut force[i - 1];
                 fp[0] += p[0];
                 fp[1] += p[1];
                 fp[2] += p[2];
@@ -254,62 +296,74 @@ impl PlanarChain {
         }
     }
 
-    /// CRBA at the poses of the last `rnea` (or `poses`) into the mass buffer.
-    fn crba_at_poses(&mut self) {
-        let n = self.n;
-        let mut comp = self.body;
-        for i in (1..n).rev() {
-            let up = comp[i].to_parent(&self.pose[i]);
+    /// CRBA at the poses `pose` (Featherstone 2008, Table 6.2): M(q), symmetric.
+    #[inline(always)]
+    fn crba_at<const N: usize>(&self, pose: &[Pose2; N]) -> [[f64; N]; N] {
+        let mut comp = [Inertia2::default(); N];
+        comp.copy_from_slice(&self.body[..N]);
+        for i in (1..N).rev() {
+            let up = comp[i].to_parent(&pose[i]);
             comp[i - 1] = comp[i - 1].add(&up);
         }
-        for i in 0..n {
+        let mut mass = [[0.0; N]; N];
+        for i in 0..N {
             let s = self.sign[i];
             let mut f = comp[i].apply([s, 0.0, 0.0]);
-            self.mass[i][i] = s * f[0];
+            mass[i][i] = s * f[0];
             for j in (0..i).rev() {
-                f = self.pose[j + 1].force_to_parent(f);
+                f = pose[j + 1].force_to_parent(f);
                 let mij = self.sign[j] * f[0];
-                self.mass[i][j] = mij;
-                self.mass[j][i] = mij;
+                mass[i][j] = mij;
+                mass[j][i] = mij;
             }
         }
+        mass
     }
 
     /// M(q), row-major into `out` (n × n, unchecked).
-    pub fn mass_matrix(&mut self, q: &[f64], out: &mut [f64]) {
-        self.poses(q);
-        self.crba_at_poses();
-        let n = self.n;
-        for r in 0..n {
-            out[r * n..(r + 1) * n].copy_from_slice(&self.mass[r][..n]);
+    pub fn mass_matrix(&self, q: &[f64], out: &mut [f64]) {
+        by_dof!(self, mass_matrix_n(q, out));
+    }
+
+    fn mass_matrix_n<const N: usize>(&self, q: &[f64], out: &mut [f64]) {
+        let mass = self.crba_at::<N>(&self.poses::<N>(q));
+        for (o, row) in out[..N * N].chunks_exact_mut(N).zip(&mass) {
+            o.copy_from_slice(row);
         }
     }
 
     /// ddq = M⁻¹ (tau − b(q, dq)) into `out`; false when M(q) is not positive definite.
-    pub fn forward(
-        &mut self,
+    /// One set of poses serves the RNEA and the CRBA.
+    pub fn forward(&self, q: &[f64], dq: &[f64], tau: &[f64], g: [f64; 2], out: &mut [f64]) -> bool {
+        by_dof!(self, forward_n(q, dq, tau, g, out))
+    }
+
+    fn forward_n<const N: usize>(
+        &self,
         q: &[f64],
         dq: &[f64],
         tau: &[f64],
         g: [f64; 2],
         out: &mut [f64],
     ) -> bool {
-        let n = self.n;
-        self.rnea(q, Some(dq), None, g, out);
-        for (o, t) in out[..n].iter_mut().zip(tau) {
+        let pose = self.poses::<N>(q);
+        let (tau, out) = (&tau[..N], &mut out[..N]);
+        self.rnea_at::<N>(&pose, dq, &[0.0; N], g, out);
+        for (o, t) in out.iter_mut().zip(tau) {
             *o = t - *o;
         }
-        self.crba_at_poses();
-        cholesky_solve(&mut self.mass, n, &mut out[..n])
+        let mut mass = self.crba_at::<N>(&pose);
+        cholesky_solve::<N>(&mut mass, out)
     }
 }
 
-/// Solves M x = b in place by Cholesky on the fixed-size buffer (M's lower triangle
-/// becomes L; `model::cholesky_solve_in_place`'s algorithm, Golub & Van Loan Alg.
-/// 4.2.1). False if a pivot is ≤ 0 or not finite.
+/// Solves M x = b in place by Cholesky (M's lower triangle becomes L;
+/// `model::cholesky_solve_in_place`'s algorithm, Golub & Van Loan Alg. 4.2.1) on an
+/// N × N array. False if a pivot is ≤ 0 or not finite.
 #[inline(always)]
-fn cholesky_solve(m: &mut [[f64; PLANAR_MAX]; PLANAR_MAX], n: usize, b: &mut [f64]) -> bool {
-    for j in 0..n {
+fn cholesky_solve<const N: usize>(m: &mut [[f64; N]; N], b: &mut [f64]) -> bool {
+    let b = &mut b[..N];
+    for j in 0..N {
         let mut d = m[j][j];
         for k in 0..j {
             d -= m[j][k] * m[j][k];
@@ -319,28 +373,137 @@ fn cholesky_solve(m: &mut [[f64; PLANAR_MAX]; PLANAR_MAX], n: usize, b: &mut [f6
         }
         let d = d.sqrt();
         m[j][j] = d;
-        let inv = 1.0 / d;
-        for i in j + 1..n {
+        for i in j + 1..N {
             let mut v = m[i][j];
             for k in 0..j {
                 v -= m[i][k] * m[j][k];
             }
-            m[i][j] = v * inv;
+            m[i][j] = v / d;
         }
     }
-    for i in 0..n {
+    for i in 0..N {
         let mut v = b[i];
         for k in 0..i {
             v -= m[i][k] * b[k];
         }
         b[i] = v / m[i][i];
     }
-    for i in (0..n).rev() {
+    for i in (0..N).rev() {
         let mut v = b[i];
-        for k in i + 1..n {
+        for k in i + 1..N {
             v -= m[k][i] * b[k];
         }
         b[i] = v / m[i][i];
     }
     true
+}
+
+/// The tool's planar task coordinates on a planar chain: (x, z, θ), their rates and the
+/// Jacobian, as `kinematics::PlanarKinematics` computes them in 3-D, from the x-z
+/// poses (θ = Σ s_i q_i plus the placements' constant pitch).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanarTool {
+    chain: PlanarChain,
+    tool: Pose2,
+    /// The tool's pitch at q = 0, wrapped to [−π, π) as `PlanarKinematics` wraps it:
+    /// on a planar chain the pitch less Σ s_i q_i is this constant at every q.
+    pitch0: f64,
+}
+
+impl PlanarTool {
+    /// The planar form of the chain and its tool (None unless both are planar).
+    /// `pitch0` is the tool's wrapped pitch at q = 0.
+    pub fn of(desc: &ArmDescription, pitch0: f64) -> Option<PlanarTool> {
+        let chain = PlanarChain::of(desc)?;
+        let r = desc.tool.1.rot;
+        let about_y = r[(1, 1)] == 1.0
+            && r[(0, 1)] == 0.0
+            && r[(2, 1)] == 0.0
+            && r[(1, 0)] == 0.0
+            && r[(1, 2)] == 0.0;
+        let p = desc.tool.1.pos;
+        about_y.then_some(PlanarTool {
+            chain,
+            tool: Pose2 {
+                r00: r[(0, 0)],
+                r02: r[(0, 2)],
+                r20: r[(2, 0)],
+                r22: r[(2, 2)],
+                px: p.x,
+                pz: p.z,
+            },
+            pitch0,
+        })
+    }
+
+    /// (x, z, θ) into `x`, their rates into `xd`, the Jacobian's columns into `jac`
+    /// (lengths unchecked: q, dq and jac hold one entry per joint).
+    pub fn eval(
+        &self,
+        q: &[f64],
+        dq: &[f64],
+        x: &mut [f64; 3],
+        xd: &mut [f64; 3],
+        jac: &mut [[f64; 3]],
+    ) {
+        let c = &self.chain;
+        by_dof!(c, tool_n(&self.tool, self.pitch0, q, dq, x, xd, jac));
+    }
+}
+
+impl PlanarChain {
+    #[allow(clippy::too_many_arguments)] // the task state's three outputs, unpacked
+    fn tool_n<const N: usize>(
+        &self,
+        tool: &Pose2,
+        pitch0: f64,
+        q: &[f64],
+        dq: &[f64],
+        x: &mut [f64; 3],
+        xd: &mut [f64; 3],
+        jac: &mut [[f64; 3]],
+    ) {
+        let pose = self.poses::<N>(q);
+        let (q, dq, jac) = (&q[..N], &dq[..N], &mut jac[..N]);
+        // world ← joint i frames: R_w R_i, R_w p_i + p_w (the joint origins p_w)
+        let mut world = Pose2 {
+            r00: 1.0,
+            r22: 1.0,
+            ..Pose2::default()
+        };
+        let mut origin = [[0.0; 2]; N];
+        let mut theta = 0.0;
+        for i in 0..N {
+            world = world.compose(&pose[i]);
+            origin[i] = [world.px, world.pz];
+            theta += self.sign[i] * q[i];
+        }
+        let t = world.compose(tool);
+        *x = [t.px, t.pz, theta + pitch0];
+        *xd = [0.0; 3];
+        for i in 0..N {
+            // (s e_y) × (p_tool − p_i) = (s d_z, ·, −s d_x); ω_y = s
+            let s = self.sign[i];
+            let col = [s * (t.pz - origin[i][1]), -s * (t.px - origin[i][0]), s];
+            for a in 0..3 {
+                xd[a] += col[a] * dq[i];
+            }
+            jac[i] = col;
+        }
+    }
+}
+
+impl Pose2 {
+    /// `self * other`: other's child in self's parent.
+    #[inline(always)]
+    fn compose(&self, o: &Pose2) -> Pose2 {
+        Pose2 {
+            r00: self.r00 * o.r00 + self.r02 * o.r20,
+            r02: self.r00 * o.r02 + self.r02 * o.r22,
+            r20: self.r20 * o.r00 + self.r22 * o.r20,
+            r22: self.r20 * o.r02 + self.r22 * o.r22,
+            px: self.r00 * o.px + self.r02 * o.pz + self.px,
+            pz: self.r20 * o.px + self.r22 * o.pz + self.pz,
+        }
+    }
 }

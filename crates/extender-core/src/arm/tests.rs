@@ -240,6 +240,13 @@ fn planar_chain(n: usize, rng: &mut crate::testing::Lcg) -> String {
             0.04 + 0.02 * r(),
         );
     }
+    s += &format!(
+        r#"<joint name="tool" type="fixed"><parent link="l{n}"/><child link="tip"/>
+        <origin xyz="{} 0.05 {}" rpy="0 {} 0"/></joint><link name="tip"/>"#,
+        0.3 * r(),
+        0.3 * r(),
+        6.0 * r()
+    );
     s + "</robot>"
 }
 
@@ -255,7 +262,7 @@ fn rel_err(a: &[f64], b: &[f64]) -> f64 {
 fn planar_path_matches_general_path() {
     // 1e-12 relative: both paths compute the same Featherstone recursions, the planar one
     // without the products by the structural zeros; they differ by rounding only
-    // (observed ≤ 1e-14), so 1e-12 leaves a wide margin yet catches any wrong term (a
+    // (observed 3.4e-14 with this seed), so 1e-12 leaves a wide margin yet catches any wrong term (a
     // dropped Coriolis product changes b by O(1)).
     let mut rng = crate::testing::Lcg::new(0x5eed_a4b1);
     let mut worst = 0.0f64;
@@ -310,4 +317,35 @@ fn planar_path_is_taken_only_for_planar_chains() {
     m.forward_dynamics(&[0.1, 0.2, 0.3], &[0.0; 3], &[0.0; 3], &mut out)
         .unwrap();
     assert!(out.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn planar_kinematics_match_general_kinematics() {
+    // (x, z, θ), their rates and J from x-z poses against the 3-D compositions, on random
+    // planar chains with a turned tool; 1e-12 relative for the reason above (observed
+    // ~1e-15: the same products less the structural zeros).
+    let mut rng = crate::testing::Lcg::new(0x4b1e);
+    let mut worst = 0.0f64;
+    for n in 1..=planar::PLANAR_MAX {
+        let desc = urdf::parse(&planar_chain(n, &mut rng), "<test>").unwrap();
+        let mut fast = kinematics::PlanarKinematics::new(&desc, "<test>").unwrap();
+        assert!(fast.is_planar(), "{n} joints: not taken as planar");
+        let mut slow = fast.clone();
+        assert!(!slow.set_planar(false));
+        let (mut a, mut b) = (fast.state(), slow.state());
+        for _ in 0..20 {
+            let mut v = |s: f64| (0..n).map(|_| s * rng.centered()).collect::<Vec<_>>();
+            let (q, dq) = (v(6.0), v(8.0));
+            fast.eval(&q, &dq, &mut a);
+            slow.eval(&q, &dq, &mut b);
+            let flat = |t: &kinematics::TaskState| {
+                let mut f = [t.x, t.xd].concat();
+                f.extend(t.jac.iter().flatten());
+                f
+            };
+            worst = worst.max(rel_err(&flat(&a), &flat(&b)));
+        }
+    }
+    println!("planar vs general kinematics, worst relative difference: {worst:e}");
+    assert!(worst < 1e-12, "planar vs general kinematics: {worst:e}");
 }
