@@ -3,8 +3,10 @@
 //! filters, an order-12 3 × 3 controller, gravity compensation (RNEA), the safety
 //! layer, and the world's step (arm + person + spring, RK4 with 4 substeps: 16 forward
 //! dynamics). Beside it, in the same run: the pipeline alone, the world's step alone,
-//! and the one-joint loop's iteration (`benches/runtime.rs`'s) as the baseline, with the
-//! ratios printed at the end. The loop's own compute p99 comes from `extender-rt run
+//! both on the planar dynamics and kinematics the arm loads with and on the general 3-D
+//! paths (`set_planar(false)`: the code before the planar path), and the one-joint
+//! loop's iteration (`benches/runtime.rs`'s) as the baseline, with the ratios printed
+//! at the end. The loop's own compute p99 comes from `extender-rt run
 //! --json` (`compute_us`); targets (issue 25): p99 < 20 µs.
 
 use criterion::{black_box, criterion_group, Criterion};
@@ -53,8 +55,16 @@ fn model() -> ArmModel {
 }
 
 fn arm() -> (ArmSimIo, ArmPipeline) {
-    let m = model();
-    let kin = PlanarKinematics::new(m.description(), "arm3.urdf").unwrap();
+    arm_on(true)
+}
+
+/// The loop on the planar dynamics and kinematics (`planar`, as loaded) or on the
+/// general 3-D paths (the code before the planar path).
+fn arm_on(planar: bool) -> (ArmSimIo, ArmPipeline) {
+    let mut m = model();
+    let mut kin = PlanarKinematics::new(m.description(), "arm3.urdf").unwrap();
+    assert_eq!(m.set_planar(planar), planar, "arm3 is planar");
+    assert_eq!(kin.set_planar(planar), planar, "arm3 is planar");
     let j = &m.description().joints;
     let safety = ArmSafetyConfig {
         names: j.iter().map(|j| j.name.clone()).collect(),
@@ -134,10 +144,16 @@ fn bench(c: &mut Criterion) {
     g.bench_function("arm3_pipeline_step_no_plant", |b| {
         b.iter(|| black_box(p.step(black_box(frame))))
     });
-    let (mut io, _) = arm();
     let tau = [0.5, -0.2, 0.1];
-    g.bench_function("arm3_world_step_substeps4", |b| {
-        b.iter(|| io.write(black_box(&tau), 0).unwrap())
+    for (name, planar) in [("", true), ("_general_path", false)] {
+        let (mut io, _) = arm_on(planar);
+        g.bench_function(format!("arm3_world_step_substeps4{name}"), |b| {
+            b.iter(|| io.write(black_box(&tau), 0).unwrap())
+        });
+    }
+    let (mut io, mut p) = arm_on(false);
+    g.bench_function("arm3_iteration_general_path", |b| {
+        b.iter(|| black_box(arm_iteration(&mut io, &mut p)))
     });
     let (mut io1, mut p1) = one_joint();
     g.bench_function("one_joint_iteration_baseline", |b| {
@@ -150,8 +166,9 @@ fn bench(c: &mut Criterion) {
 /// same run, interleaved in blocks so the machine's load hits both alike).
 fn ratios() {
     let (mut io, mut p) = arm();
+    let (mut iog, mut pg) = arm_on(false);
     let (mut io1, mut p1) = one_joint();
-    let (mut t3, mut t1) = (0u128, 0u128);
+    let (mut t3, mut tg, mut t1) = (0u128, 0u128, 0u128);
     for _ in 0..20 {
         let t = Instant::now();
         for _ in 0..1000 {
@@ -160,14 +177,25 @@ fn ratios() {
         t3 += t.elapsed().as_nanos();
         let t = Instant::now();
         for _ in 0..1000 {
+            black_box(arm_iteration(&mut iog, &mut pg));
+        }
+        tg += t.elapsed().as_nanos();
+        let t = Instant::now();
+        for _ in 0..1000 {
             black_box(one_iteration(&mut io1, &mut p1));
         }
         t1 += t.elapsed().as_nanos();
     }
-    let (a, b) = (t3 as f64 / 20_000.0, t1 as f64 / 20_000.0);
+    let (a, g, b) = (
+        t3 as f64 / 20_000.0,
+        tg as f64 / 20_000.0,
+        t1 as f64 / 20_000.0,
+    );
     println!(
-        "arm3 iteration {:.2} µs, one-joint iteration {:.2} µs: ratio {:.2} (same run, interleaved; absolute times carry the machine's load)",
+        "arm3 iteration {:.2} µs, on the general paths {:.2} µs (ratio {:.2}), one-joint iteration {:.2} µs (ratio {:.2}) (same run, interleaved; absolute times carry the machine's load)",
         a / 1e3,
+        g / 1e3,
+        a / g,
         b / 1e3,
         a / b
     );

@@ -369,3 +369,69 @@ fn the_tally_keeps_per_joint_figures() {
     assert!(t.q_range[1].0 <= Q0[1] && t.q_range[1].1 >= Q0[1]);
     assert!(t.rms_error(0).unwrap().is_finite());
 }
+
+/// The world of the lead's runs (spring 12.5 kN/m, a 20 N sine push along x) under
+/// gravity compensation and a joint PD, for `secs` s at `substeps` RK4 steps per
+/// 1 ms sample: per sample (q, f_h), or None when the step fails or leaves the finite.
+fn grip_run(substeps: usize, secs: f64) -> Option<Vec<[f64; 6]>> {
+    let m = model();
+    let k = kin(&m);
+    let profile = HumanProfile::Sine {
+        amp: 20.0,
+        omega: 2.0 * std::f64::consts::PI,
+    };
+    let mut cfg = ArmWorldConfig::new(
+        Person::arm3(profile, [1.0, 0.0]),
+        ArmEnvironment::Spring {
+            k: 12_500.0,
+            normal: None,
+        },
+    );
+    cfg.substeps = substeps;
+    let mut w = ArmWorld::new(m, k, &Q0, cfg).unwrap();
+    let (mut g, mut out) = ([0.0; 3], Vec::new());
+    for _ in 0..(secs * 1e3) as usize {
+        let (q, dq) = (w.q().to_vec(), w.dq().to_vec());
+        w.model_mut().gravity(&q, &mut g).ok()?;
+        let tau: Vec<f64> = (0..3)
+            .map(|i| g[i] + 20.0 * (Q0[i] - q[i]) - 2.0 * dq[i])
+            .collect();
+        w.step(&tau, 1e-3).ok()?;
+        let (f_h, _) = w.forces();
+        let s = [w.q()[0], w.q()[1], w.q()[2], f_h[0], f_h[1], f_h[2]];
+        if s.iter().any(|v| !v.is_finite() || v.abs() > 1e6) {
+            return None;
+        }
+        out.push(s);
+    }
+    Some(out)
+}
+
+#[test]
+fn four_rk4_substeps_hold_the_sixteen_substep_trajectory() {
+    // The grip (300 kN/m, 1 kN s/m) has a fast mode near −5.7e3 1/s: RK4's real-axis
+    // stability ends at h |λ| = 2.79, so 1 substep (h = 1 ms) diverges and 2 (0.5 ms)
+    // sit at the edge. Against 16 substeps over 1 s, 4 substeps must hold q to 1e-6 rad
+    // and the grip force to 1e-3 N against f_h ~ 20 N (RK4's error at h = 0.25 ms
+    // scales as h⁴; observed over 2 s: 1 and 2 substeps diverge, 3 give 4.4e-8 rad and
+    // 1.9e-4 N, 4 give 4.6e-9 rad and 2.0e-5 N, 8 give 1.2e-10 rad and 5.2e-7 N).
+    let secs = 1.0;
+    let reference = grip_run(16, secs).expect("16 substeps stay finite");
+    let err = |sub: usize| {
+        grip_run(sub, secs).map(|run| {
+            run.iter().zip(&reference).fold([0.0f64; 2], |e, (a, b)| {
+                let dq = (0..3).fold(0.0f64, |m, i| m.max((a[i] - b[i]).abs()));
+                let df = (3..6).fold(0.0f64, |m, i| m.max((a[i] - b[i]).abs()));
+                [e[0].max(dq), e[1].max(df)]
+            })
+        })
+    };
+    for sub in [1, 2, 3, 4, 8] {
+        match err(sub) {
+            Some([eq, ef]) => println!("substeps {sub}: max |q − q16| {eq:.3e} rad, max |f_h − f_h16| {ef:.3e} N"),
+            None => println!("substeps {sub}: diverges"),
+        }
+    }
+    let [eq, ef] = err(4).expect("4 substeps stay finite");
+    assert!(eq < 1e-6 && ef < 1e-3, "4 substeps: {eq:e} rad, {ef:e} N");
+}
