@@ -6,7 +6,7 @@
 //! O(n²) RNEAs), in the same run; the planar/general ratios are printed at the end.
 //! Target (issue 25): a step < 2 µs.
 
-use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use criterion::{black_box, criterion_group, Criterion};
 use extender_core::arm::{ArmModel, ArmSim};
 use std::path::Path;
 use std::time::Instant;
@@ -71,7 +71,7 @@ fn bench_arm(c: &mut Criterion) {
     group.finish();
 }
 
-/// Mean ns per call of `f` over `blocks` × 10 000 calls.
+/// Mean ns per call of `f` over 10 000 calls.
 fn timed(f: &mut dyn FnMut()) -> f64 {
     let t = Instant::now();
     for _ in 0..10_000 {
@@ -91,7 +91,10 @@ fn ratios() {
         for k in 0..2 {
             step[k] += timed(&mut || sims[k].step(black_box(&TAU), 1e-3).unwrap());
             let m = &mut models[k];
-            fd[k] += timed(&mut || m.forward_dynamics(black_box(&Q), &DQ, &TAU, &mut out).unwrap());
+            fd[k] += timed(&mut || {
+                m.forward_dynamics(black_box(&Q), &DQ, &TAU, &mut out)
+                    .unwrap()
+            });
         }
     }
     let us = |x: f64| x / 30.0 / 1e3;

@@ -56,6 +56,39 @@ GENERAL = """<?xml version="1.0"?>
 </robot>
 """
 
+# A planar chain unlike arm3 (the Rust planar path: every axis ±y, every placement a
+# rotation about y): joint origins off the plane and pitched, an axis along −y, inertial
+# frames turned out of the plane (products of inertia), a fixed weld pitched about y.
+PLANAR = """<?xml version="1.0"?>
+<robot name="planar">
+  <link name="base"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <origin xyz="0.1 -0.05 0.2" rpy="0 0.4 0"/><axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" effort="50" velocity="3"/></joint>
+  <link name="l1"><inertial>
+    <origin xyz="0.12 0.03 -0.02" rpy="0.4 0.1 -0.3"/><mass value="2.5"/>
+    <inertia ixx="0.02" ixy="0.001" ixz="-0.002" iyy="0.03" iyz="0.0015" izz="0.025"/>
+  </inertial></link>
+  <joint name="weld" type="fixed"><parent link="l1"/><child link="l1b"/>
+    <origin xyz="0.2 0.02 0.05" rpy="0 0.7 0"/></joint>
+  <link name="l1b"><inertial><origin xyz="0.02 0.01 0" rpy="0 0 0"/><mass value="0.8"/>
+    <inertia ixx="0.004" ixy="0" ixz="0.0005" iyy="0.003" iyz="0" izz="0.005"/>
+  </inertial></link>
+  <joint name="j2" type="revolute"><parent link="l1b"/><child link="l2"/>
+    <origin xyz="0.05 0.1 -0.1" rpy="0 -1.2 0"/><axis xyz="0 -1 0"/>
+    <limit lower="-3" upper="3" effort="50" velocity="3"/></joint>
+  <link name="l2"><inertial><origin xyz="0.1 -0.04 0.06" rpy="0 0 0"/><mass value="1.7"/>
+    <inertia ixx="0.011" ixy="-0.002" ixz="0.001" iyy="0.014" iyz="0.0008" izz="0.009"/>
+  </inertial></link>
+  <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/>
+    <origin xyz="0.25 0 0.03" rpy="0 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-2" upper="2" effort="20" velocity="4"/></joint>
+  <link name="l3"><inertial><origin xyz="0.08 0.02 0.01" rpy="0.2 0.3 0.4"/><mass value="0.9"/>
+    <inertia ixx="0.003" ixy="0.0002" ixz="0" iyy="0.004" iyz="0.0001" izz="0.0035"/>
+  </inertial></link>
+</robot>
+"""
+
 
 @pytest.fixture(scope="module")
 def general_urdf(tmp_path_factory: pytest.TempPathFactory) -> Path:
@@ -64,15 +97,24 @@ def general_urdf(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.fixture(scope="module")
+def planar_urdf(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("urdf") / "planar.urdf"
+    path.write_text(PLANAR)
+    return path
+
+
 def _rel(a: np.ndarray, ref: np.ndarray) -> float:
     return float(np.abs(a - ref).max() / max(np.abs(ref).max(), 1e-300))
 
 
-@pytest.mark.parametrize("which", ["arm3", "general"])
-def test_dynamics_match_pinocchio(which: str, general_urdf: Path) -> None:
-    """M (CRBA), b and rnea (RNEA), g and aba at 20 seeded random states, 1e-9 relative."""
+@pytest.mark.parametrize("which", ["arm3", "general", "planar"])
+def test_dynamics_match_pinocchio(which: str, general_urdf: Path, planar_urdf: Path) -> None:
+    """M (CRBA), b and rnea (RNEA), g and aba at 20 seeded random states, 1e-9 relative.
+
+    arm3 and PLANAR run on the Rust planar path, GENERAL on the 3-D one."""
     pin = pytest.importorskip("pinocchio")
-    path = ARM3 if which == "arm3" else general_urdf
+    path = {"arm3": ARM3, "general": general_urdf, "planar": planar_urdf}[which]
     arm = ArmModel.from_urdf(path)
     model = pin.buildModelFromUrdf(str(path))
     data = model.createData()

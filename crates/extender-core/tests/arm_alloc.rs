@@ -8,6 +8,7 @@ use extender_core::arm::{ArmModel, ArmSim};
 use extender_core::arm_loop::{ArmEnvironment, ArmWorld, ArmWorldConfig, Person};
 use extender_core::sim::HumanProfile;
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -15,10 +16,18 @@ struct Counting;
 
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    // Only the test's own thread counts: the test harness's threads allocate when they
+    // please (its output, its timers), which once failed this test spuriously.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
 // SAFETY: forwards to the system allocator; only counts.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        if COUNTING.try_with(Cell::get).unwrap_or(false) {
+            ALLOCS.fetch_add(1, Ordering::SeqCst);
+        }
         // SAFETY: the caller's layout contract is passed on unchanged.
         unsafe { System.alloc(layout) }
     }
@@ -39,13 +48,23 @@ fn arm_steps_allocate_nothing() {
     assert!(model.is_planar() && !general.set_planar(false));
     let q0 = [0.3, -0.6, 0.3];
     let kin = PlanarKinematics::new(model.description(), "arm3.urdf").unwrap();
-    let person = Person::arm3(HumanProfile::Sine { amp: 20.0, omega: 1.0 }, [1.0, 0.0]);
-    let env = ArmEnvironment::Spring { k: 12_500.0, normal: None };
+    let person = Person::arm3(
+        HumanProfile::Sine {
+            amp: 20.0,
+            omega: 1.0,
+        },
+        [1.0, 0.0],
+    );
+    let env = ArmEnvironment::Spring {
+        k: 12_500.0,
+        normal: None,
+    };
     let cfg = ArmWorldConfig::new(person, env);
     let mut world = ArmWorld::new(model.clone(), kin, &q0, cfg).unwrap();
     let mut sims = [model.clone(), general.clone()].map(|m| ArmSim::new(m, &q0).unwrap());
     let mut models = [model, general];
     let (mut out3, mut out9) = ([0.0; 3], [0.0; 9]);
+    COUNTING.with(|c| c.set(true));
     let before = ALLOCS.load(Ordering::SeqCst);
     for k in 0..1000 {
         let t = 0.001 * k as f64;
@@ -59,6 +78,7 @@ fn arm_steps_allocate_nothing() {
         world.step(&[0.1 * t.sin(), 0.0, 0.0], 1e-3).unwrap();
     }
     let after = ALLOCS.load(Ordering::SeqCst);
+    COUNTING.with(|c| c.set(false));
     assert_eq!(after - before, 0, "allocations in the hot path");
     assert!(sims.iter().all(|s| s.q().iter().all(|v| v.is_finite())));
     assert!(world.q().iter().all(|v| v.is_finite()));

@@ -101,7 +101,7 @@ impl Inertia2 {
     /// This inertia about the parent's origin (`Inertia::to_parent`'s I_yy and x-z h:
     /// the translation's y and h_y cancel out of I_yy).
     #[inline(always)]
-    fn to_parent(&self, x: &Pose2) -> Inertia2 {
+    fn to_parent(self, x: &Pose2) -> Inertia2 {
         let (rhx, rhz) = (
             x.r00 * self.hx + x.r02 * self.hz,
             x.r20 * self.hx + x.r22 * self.hz,
@@ -110,9 +110,7 @@ impl Inertia2 {
             m: self.m,
             hx: rhx + self.m * x.px,
             hz: rhz + self.m * x.pz,
-            iyy: self.iyy
-                + 2.0 * (x.px * rhx + x.pz * rhz)
-                + self.m * (x.px * x.px + x.pz * x.pz),
+            iyy: self.iyy + 2.0 * (x.px * rhx + x.pz * rhz) + self.m * (x.px * x.px + x.pz * x.pz),
         }
     }
 
@@ -334,7 +332,14 @@ impl PlanarChain {
 
     /// ddq = M⁻¹ (tau − b(q, dq)) into `out`; false when M(q) is not positive definite.
     /// One set of poses serves the RNEA and the CRBA.
-    pub fn forward(&self, q: &[f64], dq: &[f64], tau: &[f64], g: [f64; 2], out: &mut [f64]) -> bool {
+    pub fn forward(
+        &self,
+        q: &[f64],
+        dq: &[f64],
+        tau: &[f64],
+        g: [f64; 2],
+        out: &mut [f64],
+    ) -> bool {
         by_dof!(self, forward_n(q, dq, tau, g, out))
     }
 
@@ -361,6 +366,7 @@ impl PlanarChain {
 /// `model::cholesky_solve_in_place`'s algorithm, Golub & Van Loan Alg. 4.2.1) on an
 /// N × N array. False if a pivot is ≤ 0 or not finite.
 #[inline(always)]
+#[allow(clippy::needless_range_loop)] // the textbook's index form, row j against row i
 fn cholesky_solve<const N: usize>(m: &mut [[f64; N]; N], b: &mut [f64]) -> bool {
     let b = &mut b[..N];
     for j in 0..N {

@@ -288,10 +288,7 @@ fn planar_path_matches_general_path() {
             pair(&mut |m, o| m.bias(&q, &dq, o).unwrap(), n);
             pair(&mut |m, o| m.gravity(&q, o).unwrap(), n);
             pair(&mut |m, o| m.mass_matrix(&q, o).unwrap(), n * n);
-            pair(
-                &mut |m, o| m.forward_dynamics(&q, &dq, &tau, o).unwrap(),
-                n,
-            );
+            pair(&mut |m, o| m.forward_dynamics(&q, &dq, &tau, o).unwrap(), n);
         }
     }
     println!("planar vs general, worst relative difference: {worst:e}");
@@ -311,6 +308,23 @@ fn planar_path_is_taken_only_for_planar_chains() {
     let rolled = text.replacen(r#"rpy="0 "#, r#"rpy="0.2 "#, 1);
     assert!(!model(&rolled).is_planar());
     assert!(model(PENDULUM).is_planar());
+    // a weld pitched about y between two moving joints keeps the chain planar (the
+    // composed placement is still exactly a rotation about y): tests/test_arm.py's PLANAR
+    let welded = r#"<robot name="w"><link name="base"/>
+      <joint name="a" type="continuous"><parent link="base"/><child link="l1"/>
+        <origin xyz="0.1 -0.05 0.2" rpy="0 0.4 0"/><axis xyz="0 1 0"/></joint>
+      <link name="l1"><inertial><mass value="2"/>
+        <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.02"/></inertial></link>
+      <joint name="weld" type="fixed"><parent link="l1"/><child link="l1b"/>
+        <origin xyz="0.2 0.02 0.05" rpy="0 0.7 0"/></joint>
+      <link name="l1b"><inertial><mass value="0.8"/>
+        <inertia ixx="0.004" ixy="0" ixz="0" iyy="0.003" iyz="0" izz="0.005"/></inertial></link>
+      <joint name="b" type="continuous"><parent link="l1b"/><child link="l2"/>
+        <origin xyz="0.05 0.1 -0.1" rpy="0 -1.2 0"/><axis xyz="0 -1 0"/></joint>
+      <link name="l2"><inertial><mass value="1"/>
+        <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+    </robot>"#;
+    assert!(model(welded).is_planar());
     // a non-planar chain still agrees with itself through the general path
     let mut m = model(&rolled);
     let mut out = [0.0; 3];

@@ -428,7 +428,9 @@ fn four_rk4_substeps_hold_the_sixteen_substep_trajectory() {
     };
     for sub in [1, 2, 3, 4, 8] {
         match err(sub) {
-            Some([eq, ef]) => println!("substeps {sub}: max |q − q16| {eq:.3e} rad, max |f_h − f_h16| {ef:.3e} N"),
+            Some([eq, ef]) => {
+                println!("substeps {sub}: max |q − q16| {eq:.3e} rad, max |f_h − f_h16| {ef:.3e} N")
+            }
             None => println!("substeps {sub}: diverges"),
         }
     }
