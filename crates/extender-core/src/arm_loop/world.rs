@@ -17,6 +17,12 @@
 //!   25 ± 246j with 100 kN/m, and the design's poles (slowest −0.0012 1/s) at 300 kN/m
 //!   and 1 MN/m, continuous and sampled alike (tools/arm_loop_poles.py). The grip's
 //!   fastest mode (≈ 5.7e3 1/s) wants RK4 steps of ≤ 0.25 ms: 4 substeps per sample.
+//!   Measured against 16 substeps over 2 s of a 20 N push into a 12.5 kN/m spring
+//!   (`tests::four_rk4_substeps_hold_the_sixteen_substep_trajectory`): 1 and 2
+//!   substeps diverge (RK4's real-axis limit h |λ| ≤ 2.79), 3 hold q to 4.4e-8 rad and
+//!   f_h to 1.9e-4 N, 4 to 4.6e-9 rad and 2.0e-5 N. Four are kept (a 2× stability
+//!   margin where three leave 1.5×); each substep is cheap on the planar dynamics and
+//!   kinematics (`arm::planar`).
 //!   A finite grip keeps the person's mass out of the arm's mass matrix, so the arm's
 //!   forward dynamics stay the URDF's.
 //! - The environment ([`ArmEnvironment`]): a spring at the tool in the x-z plane, or
