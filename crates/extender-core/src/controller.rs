@@ -56,6 +56,14 @@ pub enum ControllerError {
         /// Length required.
         expected: usize,
     },
+    /// A state vector has the wrong length, or a non-finite entry.
+    #[error("x has length {got} or a non-finite entry; expected {expected} finite values (the controller's order)")]
+    StateLength {
+        /// Length given.
+        got: usize,
+        /// Length required.
+        expected: usize,
+    },
 }
 
 /// How [`Controller::condition`] keeps the state consistent with the applied output.
@@ -219,6 +227,26 @@ impl Controller {
     /// The last output u.
     pub fn output(&self) -> &[f64] {
         &self.u
+    }
+
+    /// The output equations' rows: row i is [C_i D_i] (n + p entries), m rows, row-major.
+    pub fn output_rows(&self) -> &[f64] {
+        &self.cd
+    }
+
+    /// Sets the state x[k] (length n, finite): a scheduled bank's switch puts the
+    /// incoming controller's state where its output continues the outgoing one's
+    /// (`arm_loop::schedule`). The next [`step`](Self::step) starts from it.
+    pub fn set_state(&mut self, x: &[f64]) -> Result<(), ControllerError> {
+        if x.len() != self.n || !x.iter().all(|v| v.is_finite()) {
+            return Err(ControllerError::StateLength {
+                got: x.len(),
+                expected: self.n,
+            });
+        }
+        self.z[..self.n].copy_from_slice(x);
+        self.conditionable = false;
+        Ok(())
     }
 
     /// Zero state, zero output, faults cleared.

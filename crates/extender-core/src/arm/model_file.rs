@@ -1,7 +1,8 @@
 //! The arm model file `extender design-arm` writes (`arm_model.json`, format
 //! `extender-arm` 1): the URDF text, the world's gravity and the start pose, read with
-//! the strict JSON reader (no duplicate keys) under a size cap. The runtime's
-//! `--plant arm:FILE` is to load it (issue 25, item 6; not built yet).
+//! the strict JSON reader (no duplicate keys) under a size cap, and the design's
+//! gain-scheduled family (`schedule`: one controller per pose) if it has one. The
+//! runtime's `--plant arm:FILE` loads it.
 
 use super::error::{element, ArmError};
 use super::model::ArmModel;
@@ -9,7 +10,7 @@ use super::urdf;
 use crate::bounded_read::read_capped;
 use crate::strict_json::{self, StrictJsonError};
 use serde_json::Value;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The format tag and the version read.
 pub const FORMAT: &str = "extender-arm";
@@ -29,6 +30,79 @@ pub struct ArmModelFile {
     /// x, z, θ: kg, kg, kg m²; N s/m, N s/m, N m s/rad; N/m, N/m, N m/rad), if the file
     /// has it (files written before it was added do not).
     pub human: Option<HumanTable>,
+    /// The design's gain-scheduled family, if the file has one.
+    pub schedule: Option<Schedule>,
+}
+
+/// The model file's `schedule`: `{"rule": "nearest", "poses": [[q0, ..], ..] (rad),
+/// "controllers": ["controller_pose0.json", ..]}`, one controller per pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Schedule {
+    /// The design poses, rad (one angle per joint each).
+    pub poses: Vec<Vec<f64>>,
+    /// The controller files, one per pose: as written in the file by [`parse`],
+    /// joined to the model file's directory by [`from_path`].
+    pub controllers: Vec<PathBuf>,
+}
+
+fn schedule(file: &str, doc: &Value, n: usize) -> Result<Option<Schedule>, ArmError> {
+    let Some(s) = doc.get("schedule") else {
+        return Ok(None);
+    };
+    let bad = |key: &str, what: String| element(file, format!("\"schedule\".\"{key}\""), what);
+    let rule = s.get("rule").and_then(Value::as_str);
+    if rule != Some("nearest") {
+        return Err(bad(
+            "rule",
+            format!("is {rule:?}; expected \"nearest\" (the pose nearest the measured q)"),
+        ));
+    }
+    let poses = s.get("poses").and_then(Value::as_array).ok_or_else(|| {
+        bad(
+            "poses",
+            "is missing or not an array; expected an array of poses".into(),
+        )
+    })?;
+    let poses = poses
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let v: Option<Vec<f64>> = p.as_array().and_then(|a| a.iter().map(Value::as_f64).collect());
+            match v {
+                Some(v) if v.len() == n && v.iter().all(|x| x.is_finite()) => Ok(v),
+                _ => Err(bad(
+                    "poses",
+                    format!("[{i}] is {p}; expected {n} finite joint angles, rad (one per joint of the model)"),
+                )),
+            }
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let controllers = s
+        .get("controllers")
+        .and_then(Value::as_array)
+        .and_then(|a| {
+            a.iter()
+                .map(|c| c.as_str().map(PathBuf::from))
+                .collect::<Option<Vec<_>>>()
+        })
+        .ok_or_else(|| {
+            bad(
+                "controllers",
+                "is missing or not an array of strings; expected one controller file per pose"
+                    .into(),
+            )
+        })?;
+    if poses.is_empty() || poses.len() != controllers.len() {
+        return Err(bad(
+            "controllers",
+            format!(
+                "has {} files for {} poses; expected one controller file per pose (and at least one)",
+                controllers.len(),
+                poses.len()
+            ),
+        ));
+    }
+    Ok(Some(Schedule { poses, controllers }))
 }
 
 /// The model file's `human`: the design's diagonal impedance at the handle.
@@ -123,11 +197,25 @@ pub fn parse(text: &[u8], file: &str) -> Result<ArmModelFile, ArmError> {
     model.set_gravity([g[0], g[1], g[2]])?;
     let q0 = floats(file, &doc, "q0", Some(model.dof()))?;
     let human = human(file, &doc)?;
-    Ok(ArmModelFile { model, q0, human })
+    let schedule = schedule(file, &doc, model.dof())?;
+    Ok(ArmModelFile {
+        model,
+        q0,
+        human,
+        schedule,
+    })
 }
 
-/// Reads a model file (at most 8 MiB).
+/// Reads a model file (at most 8 MiB); the schedule's controller files, relative to
+/// the model file, are joined to its directory (not read here: the runtime loads them).
 pub fn from_path(path: &Path) -> Result<ArmModelFile, ArmError> {
     let bytes = read_capped(path, CAP)?;
-    parse(&bytes, &path.display().to_string())
+    let mut f = parse(&bytes, &path.display().to_string())?;
+    if let Some(s) = f.schedule.as_mut() {
+        let dir = path.parent().unwrap_or(Path::new(""));
+        for c in &mut s.controllers {
+            *c = dir.join(&*c);
+        }
+    }
+    Ok(f)
 }

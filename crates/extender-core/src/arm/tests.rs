@@ -208,3 +208,55 @@ fn model_file_carries_the_designs_person() {
         "{e}"
     );
 }
+
+#[test]
+fn model_file_reads_the_schedule_and_refuses_a_bad_one() {
+    let mut doc = serde_json::json!({
+        "format": "extender-arm", "version": 1, "urdf": PENDULUM,
+        "gravity": [0.0, 0.0, -9.81], "q0": [0.2],
+        "schedule": {"rule": "nearest", "poses": [[0.2], [0.6]],
+                     "controllers": ["controller_pose0.json", "sub/controller_pose1.json"]},
+    });
+    let parse = |d: &serde_json::Value| model_file::parse(d.to_string().as_bytes(), "m.json");
+    let s = parse(&doc).unwrap().schedule.unwrap();
+    assert_eq!(s.poses, vec![vec![0.2], vec![0.6]]);
+    assert_eq!(
+        s.controllers[1],
+        std::path::PathBuf::from("sub/controller_pose1.json")
+    );
+    // from_path: the files relative to the model file's directory
+    let dir = std::env::temp_dir().join(format!("extender-sched-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("arm_model.json");
+    std::fs::write(&path, doc.to_string()).unwrap();
+    let s = model_file::from_path(&path).unwrap().schedule.unwrap();
+    assert_eq!(s.controllers[1], dir.join("sub/controller_pose1.json"));
+    std::fs::remove_dir_all(&dir).unwrap();
+    let err = |d: &serde_json::Value| parse(d).unwrap_err().to_string();
+    let good = doc.clone();
+    doc["schedule"]["controllers"] = serde_json::json!(["controller_pose0.json"]);
+    assert_eq!(
+        err(&doc),
+        "m.json: \"schedule\".\"controllers\": has 1 files for 2 poses; expected one controller file per pose (and at least one)"
+    );
+    let mut doc = good.clone();
+    doc["schedule"]["poses"] = serde_json::json!([[0.2], [0.6, 0.1]]);
+    assert_eq!(
+        err(&doc),
+        "m.json: \"schedule\".\"poses\": [1] is [0.6,0.1]; expected 1 finite joint angles, rad (one per joint of the model)"
+    );
+    let mut doc = good.clone();
+    doc["schedule"]["rule"] = serde_json::json!("linear");
+    assert!(
+        err(&doc).contains("is Some(\"linear\"); expected \"nearest\""),
+        "{}",
+        err(&doc)
+    );
+    let mut doc = good;
+    doc["schedule"]["controllers"] = serde_json::json!([1, 2]);
+    assert!(
+        err(&doc).contains("\"controllers\": is missing or not an array of strings"),
+        "{}",
+        err(&doc)
+    );
+}

@@ -19,7 +19,8 @@ pub struct ArmRecord {
 
 /// The CSV header for `n` joints: per joint i `q{i},tau_h{i},tau_e_hat{i},tau_e_true{i},
 /// y{i},u{i},tau{i},dq_true{i}`, then the handle force, the environment force on the tool
-/// (true and estimated) and the tool position.
+/// (true and estimated), the tool position and the active controller's pose index
+/// (`pose`: 0 without a schedule).
 pub fn csv_header(n: usize) -> String {
     let mut h = String::from("t,fresh,fault,fault_joint");
     for i in 0..n {
@@ -37,7 +38,7 @@ pub fn csv_header(n: usize) -> String {
         }
     }
     h.push_str(
-        ",fh_x,fh_z,fh_t,fe_x_true,fe_z_true,fe_x_hat,fe_z_hat,fe_t_hat,x_true,z_true,theta_true",
+        ",fh_x,fh_z,fh_t,fe_x_true,fe_z_true,fe_x_hat,fe_z_hat,fe_t_hat,x_true,z_true,theta_true,pose",
     );
     h
 }
@@ -71,9 +72,10 @@ fn write_row<W: std::io::Write>(w: &mut W, n: usize, r: &ArmRecord) -> std::io::
     }
     write!(w, ",{},{},{}", s.f_e_hat[0], s.f_e_hat[1], s.f_e_hat[2])?;
     match r.truth {
-        Some(t) => writeln!(w, ",{},{},{}", t.x[0], t.x[1], t.x[2]),
-        None => writeln!(w, ",,,"),
+        Some(t) => write!(w, ",{},{},{}", t.x[0], t.x[1], t.x[2])?,
+        None => write!(w, ",,,")?,
     }
+    writeln!(w, ",{}", s.pose)
 }
 
 /// The arm's CSV log, streamed as the run goes.

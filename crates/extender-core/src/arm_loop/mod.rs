@@ -14,13 +14,15 @@
 //! the design model's `te`), estimated per joint ([`pipeline`]). The controller's
 //! output u (N m) is applied with gravity compensation, τ = u + g(q) (g from the
 //! URDF, at the measured q). Layers: [`world`] (← arm, io: the simulated arm, person
-//! and environment) and [`safety`] → [`pipeline`] (← runtime, controller, estimator)
+//! and environment) and [`safety`], [`schedule`] (the pose-scheduled controller bank)
+//! → [`pipeline`] (← runtime, controller, estimator)
 //! → [`log`] → [`run`] (← runtime's `drive`).
 
 pub mod log;
 pub mod pipeline;
 pub mod run;
 pub mod safety;
+pub mod schedule;
 pub mod world;
 
 #[cfg(test)]
@@ -28,6 +30,7 @@ mod tests;
 
 pub use pipeline::{ArmPipeline, ArmPipelineConfig, ArmPipelineError};
 pub use run::{run_arm_loop, ArmRunStats};
+pub use schedule::{ControllerBank, Switch};
 pub use world::{ArmEnvironment, ArmSimIo, ArmWorld, ArmWorldConfig, Person};
 
 use crate::io::IoError;

@@ -21,6 +21,7 @@
 //! of τ_e acting on the arm).
 
 use super::safety::{ArmSafety, ArmSafetyConfig, Trip};
+use super::schedule::ControllerBank;
 use super::{ArmFrame, MAX_JOINTS};
 use crate::arm::kinematics::{PlanarKinematics, TaskState};
 use crate::arm::ArmModel;
@@ -106,6 +107,8 @@ pub struct ArmSample {
     pub fault: u8,
     /// The latched fault's joint + 1 (0: not a joint's).
     pub fault_joint: u8,
+    /// The active controller's pose index (0 for a single controller).
+    pub pose: u8,
 }
 
 /// The arm's pipeline.
@@ -116,7 +119,7 @@ pub struct ArmPipeline {
     model: ArmModel,
     kin: PlanarKinematics,
     task: TaskState,
-    controller: Controller,
+    bank: ControllerBank,
     est: Vec<LinkEstimator>,
     m0: [[f64; MAX_JOINTS]; MAX_JOINTS],
     fs: Option<[Sos<1>; MAX_JOINTS]>,
@@ -148,15 +151,27 @@ impl ArmPipeline {
         controller: Controller,
         file: &str,
     ) -> Result<Self, ArmPipelineError> {
+        Self::scheduled(
+            cfg,
+            model,
+            kin,
+            q0,
+            ControllerBank::single(controller, file),
+        )
+    }
+
+    /// Builds the pipeline with a controller bank (a pose-scheduled family,
+    /// [`ControllerBank::scheduled`], or one controller): every member is checked
+    /// against the model's joint count and the loop's period, errors naming its file.
+    pub fn scheduled(
+        cfg: ArmPipelineConfig,
+        model: ArmModel,
+        kin: PlanarKinematics,
+        q0: &[f64],
+        bank: ControllerBank,
+    ) -> Result<Self, ArmPipelineError> {
         let n = model.dof();
-        if controller.inputs() != n || controller.outputs() != n {
-            return Err(ArmPipelineError::Joints {
-                file: file.to_owned(),
-                inputs: controller.inputs(),
-                outputs: controller.outputs(),
-                joints: n,
-            });
-        }
+        bank.check(n, cfg.dt)?;
         if n > MAX_JOINTS || q0.len() != n {
             return Err(invalid(
                 "q0",
@@ -164,14 +179,8 @@ impl ArmPipeline {
                 format!("{n} angles, at most {MAX_JOINTS} joints"),
             ));
         }
-        if !(cfg.dt > 0.0 && cfg.dt.is_finite()) || (controller.dt() - cfg.dt).abs() > 1e-9 * cfg.dt
-        {
-            return Err(invalid(
-                "dt",
-                controller.dt(),
-                format!("the loop's period, {} s (the controller file's dt)", cfg.dt),
-            ));
-        }
+        let mut bank = bank;
+        bank.start(q0);
         check_alpha(cfg.alpha).map_err(|e| invalid("alpha", e.value, e.expected))?;
         if let Some(wc) = cfg.fs_cutoff {
             if !(wc > 0.0 && wc < std::f64::consts::PI / cfg.dt) {
@@ -248,7 +257,7 @@ impl ArmPipeline {
             model,
             kin,
             task,
-            controller,
+            bank,
             est,
             m0,
             last_seq: None,
@@ -263,6 +272,11 @@ impl ArmPipeline {
     /// The number of joints.
     pub fn joints(&self) -> usize {
         self.n
+    }
+
+    /// The controller bank (one controller unless scheduled).
+    pub fn bank(&self) -> &ControllerBank {
+        &self.bank
     }
 
     /// The safety layer.
@@ -365,15 +379,18 @@ impl ArmPipeline {
         let n = self.n;
         let _ = self.model.gravity(&self.q[..n], &mut self.g[..n]);
         if self.safety.latched().is_none() {
-            let faults = self.controller.faults();
-            let ok = match self.controller.step(&s.y[..n]) {
+            // the controller for this sample's measured pose (hysteresis: schedule.rs)
+            self.bank.select(&self.q[..n], &s.y[..n], s.k);
+            s.pose = self.bank.active() as u8;
+            let faults = self.bank.faults();
+            let ok = match self.bank.step(&s.y[..n]) {
                 Ok(u) => {
                     s.u[..n].copy_from_slice(u);
                     true
                 }
                 Err(_) => false,
             };
-            if !ok || self.controller.faults() != faults {
+            if !ok || self.bank.faults() != faults {
                 s.u[..n].fill(f64::NAN); // a faulted step (held output) trips below
             }
             for i in 0..n {
@@ -394,11 +411,12 @@ impl ArmPipeline {
                     };
                 }
                 // anti-windup: the state conditioned on the torque the joints received
-                let _ = self.controller.condition(&self.u_applied[..n]);
+                self.bank.condition(&self.u_applied[..n]);
                 return;
             }
         }
         // latched: the gravity torques only (u = 0), within the efforts
+        s.pose = self.bank.active() as u8;
         for i in 0..n {
             let e = self.cfg.safety.effort[i];
             s.u[i] = 0.0;

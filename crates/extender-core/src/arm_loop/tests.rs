@@ -12,6 +12,7 @@ use crate::runtime::{LoopConfig, RecordSink};
 use crate::safety::Fault;
 use crate::sim::HumanProfile;
 use crate::Controller;
+
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
@@ -368,4 +369,278 @@ fn the_tally_keeps_per_joint_figures() {
     assert_eq!((t.samples, t.truth_samples), (200, 200));
     assert!(t.q_range[1].0 <= Q0[1] && t.q_range[1].1 >= Q0[1]);
     assert!(t.rms_error(0).unwrap().is_finite());
+}
+
+/// A diagonal controller per joint: x⁺ = a x + b y, u = c x + d y (3 states).
+fn diag(a: f64, b: f64, c: f64, d: f64) -> Controller {
+    let mat = |rows, cols, data: Vec<f64>| Matrix { rows, cols, data };
+    let eye = |v: f64| (0..9).map(|k| if k % 4 == 0 { v } else { 0.0 }).collect();
+    let ss = StateSpaceMatrices {
+        a: mat(3, 3, eye(a)),
+        b: mat(3, 3, eye(b)),
+        c: mat(3, 3, eye(c)),
+        d: mat(3, 3, eye(d)),
+    };
+    Controller::new(&ss, 1e-3, &[])
+}
+
+/// Frames with a scripted q (rad) per sample and a constant handle force.
+struct ScriptIo {
+    qs: Vec<[f64; 3]>,
+    k: usize,
+}
+
+impl ArmIo for ScriptIo {
+    fn read(&mut self) -> Result<Option<ArmFrame>, crate::io::IoError> {
+        let mut q = [0.0; MAX_JOINTS];
+        q[..3].copy_from_slice(&self.qs[self.k.min(self.qs.len() - 1)]);
+        Ok(Some(ArmFrame {
+            seq: self.k as u64,
+            q,
+            f_h: [2.0, 1.0, 0.1],
+        }))
+    }
+
+    fn write(&mut self, _tau: &[f64], _seq: u64) -> Result<(), crate::io::IoError> {
+        self.k += 1;
+        Ok(())
+    }
+}
+
+const P1: [f64; 3] = [0.5, -0.6, 0.3];
+
+/// q₀ up from 0.3005 to 0.5005 rad in 200 samples (0.001 rad each), then back down:
+/// the poses Q0 and P1 differ in joint 0 only, so d(q, Q0) − d(q, P1) = 2 q₀ − 0.8.
+fn ramp() -> Vec<[f64; 3]> {
+    (0..400)
+        .map(|k| {
+            let up = if k <= 200 { k } else { 400 - k };
+            [0.3005 + 0.001 * up as f64, Q0[1], Q0[2]]
+        })
+        .collect()
+}
+
+fn bank_pipeline(k0: Controller, k1: Controller, p1: [f64; 3], margin: f64) -> ArmPipeline {
+    let m = model();
+    let cfg = ArmPipelineConfig {
+        alpha: 0.1,
+        dt: 1e-3,
+        fs_cutoff: None,
+        estimator: EstimatorConfig::default(),
+        safety: safety(&m),
+    };
+    let bank = ControllerBank::scheduled(
+        vec![
+            (k0, Q0.to_vec(), "K0.json".into()),
+            (k1, p1.to_vec(), "K1.json".into()),
+        ],
+        margin,
+    )
+    .unwrap();
+    let kn = kin(&m);
+    ArmPipeline::scheduled(cfg, m, kn, &Q0, bank).unwrap()
+}
+
+fn script_run(p: &mut ArmPipeline, qs: Vec<[f64; 3]>) -> Vec<ArmRecord> {
+    let mut io = ScriptIo { qs, k: 0 };
+    let cfg = LoopConfig {
+        samples: io.qs.len() as u64,
+        realtime: false,
+        spin_ns: 0,
+        period_ns: 1_000_000,
+    };
+    let mut log: Vec<ArmRecord> = Vec::with_capacity(io.qs.len());
+    let st = run_arm_loop(
+        &mut io,
+        p,
+        &cfg,
+        Some(&mut log as &mut dyn RecordSink<ArmRecord>),
+        &AtomicBool::new(false),
+    );
+    assert!(st.trip.is_none(), "{:?}", st.trip);
+    log
+}
+
+#[test]
+fn the_bank_switches_at_the_sample_the_margin_says_and_holds_in_between() {
+    // Static gains 0.5 I and 2 I: u/y tells which one ran. Margin 0.02 rad: up, the
+    // switch to P1 when 2 q₀ − 0.8 > 0.02, q₀ > 0.41, first at k = 110 (0.4105);
+    // down, back to Q0 when q₀ < 0.39, first at k = 311 (0.3895). Between 0.39 and
+    // 0.41, with q₀ passing the midpoint 0.4 both ways, it holds.
+    let mut p = bank_pipeline(gain(0.5, 3, 3), gain(2.0, 3, 3), P1, 0.02);
+    let log = script_run(&mut p, ramp());
+    let pose: Vec<u8> = log.iter().map(|r| r.sample.pose).collect();
+    let expected: Vec<u8> = (0..400)
+        .map(|k| u8::from((110..311).contains(&k)))
+        .collect();
+    assert_eq!(pose, expected);
+    for r in &log {
+        let g = if r.sample.pose == 1 { 2.0 } else { 0.5 };
+        for i in 0..3 {
+            assert_eq!(r.sample.u[i], g * r.sample.y[i], "sample {}", r.sample.k);
+        }
+    }
+    let b = p.bank();
+    assert_eq!(b.switch_count(), 2);
+    let at: Vec<(u64, usize, usize)> = b
+        .switches()
+        .iter()
+        .map(|w| (w.sample, w.from, w.to))
+        .collect();
+    assert_eq!(at, vec![(110, 0, 1), (311, 1, 0)]);
+    assert_eq!(b.switches()[0].q[0], 0.3005 + 0.001 * 110.0);
+    assert_eq!(b.active_samples(), &[199, 201]);
+    // without hysteresis the same ramp switches at the midpoint (q₀ > 0.4: k = 100)
+    let mut p = bank_pipeline(gain(0.5, 3, 3), gain(2.0, 3, 3), P1, 0.0);
+    let log = script_run(&mut p, ramp());
+    let first = log.iter().position(|r| r.sample.pose == 1);
+    assert_eq!(first, Some(100));
+}
+
+#[test]
+fn a_switch_is_bumpless_and_the_incoming_controller_runs_its_own_equation() {
+    // K0: x⁺ = x + 1e-3 y, u = 0.8 x + 0.1 y; K1: x⁺ = 0.99 x + 2e-3 y, u = 3 x + 0.2 y
+    // per joint. At the switch (k = 110) the incoming state is C₁⁺ (u_old − D₁ y),
+    // here (u_old − 0.2 y)/3 per joint, so u at k = 110 is K0's own output; after it
+    // K1's difference equation from that state. Reference: the equations in closed
+    // form replayed on the logged y; tolerance 1e-12 N m (FMA contraction and the
+    // SVD pseudo-inverse's rounding, with |u| < 10 N m).
+    let mut p = bank_pipeline(
+        diag(1.0, 1e-3, 0.8, 0.1),
+        diag(0.99, 2e-3, 3.0, 0.2),
+        P1,
+        0.02,
+    );
+    let log = script_run(&mut p, ramp()[..200].to_vec());
+    let mut x = [0.0; 3];
+    let mut worst: f64 = 0.0;
+    for r in &log {
+        let (k, y) = (r.sample.k, r.sample.y);
+        for i in 0..3 {
+            let u = if k < 110 {
+                let u = 0.8 * x[i] + 0.1 * y[i];
+                x[i] += 1e-3 * y[i];
+                u
+            } else {
+                if k == 110 {
+                    let u_old = 0.8 * x[i] + 0.1 * y[i];
+                    x[i] = (u_old - 0.2 * y[i]) / 3.0;
+                }
+                let u = 3.0 * x[i] + 0.2 * y[i];
+                x[i] = 0.99 * x[i] + 2e-3 * y[i];
+                u
+            };
+            worst = worst.max((u - r.sample.u[i]).abs());
+        }
+    }
+    assert!(worst < 1e-12, "u differs from the equations by {worst} N m");
+    // bumpless: the step of u at the switch is the size of K0's own steps around it
+    let du = |k: usize| (log[k].sample.u[0] - log[k - 1].sample.u[0]).abs();
+    assert!(
+        du(110) <= 2.0 * du(109).max(du(111)),
+        "{} vs {} {}",
+        du(110),
+        du(109),
+        du(111)
+    );
+    assert!(log[150].sample.u[0].abs() > 1e-3, "the loop was exercised");
+}
+
+#[test]
+fn a_bank_that_never_switches_is_bit_identical_to_its_controller_alone() {
+    let k0 = || diag(1.0, 1e-3, 0.8, 0.1);
+    let person = || HumanProfile::parse("sine:20:6").unwrap();
+    let env = || ArmEnvironment::parse("spring:4000:1:0").unwrap();
+    let m = model();
+    let cfg = ArmPipelineConfig {
+        alpha: 0.1,
+        dt: 1e-3,
+        fs_cutoff: None,
+        estimator: EstimatorConfig::default(),
+        safety: safety(&m),
+    };
+    let kn = kin(&m);
+    let mut single = ArmPipeline::new(cfg, m, kn, &Q0, k0(), "K0.json").unwrap();
+    // the second pose 1 rad away: q stays near Q0, nearer to it by far more than the margin
+    let mut bank = bank_pipeline(k0(), diag(0.99, 2e-3, 3.0, 0.2), [1.3, -0.6, 0.3], 0.02);
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    run(&mut world(env(), person()), &mut single, 1000, &mut a);
+    run(&mut world(env(), person()), &mut bank, 1000, &mut b);
+    assert_eq!(bank.bank().switch_count(), 0);
+    assert!(
+        a.iter().any(|r| r.sample.u[0].abs() > 1e-3),
+        "the loop was exercised"
+    );
+    // every field of every sample, compared exactly (f64 ==)
+    assert_eq!(a, b);
+}
+
+#[test]
+fn a_schedule_member_of_another_joint_count_or_period_is_refused_naming_its_file() {
+    let m = model();
+    let cfg = ArmPipelineConfig {
+        alpha: 0.1,
+        dt: 1e-3,
+        fs_cutoff: None,
+        estimator: EstimatorConfig::default(),
+        safety: safety(&m),
+    };
+    let members = |k1: Controller, p1: Vec<f64>| {
+        ControllerBank::scheduled(
+            vec![
+                (gain(1.0, 3, 3), Q0.to_vec(), "d/K0.json".into()),
+                (k1, p1, "d/K1.json".into()),
+            ],
+            0.02,
+        )
+        .unwrap()
+    };
+    let kn = kin(&m);
+    let e = ArmPipeline::scheduled(
+        cfg.clone(),
+        m.clone(),
+        kn.clone(),
+        &Q0,
+        members(gain(1.0, 1, 1), P1.to_vec()),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.starts_with("d/K1.json: the controller maps 1 inputs to 1 outputs; expected 3 and 3"),
+        "{e}"
+    );
+    let e = ArmPipeline::scheduled(
+        cfg.clone(),
+        m.clone(),
+        kn.clone(),
+        &Q0,
+        members(gain(1.0, 3, 3), vec![0.5, -0.6]),
+    )
+    .unwrap_err()
+    .to_string();
+    assert_eq!(e, "schedule pose is [0.5, -0.6] (2 angles, for d/K1.json); expected 3 joint angles, one per joint of the model");
+    let slow = {
+        let mat = |rows, cols, data: Vec<f64>| Matrix { rows, cols, data };
+        let ss = StateSpaceMatrices {
+            a: mat(0, 0, vec![]),
+            b: mat(0, 3, vec![]),
+            c: mat(3, 0, vec![]),
+            d: mat(3, 3, vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]),
+        };
+        Controller::new(&ss, 2e-3, &[])
+    };
+    let e = ArmPipeline::scheduled(cfg, m, kn, &Q0, members(slow, P1.to_vec()))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("dt is 0.002 s (d/K1.json); expected the loop's period, 0.001 s"),
+        "{e}"
+    );
+    let e = ControllerBank::scheduled(vec![(gain(1.0, 3, 3), Q0.to_vec(), "K.json".into())], -0.1)
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        "schedule margin is -0.1; expected a hysteresis margin >= 0 rad, finite"
+    );
 }

@@ -81,9 +81,24 @@ impl SimArgs {
 
 #[derive(Debug, Args)]
 pub(super) struct RunArgs {
-    /// Controller file (format 1, from extender.export_controller).
+    /// Controller file (format 1, from extender.export_controller). Required, except with
+    /// --plant arm: whose model file has a schedule (its family is then run, as --schedule).
     #[arg(long)]
-    pub(super) controller: PathBuf,
+    pub(super) controller: Option<PathBuf>,
+    /// With --plant arm: run the model file's gain-scheduled family (one controller per
+    /// pose, switched to the pose nearest the measured q) instead of --controller; the
+    /// default when the model file has a schedule and --controller is not given.
+    #[arg(long)]
+    pub(super) schedule: bool,
+    /// With a schedule: the hysteresis margin, rad (switch only when another pose is
+    /// nearer than the active one by more than this; default 0.02).
+    #[arg(long, allow_negative_numbers = true)]
+    pub(super) schedule_margin: Option<f64>,
+    /// With --plant arm: the arm's I/O, udp:HOST:PORT (an `extender-rt plant-server
+    /// --plant arm:MODEL.json`, or the arm's hardware bridge) instead of the in-process
+    /// simulated arm; the model file still gives the loop its kinematics, gravity and limits.
+    #[arg(long, value_parser = parse_plant)]
+    pub(super) io: Option<String>,
     /// Plant: sim | udp:HOST:PORT | lti:FILE.json (a plant file from extender.export_plant) |
     /// arm:MODEL.json (an arm model file from extender design-arm).
     #[arg(long, default_value = "sim", value_parser = parse_plant)]

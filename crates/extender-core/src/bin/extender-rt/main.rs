@@ -108,17 +108,37 @@ where
 }
 /// `run`: the controller file first (its warnings whatever the plant), then the
 /// plant: an LTI plant file, or the extender (simulated or over UDP).
+/// With `--plant arm:` the arm's command loads its controller(s) itself (one file, or
+/// the model file's schedule).
 fn cmd_run(a: RunArgs) -> Result<(), String> {
-    let file =
-        ControllerFile::from_path(&a.controller).map_err(|e| format!("--controller: {e}"))?;
-    for w in &file.warnings {
-        eprintln!("extender-rt: warning: controller file: {w}");
+    if let Some(path) = a.plant.strip_prefix("arm:") {
+        return run_arm::cmd_run_arm(&a, Path::new(path));
     }
+    if a.schedule || a.schedule_margin.is_some() || a.io.is_some() {
+        return Err(format!(
+            "--schedule, --schedule-margin and --io apply to --plant arm:MODEL.json only; the plant is `{}`",
+            a.plant
+        ));
+    }
+    let path = a
+        .controller
+        .as_deref()
+        .ok_or_else(|| format!("--controller K.json is required with --plant {}", a.plant))?;
+    let file = load_controller(path, "--controller")?;
     if let Some(path) = a.plant.strip_prefix("lti:") {
         return run_lti::cmd_run_lti(&a, &file, Path::new(path));
     }
-    if let Some(path) = a.plant.strip_prefix("arm:") {
-        return run_arm::cmd_run_arm(&a, &file, Path::new(path));
-    }
     run::cmd_run_extender(&a, &file)
+}
+
+/// A controller file, its warnings printed; errors start with `what`.
+fn load_controller(path: &Path, what: &str) -> Result<ControllerFile, String> {
+    let file = ControllerFile::from_path(path).map_err(|e| format!("{what}: {e}"))?;
+    for w in &file.warnings {
+        eprintln!(
+            "extender-rt: warning: controller file {}: {w}",
+            path.display()
+        );
+    }
+    Ok(file)
 }

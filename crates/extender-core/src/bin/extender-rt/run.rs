@@ -45,7 +45,7 @@ pub(super) fn cmd_run_extender(a: &RunArgs, file: &ControllerFile) -> Result<(),
         Some(path) => {
             let table = a.sim.human.strip_prefix("table:").map(Path::new);
             let inputs = [
-                ("--controller", Some(a.controller.as_path())),
+                ("--controller", a.controller.as_deref()),
                 ("--key", a.key.as_deref()),
                 ("--human table:", table),
             ];

@@ -9,6 +9,7 @@ use extender_core::arm::kinematics::PlanarKinematics;
 use extender_core::arm::model_file;
 use extender_core::arm_loop::log::{ArmCsvLog, ArmRecord, ArmTally};
 use extender_core::arm_loop::safety::ArmSafetyConfig;
+use extender_core::arm_loop::schedule::{ControllerBank, DEFAULT_MARGIN, SWITCH_LOG};
 use extender_core::arm_loop::{
     run_arm_loop, ArmEnvironment, ArmPipeline, ArmPipelineConfig, ArmSimIo, ArmWorld,
     ArmWorldConfig, Person,
@@ -16,7 +17,7 @@ use extender_core::arm_loop::{
 use extender_core::estimator::EstimatorConfig;
 use extender_core::runtime::{LoopConfig, RecordSink};
 use extender_core::sim::HumanProfile;
-use extender_core::{Controller, ControllerFile};
+use extender_core::Controller;
 use std::path::Path;
 
 /// The arm's period, s (1 kHz).
@@ -58,7 +59,7 @@ fn parse_person(s: &str, profile: HumanProfile, push: [f64; 2]) -> Result<Person
 }
 
 /// `run --plant arm:PATH`.
-pub(super) fn cmd_run_arm(a: &RunArgs, file: &ControllerFile, path: &Path) -> Result<(), String> {
+pub(super) fn cmd_run_arm(a: &RunArgs, path: &Path) -> Result<(), String> {
     if !a.inputs.is_empty() || a.key.is_some() {
         return Err("--input and --key do not apply to --plant arm: (the arm's inputs are --env, --human and --push)".into());
     }
@@ -69,7 +70,8 @@ pub(super) fn cmd_run_arm(a: &RunArgs, file: &ControllerFile, path: &Path) -> Re
     let n = mf.model.dof();
     let samples = run_samples(a.duration, DT, "the arm's period", a.realtime)?;
     let joints = mf.model.description().joints.clone();
-    let mut pipeline = arm_pipeline(a, file, &mf, &kin, &shown)?;
+    let bank = controller_bank(a, &mf, &shown)?;
+    let mut pipeline = arm_pipeline(a, bank, &mf, &kin, &shown)?;
     let profile = HumanProfile::parse(&a.sim.human).map_err(|e| e.to_string())?;
     let push = parse_push(&a.push)?;
     // the person the design verified against (the model file's), unless --person says
@@ -96,7 +98,7 @@ pub(super) fn cmd_run_arm(a: &RunArgs, file: &ControllerFile, path: &Path) -> Re
         Some(p) => Some(open_log(
             p,
             &[
-                ("--controller", Some(a.controller.as_path())),
+                ("--controller", a.controller.as_deref()),
                 ("--plant arm:", Some(path)),
             ],
         )?),
@@ -146,6 +148,7 @@ pub(super) fn cmd_run_arm(a: &RunArgs, file: &ControllerFile, path: &Path) -> Re
         let mut v = json_summary(&run);
         v["plant"] = serde_json::json!({ "kind": "arm", "model": shown, "joints": n });
         v["joints"] = per_joint;
+        v["schedule"] = schedule_report(pipeline.bank(), n);
         v["cartesian"] = serde_json::json!({ "f_e_rms_error_N": cart.0, "f_e_abs_max_N": cart.1 });
         v["trip"] = trip_text.as_ref().map_or(
             serde_json::Value::Null,
@@ -158,6 +161,22 @@ pub(super) fn cmd_run_arm(a: &RunArgs, file: &ControllerFile, path: &Path) -> Re
             println!("trip           {f} at joint {j}, sample {k}");
         }
         println!("joints         {per_joint}");
+        let b = pipeline.bank();
+        if b.is_scheduled() {
+            let at: Vec<String> = b
+                .switches()
+                .iter()
+                .map(|w| format!("{}→{} at {}", w.from, w.to, w.sample))
+                .collect();
+            println!(
+                "schedule       {} poses, margin {} rad, {} switches [{}], samples per pose {:?}",
+                b.len(),
+                b.margin(),
+                b.switch_count(),
+                at.join(", "),
+                b.active_samples()
+            );
+        }
         println!(
             "cartesian      f_e rms error {:?} N, |f_e| max {:.3} N",
             cart.0, cart.1
@@ -166,11 +185,83 @@ pub(super) fn cmd_run_arm(a: &RunArgs, file: &ControllerFile, path: &Path) -> Re
     Ok(())
 }
 
-/// The pipeline from the flags, the model file and the controller: per-joint safety
-/// from the URDF (limits and efforts), the loop's settings from the flags.
+/// The controller(s) the flags ask for: `--controller K.json` alone; the model file's
+/// schedule with `--schedule`, or when `--controller` is not given and the model file
+/// has one (what an engineer who ran `extender design-arm` expects: its family).
+fn controller_bank(
+    a: &RunArgs,
+    mf: &model_file::ArmModelFile,
+    shown: &str,
+) -> Result<ControllerBank, String> {
+    let use_schedule = match (&a.controller, a.schedule, &mf.schedule) {
+        (Some(c), true, _) => {
+            return Err(format!("--schedule and --controller {}: pass one (--schedule runs the model file's family, --controller one controller)", c.display()))
+        }
+        (None, true, None) | (None, false, None) => {
+            return Err(format!("--plant arm: {shown} has no \"schedule\"; expected --controller K.json (or a model file from extender design-arm with a gain-scheduled family, for --schedule)"))
+        }
+        (Some(_), false, _) => false,
+        (None, _, Some(_)) => true,
+    };
+    if !use_schedule {
+        if let Some(m) = a.schedule_margin {
+            return Err(format!("--schedule-margin {m} applies to a scheduled run (--schedule); --controller runs one controller"));
+        }
+        let path = a.controller.as_deref().unwrap_or(Path::new(""));
+        let file = super::load_controller(path, "--controller")?;
+        return Ok(ControllerBank::single(
+            Controller::from_file(&file),
+            &path.display().to_string(),
+        ));
+    }
+    let margin = a.schedule_margin.unwrap_or(DEFAULT_MARGIN);
+    let sched = mf.schedule.as_ref().ok_or("unreachable: no schedule")?;
+    let members = sched
+        .poses
+        .iter()
+        .zip(&sched.controllers)
+        .map(|(pose, path)| {
+            let what = format!("--plant arm: {shown}: \"schedule\" controller");
+            let file = super::load_controller(path, &what)?;
+            Ok((
+                Controller::from_file(&file),
+                pose.clone(),
+                path.display().to_string(),
+            ))
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    ControllerBank::scheduled(members, margin).map_err(|e| format!("--schedule-margin: {e}"))
+}
+
+/// The run's switches for the JSON summary (null without a schedule).
+fn schedule_report(b: &ControllerBank, n: usize) -> serde_json::Value {
+    if !b.is_scheduled() {
+        return serde_json::Value::Null;
+    }
+    let switches: Vec<serde_json::Value> = b
+        .switches()
+        .iter()
+        .map(|w| serde_json::json!({ "sample": w.sample, "from": w.from, "to": w.to, "q_rad": &w.q[..n] }))
+        .collect();
+    let poses: Vec<&[f64]> = (0..b.len()).map(|i| b.pose(i, n)).collect();
+    serde_json::json!({
+        "rule": "nearest",
+        "poses_rad": poses,
+        "controllers": b.files().collect::<Vec<_>>(),
+        "margin_rad": b.margin(),
+        "switch_count": b.switch_count(),
+        "switches": switches,
+        "switches_logged_max": SWITCH_LOG,
+        "active_samples": b.active_samples(),
+        "final_pose": b.active(),
+    })
+}
+
+/// The pipeline from the flags, the model file and the controller bank: per-joint
+/// safety from the URDF (limits and efforts), the loop's settings from the flags.
 fn arm_pipeline(
     a: &RunArgs,
-    file: &ControllerFile,
+    bank: ControllerBank,
     mf: &model_file::ArmModelFile,
     kin: &PlanarKinematics,
     shown: &str,
@@ -196,17 +287,13 @@ fn arm_pipeline(
         estimator: EstimatorConfig::default(),
         safety,
     };
-    let controller = Controller::from_file(file);
-    let cname = a.controller.display().to_string();
-    ArmPipeline::new(
-        cfg,
-        mf.model.clone(),
-        kin.clone(),
-        &mf.q0,
-        controller,
-        &cname,
-    )
-    .map_err(|e| format!("--controller: {e}"))
+    let what = if bank.is_scheduled() {
+        format!("--plant arm: {shown}: \"schedule\"")
+    } else {
+        "--controller".to_string()
+    };
+    ArmPipeline::scheduled(cfg, mf.model.clone(), kin.clone(), &mf.q0, bank)
+        .map_err(|e| format!("{what}: {e}"))
 }
 
 fn joint_report(t: &ArmTally<'_>, names: &[String], saturated: &[u64]) -> serde_json::Value {

@@ -31,7 +31,7 @@ pub(super) fn cmd_run_lti(a: &RunArgs, file: &ControllerFile, path: &Path) -> Re
         Some(log) => Some(open_log(
             log,
             &[
-                ("--controller", Some(a.controller.as_path())),
+                ("--controller", a.controller.as_deref()),
                 ("--plant lti:", Some(path)),
             ],
         )?),
