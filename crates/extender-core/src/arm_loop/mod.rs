@@ -15,7 +15,8 @@
 //! output u (N m) is applied with gravity compensation, τ = u + g(q) (g from the
 //! URDF, at the measured q). Layers: [`world`] (← arm, io: the simulated arm, person
 //! and environment) and [`safety`], [`schedule`] (the pose-scheduled controller bank)
-//! → [`pipeline`] (← runtime, controller, estimator)
+//! → [`pipeline`] (← runtime, controller, estimator); [`udp_io`] (← udp: the arm over
+//! the bridge, both ends)
 //! → [`log`] → [`run`] (← runtime's `drive`).
 
 pub mod log;
@@ -23,6 +24,7 @@ pub mod pipeline;
 pub mod run;
 pub mod safety;
 pub mod schedule;
+pub mod udp_io;
 pub mod world;
 
 #[cfg(test)]

@@ -26,6 +26,16 @@ pub enum ConnectError {
         /// Datagrams rejected meanwhile.
         bad: u64,
     },
+    /// The plant carries another number of joints (or force channels) than this run.
+    #[error("the plant at {peer} carries {plant}; this run carries {host} (serve the same plant: `plant-server --plant arm:MODEL.json` for the arm, the default for the one-joint extender)")]
+    Shape {
+        /// The plant address.
+        peer: SocketAddr,
+        /// The plant's shape (its challenge's).
+        plant: Shape,
+        /// This side's.
+        host: Shape,
+    },
     /// The session id could not be drawn from the OS.
     #[error("cannot draw a random session id from the OS: {0}")]
     Random(String),
@@ -103,16 +113,36 @@ pub struct UdpStats {
     pub frames: u64,
 }
 
-/// The host side: the runtime's [`PlantIo`] over UDP.
+/// A frame as received: the one-joint extender's or an arm's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Incoming {
+    One(SensorFrame),
+    Arm(ArmWireFrame),
+}
+
+impl Incoming {
+    fn seq(&self) -> u64 {
+        match self {
+            Incoming::One(f) => f.seq,
+            Incoming::Arm(f) => f.seq,
+        }
+    }
+}
+
+/// The host side: the runtime's [`PlantIo`] over UDP (the one-joint shape), or an
+/// arm's I/O ([`UdpIo::connect_shape`] with [`Shape::arm`]; `arm_loop::udp_io`).
 #[derive(Debug)]
 pub struct UdpIo {
     sock: UdpSocket,
     peer: SocketAddr,
     cfg: UdpConfig,
+    shape: Shape,
     session: u64,
     window: SeqWindow,
     cmd_seq: u64,
-    pending: Option<SensorFrame>,
+    pending: Option<Incoming>,
+    /// The plant's shape, when its challenge named another.
+    refused: Option<Shape>,
     last_frame_ns: u64,
     failure: Option<PlantFailure>,
     stats: UdpStats,
@@ -127,6 +157,16 @@ impl UdpIo {
     /// first frame of this session has arrived (the first [`PlantIo::read`]
     /// returns it). Off loopback a key is required.
     pub fn connect(peer: SocketAddr, cfg: UdpConfig) -> Result<Self, ConnectError> {
+        Self::connect_shape(peer, cfg, Shape::ONE)
+    }
+
+    /// As [`connect`](Self::connect), for frames of `shape` (an arm's: [`Shape::arm`]);
+    /// a plant of another shape is refused ([`ConnectError::Shape`]).
+    pub fn connect_shape(
+        peer: SocketAddr,
+        cfg: UdpConfig,
+        shape: Shape,
+    ) -> Result<Self, ConnectError> {
         if !peer.ip().is_loopback() && !cfg.auth.is_keyed() {
             return Err(ConnectError::Unauthenticated(peer));
         }
@@ -146,9 +186,11 @@ impl UdpIo {
             peer,
             window: SeqWindow::new(cfg.max_seq_jump),
             cfg,
+            shape,
             session: random_session_id()?,
             cmd_seq: 0,
             pending: None,
+            refused: None,
             last_frame_ns: 0,
             failure: None,
             stats: UdpStats::default(),
@@ -167,6 +209,7 @@ impl UdpIo {
             self.send(&Packet::Hello {
                 session: self.session,
                 cookie: [0; COOKIE_LEN],
+                shape: self.shape,
             })?;
             self.stats.hellos += 1;
             let deadline = now_ns() + interval;
@@ -175,11 +218,19 @@ impl UdpIo {
                     self.pending = Some(f);
                     return Ok(());
                 }
+                if let Some(plant) = self.refused {
+                    return Err(ConnectError::Shape {
+                        peer: self.peer,
+                        plant,
+                        host: self.shape,
+                    });
+                }
                 if let Some(cookie) = self.cookie.take() {
                     // The plant's challenge: prove we receive at our address.
                     self.send(&Packet::Hello {
                         session: self.session,
                         cookie,
+                        shape: self.shape,
                     })?;
                 }
                 let now = now_ns();
@@ -212,8 +263,13 @@ impl UdpIo {
         self.failure
     }
 
+    /// The shape of this session's frames.
+    pub fn shape(&self) -> Shape {
+        self.shape
+    }
+
     fn send(&self, p: &Packet) -> Result<(), IoError> {
-        match self.sock.send(&p.encode(&self.cfg.auth)) {
+        match self.sock.send(&p.encode_any(&self.cfg.auth)) {
             Ok(_) => Ok(()),
             // Nothing listening yet (ICMP port unreachable) is not fatal on UDP:
             // the hello retries and the watchdog notice missing frames.
@@ -223,9 +279,9 @@ impl UdpIo {
     }
 
     /// Drains the socket; returns the newest accepted frame, if any.
-    fn drain(&mut self) -> Result<Option<SensorFrame>, IoError> {
-        let mut buf = [0u8; 128];
-        let mut newest: Option<SensorFrame> = None;
+    fn drain(&mut self) -> Result<Option<Incoming>, IoError> {
+        let mut buf = [0u8; 2 * MAX_PACKET_LEN];
+        let mut newest: Option<Incoming> = None;
         loop {
             let n = match self.sock.recv(&mut buf) {
                 Ok(n) => n,
@@ -234,49 +290,66 @@ impl UdpIo {
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
                 Err(e) => return Err(sock_err(format!("receive from {}", self.peer))(e)),
             };
-            match Packet::decode(&buf[..n], &self.cfg.auth) {
+            let (session, frame, status) = match Packet::decode(&buf[..n], &self.cfg.auth) {
                 Ok(Packet::Sensor {
                     session,
                     frame,
                     status,
-                }) => {
+                }) if self.shape == Shape::ONE => (session, Incoming::One(frame), status),
+                Ok(Packet::ArmSensor {
+                    session,
+                    frame,
+                    status,
+                }) if Shape::arm(frame.joints as usize) == Some(self.shape) => {
+                    (session, Incoming::Arm(frame), status)
+                }
+                Ok(Packet::Challenge {
+                    session,
+                    cookie,
+                    shape,
+                }) if self.handshaking => {
                     if session != self.session {
                         self.stats.wrong_session += 1;
-                        continue;
-                    }
-                    let verdict = self.window.check(frame.seq);
-                    let stats = &mut self.stats;
-                    if !verdict.admit(&mut stats.stale, &mut stats.out_of_window) {
-                        continue;
-                    }
-                    if verdict == SeqVerdict::Resync {
-                        stats.resyncs += 1;
-                    }
-                    self.stats.frames += 1;
-                    self.last_frame_ns = now_ns();
-                    if status & STATUS_FAULT != 0 {
-                        self.stats.plant_fault_frames += 1;
-                        if self.failure.is_none() {
-                            self.failure = Some(PlantFailure::StatusFault {
-                                status,
-                                seq: frame.seq,
-                            });
-                        }
-                    }
-                    // The window only accepts increasing numbers: the last accepted is the newest.
-                    newest = Some(frame);
-                }
-                Ok(Packet::Challenge { session, cookie }) if self.handshaking => {
-                    if session == self.session {
+                    } else if shape != self.shape {
+                        self.refused = Some(shape);
+                    } else {
                         self.stats.challenges += 1;
                         self.cookie = Some(cookie);
-                    } else {
-                        self.stats.wrong_session += 1;
                     }
+                    continue;
                 }
-                Err(DecodeError::BadTag) => self.stats.bad_auth += 1,
-                _ => self.stats.bad_datagrams += 1,
+                Err(DecodeError::BadTag) => {
+                    self.stats.bad_auth += 1;
+                    continue;
+                }
+                _ => {
+                    self.stats.bad_datagrams += 1;
+                    continue;
+                }
+            };
+            if session != self.session {
+                self.stats.wrong_session += 1;
+                continue;
             }
+            let seq = frame.seq();
+            let verdict = self.window.check(seq);
+            let stats = &mut self.stats;
+            if !verdict.admit(&mut stats.stale, &mut stats.out_of_window) {
+                continue;
+            }
+            if verdict == SeqVerdict::Resync {
+                stats.resyncs += 1;
+            }
+            self.stats.frames += 1;
+            self.last_frame_ns = now_ns();
+            if status & STATUS_FAULT != 0 {
+                self.stats.plant_fault_frames += 1;
+                if self.failure.is_none() {
+                    self.failure = Some(PlantFailure::StatusFault { status, seq });
+                }
+            }
+            // The window only accepts increasing numbers: the last accepted is the newest.
+            newest = Some(frame);
         }
         Ok(newest)
     }
@@ -299,8 +372,9 @@ impl UdpIo {
     }
 }
 
-impl PlantIo for UdpIo {
-    fn read(&mut self) -> Result<Option<SensorFrame>, IoError> {
+impl UdpIo {
+    /// The newest frame since the last call (waiting up to `cfg.wait` for one).
+    fn read_any(&mut self) -> Result<Option<Incoming>, IoError> {
         if let Some(f) = self.failure {
             return Err(IoError::Plant(f));
         }
@@ -322,6 +396,41 @@ impl PlantIo for UdpIo {
         }
         self.check_alive()?;
         Ok(f)
+    }
+
+    /// An arm's newest frame (a session of [`Shape::arm`]); `None` if nothing new.
+    pub fn read_arm(&mut self) -> Result<Option<ArmWireFrame>, IoError> {
+        Ok(match self.read_any()? {
+            Some(Incoming::Arm(f)) => Some(f),
+            _ => None,
+        })
+    }
+
+    /// Sends an arm's joint torques `tau` (N m, one per joint of the shape) for frame `seq`.
+    pub fn write_arm(&mut self, tau: &[f64], seq: u64) -> Result<(), IoError> {
+        let mut t = [0.0; MAX_JOINTS];
+        let n = tau.len().min(MAX_JOINTS);
+        t[..n].copy_from_slice(&tau[..n]);
+        let p = Packet::ArmCommand {
+            session: self.session,
+            joints: self.shape.joints,
+            seq,
+            t_ns: now_ns(),
+            tau: t,
+            cmd_seq: self.cmd_seq,
+            flags: 1,
+        };
+        self.cmd_seq += 1;
+        self.send(&p)
+    }
+}
+
+impl PlantIo for UdpIo {
+    fn read(&mut self) -> Result<Option<SensorFrame>, IoError> {
+        Ok(match self.read_any()? {
+            Some(Incoming::One(f)) => Some(f),
+            _ => None,
+        })
     }
 
     fn write(&mut self, u: f64, seq: u64) -> Result<(), IoError> {

@@ -1,7 +1,9 @@
 //! The UDP bridge between the runtime and the plant (hardware I/O or the
-//! simulator served by `extender-rt plant-server`), protocol version 3.
+//! simulator served by `extender-rt plant-server`), protocol version 4: n joints
+//! (the one-joint extender, or an n-joint arm), the joint count in the handshake.
 //! Frame layout and session rules: `docs/udp-protocol.md`. All fields
-//! little-endian, fixed 88-byte datagrams, each sealed with HMAC-SHA256.
+//! little-endian, datagrams sized by the session's shape (88 bytes for one joint),
+//! each sealed with HMAC-SHA256.
 //!
 //! What keeps a hostile or broken peer from driving the plant:
 //! - a **session**: the host's hello carries a random 64-bit id (OS CSPRNG); the
@@ -43,7 +45,9 @@ mod socket;
 pub use crate::io::PlantFailure;
 pub use client::{random_session_id, ConnectError, UdpConfig, UdpIo, UdpStats};
 pub use protocol::*;
-pub use server::{bind_server, serve, ServeError, ServeOptions, ServeStats};
+pub use server::{
+    bind_server, serve, serve_plant, ServeError, ServeOptions, ServeStats, ServedPlant,
+};
 
 #[cfg(test)]
 mod tests;

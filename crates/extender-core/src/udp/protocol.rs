@@ -1,6 +1,14 @@
-//! The datagrams of protocol version 3 (fixed 88 bytes, little-endian), their
-//! HMAC-SHA256 seal, the plant's stateless hello cookies and the sequence
-//! window that rejects replays (`docs/udp-protocol.md`). Pure data: no sockets here.
+//! The datagrams of protocol version 4 (little-endian), their HMAC-SHA256 seal, the
+//! plant's stateless hello cookies and the sequence window that rejects replays
+//! (`docs/udp-protocol.md`). Pure data: no sockets here.
+//!
+//! Version 4 carries n joints: every datagram names its [`Shape`] (joints and
+//! handle-force channels, bytes 6 and 7), the hello the host's and the challenge the
+//! plant's, so a host and a plant of different joint counts refuse each other with a
+//! clear error at the handshake. Sensor frames and commands are sized by the shape
+//! ([`Shape::packet_len`]); hello, challenge and bye are 88 bytes whatever the shape.
+//! The one-joint extender's shape (1 joint, 1 force) keeps version 3's 88-byte layout
+//! field for field (only the magic and bytes 6-7 differ).
 
 use crate::bounded_read::{read_capped, ReadError};
 use crate::io::SensorFrame;
@@ -10,16 +18,77 @@ use std::net::SocketAddr;
 use std::path::Path;
 use thiserror::Error;
 
-/// Size of every datagram, bytes.
+/// Size of a hello, challenge and bye, and of the one-joint shape's frames and
+/// commands, bytes (the largest datagram: [`MAX_PACKET_LEN`]).
 pub const PACKET_LEN: usize = 88;
-/// Bytes covered by the tag (everything before it).
+/// Bytes covered by the tag in an 88-byte datagram (everything before it).
 pub const SEALED_LEN: usize = 56;
+/// The most joints a datagram carries.
+pub const MAX_JOINTS: usize = 6;
+/// The most handle-force channels a datagram carries (f_x, f_z, m_θ).
+pub const MAX_FORCES: usize = 3;
+/// The largest datagram, bytes ([`MAX_JOINTS`] joints, [`MAX_FORCES`] forces).
+pub const MAX_PACKET_LEN: usize = 72 + 8 * (MAX_JOINTS + MAX_FORCES);
+
+/// What the frames of a session carry: `joints` angles in and torques (or the
+/// one-joint voltage) out, `forces` handle-force channels in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shape {
+    /// Joints, 1..=[`MAX_JOINTS`].
+    pub joints: u8,
+    /// Handle-force channels, 1..=[`MAX_FORCES`].
+    pub forces: u8,
+}
+
+impl Shape {
+    /// The one-joint extender: one link angle, one grip force, one voltage.
+    pub const ONE: Shape = Shape {
+        joints: 1,
+        forces: 1,
+    };
+
+    /// An n-joint arm: n angles, the handle's (f_x, f_z, m_θ), n joint torques.
+    pub fn arm(joints: usize) -> Option<Shape> {
+        let s = Shape {
+            joints: u8::try_from(joints).ok()?,
+            forces: 3,
+        };
+        s.is_valid().then_some(s)
+    }
+
+    /// Whether the counts are within 1..=[`MAX_JOINTS`] and 1..=[`MAX_FORCES`].
+    pub fn is_valid(self) -> bool {
+        (1..=MAX_JOINTS as u8).contains(&self.joints)
+            && (1..=MAX_FORCES as u8).contains(&self.forces)
+    }
+
+    /// The bytes a sensor frame or command of this shape covers with its tag:
+    /// a 32-byte header, joints + forces reals, an 8-byte trailer.
+    pub fn sealed_len(self) -> usize {
+        32 + 8 * (self.joints as usize + self.forces as usize) + 8
+    }
+
+    /// The length of a sensor frame or command of this shape, bytes (88 for [`Shape::ONE`]).
+    pub fn packet_len(self) -> usize {
+        self.sealed_len() + TAG_LEN
+    }
+}
+
+impl std::fmt::Display for Shape {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} joint(s), {} force channel(s)",
+            self.joints, self.forces
+        )
+    }
+}
 /// HMAC-SHA256 tag length, bytes.
 pub const TAG_LEN: usize = 32;
 /// Magic at offset 0 of every datagram: `EXT` and the protocol version.
-pub const MAGIC: [u8; 4] = *b"EXT3";
+pub const MAGIC: [u8; 4] = *b"EXT4";
 /// Protocol version (the last byte of [`MAGIC`]).
-pub const PROTOCOL_VERSION: u8 = 3;
+pub const PROTOCOL_VERSION: u8 = 4;
 /// Status bit 0 of a sensor frame: the plant reports a fault.
 pub const STATUS_FAULT: u32 = 1;
 /// Shortest accepted key, bytes (256 bits: HMAC-SHA256's full strength).
@@ -82,6 +151,32 @@ pub enum Packet {
         /// Bit 0: output enabled (0 → the plant outputs 0 V).
         flags: u8,
     },
+    /// An n-joint arm's sensor frame ([`Shape::arm`]); `status` as in [`Packet::Sensor`].
+    ArmSensor {
+        /// Session id.
+        session: u64,
+        /// The frame.
+        frame: ArmWireFrame,
+        /// Plant status bits.
+        status: u32,
+    },
+    /// An n-joint arm's command: joint torques `tau` (N m, the first `joints` used).
+    ArmCommand {
+        /// Session id.
+        session: u64,
+        /// Joints (the shape's).
+        joints: u8,
+        /// Sequence number of the frame this command answers.
+        seq: u64,
+        /// Host clock at send, ns.
+        t_ns: u64,
+        /// Joint torques, N m.
+        tau: [f64; MAX_JOINTS],
+        /// Host command counter (strictly increasing within a session).
+        cmd_seq: u64,
+        /// Bit 0: output enabled (0 → the plant applies no torque beyond its own).
+        flags: u8,
+    },
     /// Session start: without a cookie (all zeros) it asks for a [`Packet::Challenge`];
     /// with the challenge's cookie it starts the session.
     Hello {
@@ -89,14 +184,19 @@ pub enum Packet {
         session: u64,
         /// The plant's cookie for this session id and the host's address, or zeros.
         cookie: Cookie,
+        /// The host's shape (the plant refuses another).
+        shape: Shape,
     },
     /// The plant's answer to a cookie-less hello (it keeps no state for it).
     Challenge {
         /// The session id of the hello.
         session: u64,
         /// MAC of the host's address, the session id and the time period under
-        /// the plant's secret (see [`CookieJar`]).
+        /// the plant's secret (see [`CookieJar`]); all zeros when the plant refuses
+        /// the hello's shape.
         cookie: Cookie,
+        /// The plant's shape.
+        shape: Shape,
     },
     /// Session end.
     Bye {
@@ -105,12 +205,30 @@ pub enum Packet {
     },
 }
 
+/// An n-joint arm's sensor frame on the wire.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmWireFrame {
+    /// Joints (the shape's).
+    pub joints: u8,
+    /// Sequence number, increasing by one per plant period.
+    pub seq: u64,
+    /// Plant-side timestamp, ns.
+    pub t_ns: u64,
+    /// Joint angles, rad (the first `joints` used).
+    pub q: [f64; MAX_JOINTS],
+    /// The handle force (f_x, f_z, m_θ): N, N, N m.
+    pub f_h: [f64; MAX_FORCES],
+}
+
 /// Why a datagram was rejected.
 #[derive(Debug, Error, PartialEq)]
 pub enum DecodeError {
     /// Wrong size.
-    #[error("datagram is {0} bytes; expected {PACKET_LEN}")]
+    #[error("datagram is {0} bytes; expected {PACKET_LEN} (or its shape's frame length)")]
     Length(usize),
+    /// Bytes 6-7 name no shape this side can carry.
+    #[error("datagram shape is {0} joint(s), {1} force channel(s); expected 1..=6 joints and 1 (the one-joint extender) or 3 (an arm's handle) force channels")]
+    Shape(u8, u8),
     /// Wrong magic (another protocol).
     #[error("datagram magic is {0:?}; expected {MAGIC:?} (protocol version {PROTOCOL_VERSION})")]
     Magic([u8; 4]),
@@ -215,34 +333,37 @@ impl Auth {
         self.mac.is_some()
     }
 
-    fn seal(&self, b: &mut [u8; PACKET_LEN]) {
+    /// Seals `b` (a whole datagram): the tag over everything before its last 32 bytes.
+    fn seal(&self, b: &mut [u8]) {
+        let sealed = b.len() - TAG_LEN;
         match &self.mac {
             Some(mac) => {
-                let tag = mac.clone().chain_update(&b[..SEALED_LEN]).finalize();
-                b[SEALED_LEN..].copy_from_slice(&tag.into_bytes());
+                let tag = mac.clone().chain_update(&b[..sealed]).finalize();
+                b[sealed..].copy_from_slice(&tag.into_bytes());
             }
-            None => b[SEALED_LEN..].fill(0),
+            None => b[sealed..].fill(0),
         }
     }
 
     fn verify(&self, b: &[u8]) -> Result<(), DecodeError> {
+        let sealed = b.len() - TAG_LEN;
         match &self.mac {
             // verify_slice compares in constant time (subtle).
             Some(mac) => mac
                 .clone()
-                .chain_update(&b[..SEALED_LEN])
-                .verify_slice(&b[SEALED_LEN..PACKET_LEN])
+                .chain_update(&b[..sealed])
+                .verify_slice(&b[sealed..])
                 .map_err(|_| DecodeError::BadTag),
-            None if b[SEALED_LEN..PACKET_LEN].iter().all(|x| *x == 0) => Ok(()),
+            None if b[sealed..].iter().all(|x| *x == 0) => Ok(()),
             None => Err(DecodeError::BadTag),
         }
     }
 }
 
-fn put_u64(b: &mut [u8; PACKET_LEN], at: usize, v: u64) {
+fn put_u64(b: &mut [u8], at: usize, v: u64) {
     b[at..at + 8].copy_from_slice(&v.to_le_bytes());
 }
-fn put_f64(b: &mut [u8; PACKET_LEN], at: usize, v: f64) {
+fn put_f64(b: &mut [u8], at: usize, v: f64) {
     b[at..at + 8].copy_from_slice(&v.to_le_bytes());
 }
 fn get_u64(b: &[u8], at: usize) -> u64 {
@@ -331,25 +452,62 @@ impl CookieJar {
     }
 }
 
+/// A datagram as encoded: up to [`MAX_PACKET_LEN`] bytes, on the stack (no allocation).
+#[derive(Clone, Copy)]
+pub struct Datagram {
+    buf: [u8; MAX_PACKET_LEN],
+    len: usize,
+}
+
+impl std::fmt::Debug for Datagram {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Datagram({} bytes)", self.len)
+    }
+}
+
+impl std::ops::Deref for Datagram {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        &self.buf[..self.len]
+    }
+}
+
 impl Packet {
-    /// Encodes and seals into an 88-byte datagram (f64 bit patterns are sent as
-    /// is, so NaN travels and is caught by the safety layer on the host).
+    /// Encodes and seals a datagram of [`PACKET_LEN`] bytes (a one-joint frame or
+    /// command, a hello, challenge or bye; f64 bit patterns are sent as is, so NaN
+    /// travels and is caught by the safety layer on the host). An arm's frame or
+    /// command is longer: use [`encode_any`](Self::encode_any).
     pub fn encode(&self, auth: &Auth) -> [u8; PACKET_LEN] {
+        let d = self.encode_any(auth);
         let mut b = [0u8; PACKET_LEN];
+        let n = d.len().min(PACKET_LEN);
+        b[..n].copy_from_slice(&d[..n]);
+        b
+    }
+
+    /// Encodes and seals any datagram, sized by its shape.
+    pub fn encode_any(&self, auth: &Auth) -> Datagram {
+        let mut b = [0u8; MAX_PACKET_LEN];
         b[..4].copy_from_slice(&MAGIC);
-        match *self {
+        let shape = |b: &mut [u8; MAX_PACKET_LEN], s: Shape| {
+            b[6] = s.joints;
+            b[7] = s.forces;
+        };
+        let len = match *self {
             Packet::Sensor {
                 session,
                 frame,
                 status,
             } => {
                 b[4] = Kind::Sensor as u8;
+                shape(&mut b, Shape::ONE);
                 put_u64(&mut b, 8, session);
                 put_u64(&mut b, 16, frame.seq);
                 put_u64(&mut b, 24, frame.t_ns);
                 put_f64(&mut b, 32, frame.q);
                 put_f64(&mut b, 40, frame.f_h);
                 b[48..52].copy_from_slice(&status.to_le_bytes());
+                PACKET_LEN
             }
             Packet::Command {
                 session,
@@ -361,49 +519,137 @@ impl Packet {
             } => {
                 b[4] = Kind::Command as u8;
                 b[5] = flags;
+                shape(&mut b, Shape::ONE);
                 put_u64(&mut b, 8, session);
                 put_u64(&mut b, 16, seq);
                 put_u64(&mut b, 24, t_ns);
                 put_f64(&mut b, 32, u);
                 put_u64(&mut b, 40, cmd_seq);
+                PACKET_LEN
             }
-            Packet::Hello { session, cookie } => {
+            Packet::ArmSensor {
+                session,
+                frame,
+                status,
+            } => {
+                let s = Shape::arm(frame.joints as usize).unwrap_or(Shape {
+                    joints: MAX_JOINTS as u8,
+                    forces: 3,
+                });
+                let n = s.joints as usize;
+                b[4] = Kind::Sensor as u8;
+                shape(&mut b, s);
+                put_u64(&mut b, 8, session);
+                put_u64(&mut b, 16, frame.seq);
+                put_u64(&mut b, 24, frame.t_ns);
+                for (i, q) in frame.q[..n].iter().enumerate() {
+                    put_f64(&mut b, 32 + 8 * i, *q);
+                }
+                for (i, f) in frame.f_h.iter().enumerate() {
+                    put_f64(&mut b, 32 + 8 * (n + i), *f);
+                }
+                let at = 32 + 8 * (n + 3);
+                b[at..at + 4].copy_from_slice(&status.to_le_bytes());
+                s.packet_len()
+            }
+            Packet::ArmCommand {
+                session,
+                joints,
+                seq,
+                t_ns,
+                tau,
+                cmd_seq,
+                flags,
+            } => {
+                let s = Shape::arm(joints as usize).unwrap_or(Shape {
+                    joints: MAX_JOINTS as u8,
+                    forces: 3,
+                });
+                let n = s.joints as usize;
+                b[4] = Kind::Command as u8;
+                b[5] = flags;
+                shape(&mut b, s);
+                put_u64(&mut b, 8, session);
+                put_u64(&mut b, 16, seq);
+                put_u64(&mut b, 24, t_ns);
+                for (i, t) in tau[..n].iter().enumerate() {
+                    put_f64(&mut b, 32 + 8 * i, *t);
+                }
+                put_u64(&mut b, 32 + 8 * n, cmd_seq);
+                s.packet_len()
+            }
+            Packet::Hello {
+                session,
+                cookie,
+                shape: s,
+            } => {
                 b[4] = Kind::Hello as u8;
+                shape(&mut b, s);
                 put_u64(&mut b, 8, session);
                 b[16..16 + COOKIE_LEN].copy_from_slice(&cookie);
+                PACKET_LEN
             }
-            Packet::Challenge { session, cookie } => {
+            Packet::Challenge {
+                session,
+                cookie,
+                shape: s,
+            } => {
                 b[4] = Kind::Challenge as u8;
+                shape(&mut b, s);
                 put_u64(&mut b, 8, session);
                 b[16..16 + COOKIE_LEN].copy_from_slice(&cookie);
+                PACKET_LEN
             }
             Packet::Bye { session } => {
                 b[4] = Kind::Bye as u8;
                 put_u64(&mut b, 8, session);
+                PACKET_LEN
             }
-        }
-        auth.seal(&mut b);
-        b
+        };
+        auth.seal(&mut b[..len]);
+        Datagram { buf: b, len }
     }
 
-    /// Verifies and decodes a datagram (the tag is checked before any field is read).
+    /// Verifies and decodes a datagram (its length checked against the shape it
+    /// names, the tag before any field is read).
     pub fn decode(b: &[u8], auth: &Auth) -> Result<Packet, DecodeError> {
-        if b.len() != PACKET_LEN {
+        if b.len() < PACKET_LEN || b.len() > MAX_PACKET_LEN {
             return Err(DecodeError::Length(b.len()));
         }
         let magic = [b[0], b[1], b[2], b[3]];
         if magic[..3] == MAGIC[..3] && magic[3] != MAGIC[3] {
-            // "EXT1", "EXT2": our own protocol, another version (the version byte
-            // is ASCII: '2' is version 2).
+            // "EXT1", "EXT2", "EXT3": our own protocol, another version (the version
+            // byte is ASCII: '3' is version 3).
             return Err(DecodeError::Version(magic[3].wrapping_sub(b'0')));
         }
         if magic != MAGIC {
             return Err(DecodeError::Magic(magic));
         }
+        let kind = b[4];
+        let shape = Shape {
+            joints: b[6],
+            forces: b[7],
+        };
+        let framed = kind == Kind::Sensor as u8 || kind == Kind::Command as u8;
+        let one = shape == Shape::ONE;
+        let arm = shape.is_valid() && shape.forces == 3;
+        // frames and commands are sized by their shape; the rest is 88 bytes
+        let want = if framed {
+            shape.packet_len()
+        } else {
+            PACKET_LEN
+        };
+        if framed && !(one || arm) {
+            return Err(DecodeError::Shape(shape.joints, shape.forces));
+        }
+        if b.len() != want {
+            return Err(DecodeError::Length(b.len()));
+        }
         auth.verify(b)?;
         let session = get_u64(b, 8);
-        Ok(match b[4] {
-            1 => Packet::Sensor {
+        let n = shape.joints as usize;
+        Ok(match kind {
+            1 if one => Packet::Sensor {
                 session,
                 frame: SensorFrame {
                     seq: get_u64(b, 16),
@@ -413,7 +659,29 @@ impl Packet {
                 },
                 status: u32::from_le_bytes([b[48], b[49], b[50], b[51]]),
             },
-            2 => Packet::Command {
+            1 => {
+                let mut q = [0.0; MAX_JOINTS];
+                for (i, v) in q[..n].iter_mut().enumerate() {
+                    *v = get_f64(b, 32 + 8 * i);
+                }
+                let mut f_h = [0.0; MAX_FORCES];
+                for (i, v) in f_h.iter_mut().enumerate() {
+                    *v = get_f64(b, 32 + 8 * (n + i));
+                }
+                let at = 32 + 8 * (n + 3);
+                Packet::ArmSensor {
+                    session,
+                    frame: ArmWireFrame {
+                        joints: shape.joints,
+                        seq: get_u64(b, 16),
+                        t_ns: get_u64(b, 24),
+                        q,
+                        f_h,
+                    },
+                    status: u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]]),
+                }
+            }
+            2 if one => Packet::Command {
                 session,
                 seq: get_u64(b, 16),
                 t_ns: get_u64(b, 24),
@@ -421,14 +689,31 @@ impl Packet {
                 cmd_seq: get_u64(b, 40),
                 flags: b[5],
             },
+            2 => {
+                let mut tau = [0.0; MAX_JOINTS];
+                for (i, v) in tau[..n].iter_mut().enumerate() {
+                    *v = get_f64(b, 32 + 8 * i);
+                }
+                Packet::ArmCommand {
+                    session,
+                    joints: shape.joints,
+                    seq: get_u64(b, 16),
+                    t_ns: get_u64(b, 24),
+                    tau,
+                    cmd_seq: get_u64(b, 32 + 8 * n),
+                    flags: b[5],
+                }
+            }
             3 => Packet::Hello {
                 session,
                 cookie: get_cookie(b),
+                shape,
             },
             4 => Packet::Bye { session },
             5 => Packet::Challenge {
                 session,
                 cookie: get_cookie(b),
+                shape,
             },
             k => return Err(DecodeError::Kind(k)),
         })

@@ -1,4 +1,6 @@
-//! The plant side of the bridge: the simulator served lock-step over UDP.
+//! The plant side of the bridge: a simulated plant served lock-step over UDP: the
+//! one-joint simulator ([`serve`]), or any [`ServedPlant`] of its own [`Shape`]
+//! ([`serve_plant`]; the n-joint arm's is `arm_loop::udp_io::ServedArm`).
 
 use super::protocol::*;
 use super::socket::{sock_err, wait_readable};
@@ -62,6 +64,9 @@ pub enum ServeError {
     /// The cookie secret could not be drawn from the OS.
     #[error("cannot draw the plant's cookie secret from the OS: {0}")]
     Random(String),
+    /// The served plant could not be reset or stepped.
+    #[error("the served plant: {0}")]
+    Plant(String),
     /// A socket operation failed.
     #[error(transparent)]
     Io(#[from] IoError),
@@ -91,6 +96,9 @@ pub struct ServeStats {
     pub bad_cookie: u64,
     /// Datagrams of another version of this protocol (an older extender-rt).
     pub old_version: u64,
+    /// Hellos of another shape (joint count) than the plant's: answered with a
+    /// cookie-less challenge naming the plant's shape, never bound.
+    pub shape_refused: u64,
     /// Commands or byes with another session id or from another address.
     pub wrong_session: u64,
     /// Duplicate or old commands (ignored).
@@ -122,6 +130,50 @@ struct Session {
     heard_ns: u64,
 }
 
+/// A plant the server runs lock-step: a session starts it afresh, a command advances
+/// it one period, a frame reports it.
+pub trait ServedPlant {
+    /// The shape of its frames and commands.
+    fn shape(&self) -> Shape;
+    /// Back to the initial state (a new session).
+    fn reset(&mut self) -> Result<(), ServeError>;
+    /// The current frame, as a sensor datagram of `session` with `status`.
+    fn frame(&self, session: u64, status: u32) -> Packet;
+    /// One period with the command `u` (one value per joint of the shape; with
+    /// `enabled` false, zero: the output is off).
+    fn step(&mut self, u: &[f64], enabled: bool) -> Result<(), ServeError>;
+}
+
+/// The one-joint simulator as a [`ServedPlant`].
+struct SimPlant<'a> {
+    cfg: &'a ExtenderSimConfig,
+    sim: Simulator,
+}
+
+impl ServedPlant for SimPlant<'_> {
+    fn shape(&self) -> Shape {
+        Shape::ONE
+    }
+
+    fn reset(&mut self) -> Result<(), ServeError> {
+        self.sim = Simulator::new(self.cfg.clone())?;
+        Ok(())
+    }
+
+    fn frame(&self, session: u64, status: u32) -> Packet {
+        Packet::Sensor {
+            session,
+            frame: self.sim.frame(),
+            status,
+        }
+    }
+
+    fn step(&mut self, u: &[f64], enabled: bool) -> Result<(), ServeError> {
+        self.sim.step(if enabled { u[0] } else { 0.0 });
+        Ok(())
+    }
+}
+
 /// Serves the simulator `cfg` on `sock` until `stop` (or the first session's
 /// end with `once`). Lock-step: every accepted command advances one period.
 pub fn serve(
@@ -130,8 +182,24 @@ pub fn serve(
     opts: &ServeOptions,
     stop: &AtomicBool,
 ) -> Result<ServeStats, ServeError> {
-    let mut server = Server::new(cfg, opts)?;
-    let mut buf = [0u8; 128];
+    let mut plant = SimPlant {
+        cfg,
+        sim: Simulator::new(cfg.clone())?,
+    };
+    serve_plant(sock, &mut plant, opts, stop)
+}
+
+/// Serves `plant` on `sock` until `stop` (or the first session's end with `once`).
+/// Lock-step: every accepted command advances one period. A hello of another shape
+/// is refused with a challenge naming the plant's (the host's error says both).
+pub fn serve_plant(
+    sock: &UdpSocket,
+    plant: &mut dyn ServedPlant,
+    opts: &ServeOptions,
+    stop: &AtomicBool,
+) -> Result<ServeStats, ServeError> {
+    let mut server = Server::new(plant, opts)?;
+    let mut buf = [0u8; 2 * MAX_PACKET_LEN];
     while !stop.load(Ordering::Relaxed) {
         let timeout = server.send_due(sock);
         if !wait_readable(sock, timeout.max(1)) {
@@ -164,14 +232,13 @@ enum Flow {
 /// The state of a server run: the simulator, the live session and the frames
 /// waiting for their send time.
 struct Server<'a> {
-    cfg: &'a ExtenderSimConfig,
+    plant: &'a mut dyn ServedPlant,
     opts: &'a ServeOptions,
-    sim: Simulator,
     rng: XorShift64,
     session: Option<Session>,
     stats: ServeStats,
     /// (send at ns, datagram): preallocated for a second of frames in flight.
-    queue: VecDeque<(u64, [u8; PACKET_LEN])>,
+    queue: VecDeque<(u64, Datagram)>,
     cookies: CookieJar,
     /// The ids of the last sessions bound (a ring): a cookie lives up to 2 s, and
     /// within that time a recorded hello of an ended session must not bind again.
@@ -183,11 +250,10 @@ struct Server<'a> {
 const BOUND_RING: usize = 32;
 
 impl<'a> Server<'a> {
-    fn new(cfg: &'a ExtenderSimConfig, opts: &'a ServeOptions) -> Result<Self, ServeError> {
+    fn new(plant: &'a mut dyn ServedPlant, opts: &'a ServeOptions) -> Result<Self, ServeError> {
         Ok(Server {
-            cfg,
+            plant,
             opts,
-            sim: Simulator::new(cfg.clone())?,
             rng: XorShift64::new(opts.seed),
             session: None,
             stats: ServeStats::default(),
@@ -225,13 +291,11 @@ impl<'a> Server<'a> {
             return;
         }
         let faulted = opts.fault_after.is_some_and(|n| s.applied >= n);
-        let p = Packet::Sensor {
-            session: s.id,
-            frame: self.sim.frame(),
-            status: if faulted { STATUS_FAULT } else { 0 },
-        };
+        let p = self
+            .plant
+            .frame(s.id, if faulted { STATUS_FAULT } else { 0 });
         self.queue
-            .push_back((now_ns() + opts.delay_ns, p.encode(&opts.auth)));
+            .push_back((now_ns() + opts.delay_ns, p.encode_any(&opts.auth)));
     }
 
     /// Is this datagram from the live session (same id, same address)?
@@ -264,10 +328,17 @@ impl<'a> Server<'a> {
                 return Ok(Flow::Continue);
             }
         };
+        let shape = self.plant.shape();
         match packet {
             Packet::Hello {
                 session: id,
+                cookie: _,
+                shape: theirs,
+            } if theirs != shape => self.refuse_shape(sock, id, theirs, from),
+            Packet::Hello {
+                session: id,
                 cookie,
+                ..
             } => self.on_hello(sock, id, cookie, from, now)?,
             Packet::Command {
                 session: id,
@@ -275,7 +346,19 @@ impl<'a> Server<'a> {
                 cmd_seq,
                 flags,
                 ..
-            } if self.ours(id, from) => self.on_command(u, cmd_seq, flags, now),
+            } if self.ours(id, from) && shape == Shape::ONE => {
+                self.on_command(&[u], cmd_seq, flags, now)?
+            }
+            Packet::ArmCommand {
+                session: id,
+                joints,
+                tau,
+                cmd_seq,
+                flags,
+                ..
+            } if self.ours(id, from) && Shape::arm(joints as usize) == Some(shape) => {
+                self.on_command(&tau[..joints as usize], cmd_seq, flags, now)?
+            }
             Packet::Bye { session: id } if self.ours(id, from) => {
                 self.session = None;
                 self.queue.clear();
@@ -283,10 +366,37 @@ impl<'a> Server<'a> {
                     return Ok(Flow::Done);
                 }
             }
-            Packet::Command { .. } | Packet::Bye { .. } => self.stats.wrong_session += 1,
-            Packet::Sensor { .. } | Packet::Challenge { .. } => self.stats.bad += 1,
+            Packet::Command { session: id, .. } | Packet::ArmCommand { session: id, .. }
+                if self.ours(id, from) =>
+            {
+                self.stats.bad += 1 // the session's id, another shape
+            }
+            Packet::Command { .. } | Packet::ArmCommand { .. } | Packet::Bye { .. } => {
+                self.stats.wrong_session += 1
+            }
+            Packet::Sensor { .. } | Packet::ArmSensor { .. } | Packet::Challenge { .. } => {
+                self.stats.bad += 1
+            }
         }
         Ok(Flow::Continue)
+    }
+
+    /// A hello of another shape: a challenge without a cookie, naming the plant's shape
+    /// (the same 88 bytes as the hello: no amplification), and never a session.
+    fn refuse_shape(&mut self, sock: &UdpSocket, id: u64, theirs: Shape, from: SocketAddr) {
+        if self.stats.shape_refused == 0 {
+            eprintln!(
+                "extender-rt: plant-server: hello from {from} refused: it carries {theirs}; this plant carries {}",
+                self.plant.shape()
+            );
+        }
+        self.stats.shape_refused += 1;
+        let c = Packet::Challenge {
+            session: id,
+            cookie: [0; COOKIE_LEN],
+            shape: self.plant.shape(),
+        };
+        let _ = sock.send_to(&c.encode(&self.opts.auth), from);
     }
 
     /// A hello: the live session's repeated one is answered with the current
@@ -316,6 +426,7 @@ impl<'a> Server<'a> {
             let c = Packet::Challenge {
                 session: id,
                 cookie: self.cookies.make(now, from, id),
+                shape: self.plant.shape(),
             };
             // Not counted as sent frames; a full send buffer just loses it (the host retries).
             if sock.send_to(&c.encode(&self.opts.auth), from).is_ok() {
@@ -334,7 +445,7 @@ impl<'a> Server<'a> {
             self.stats.hello_refused += 1;
             return Ok(());
         }
-        self.sim = Simulator::new(self.cfg.clone())?;
+        self.plant.reset()?;
         let s = Session {
             id,
             addr: from,
@@ -351,9 +462,15 @@ impl<'a> Server<'a> {
         Ok(())
     }
 
-    fn on_command(&mut self, u: f64, cmd_seq: u64, flags: u8, now: u64) {
+    fn on_command(
+        &mut self,
+        u: &[f64],
+        cmd_seq: u64,
+        flags: u8,
+        now: u64,
+    ) -> Result<(), ServeError> {
         let Some(s) = self.session.as_mut() else {
-            return;
+            return Ok(());
         };
         let stats = &mut self.stats;
         if !s
@@ -361,16 +478,17 @@ impl<'a> Server<'a> {
             .check(cmd_seq)
             .admit(&mut stats.stale, &mut stats.out_of_window)
         {
-            return;
+            return Ok(());
         }
         s.heard_ns = now;
         if self.opts.silence_after.is_some_and(|n| s.applied >= n) {
-            return;
+            return Ok(());
         }
-        self.sim.step(if flags & 1 == 1 { u } else { 0.0 });
         s.applied += 1;
-        self.stats.commands += 1;
         let s = *s;
+        self.plant.step(u, flags & 1 == 1)?;
+        self.stats.commands += 1;
         self.enqueue(&s);
+        Ok(())
     }
 }

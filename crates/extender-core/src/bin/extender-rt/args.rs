@@ -219,6 +219,18 @@ pub(super) struct ServeArgs {
     pub(super) fault_after: Option<u64>,
     #[command(flatten)]
     pub(super) sim: SimArgs,
+    /// The plant served: the one-joint extender (default), or arm:MODEL.json, the
+    /// n-joint arm of a model file (`extender design-arm`'s) held by a simulated person
+    /// against --env (free | spring:K[:NX:NZ] | wire:K:NX:NZ[:SLACK]), for `run --plant
+    /// arm:MODEL.json --io udp:HOST:PORT`.
+    #[arg(long)]
+    pub(super) plant: Option<String>,
+    /// With --plant arm: the person's intention direction NX:NZ (as for run).
+    #[arg(long, default_value = "1:0", allow_hyphen_values = true)]
+    pub(super) push: String,
+    /// With --plant arm: the person's impedance, 9 comma-separated numbers (as for run).
+    #[arg(long)]
+    pub(super) person: Option<String>,
     /// Fraction of sensor frames dropped (0..1).
     #[arg(long, default_value_t = 0.0)]
     pub(super) drop: f64,

@@ -163,7 +163,7 @@ impl Plant {
 }
 
 /// The UDP client's settings from `--udp-wait-ms` and `--udp-dead-ms`.
-fn udp_config(a: &RunArgs, auth: Auth) -> Result<UdpConfig, String> {
+pub(super) fn udp_config(a: &RunArgs, auth: Auth) -> Result<UdpConfig, String> {
     let wait = if a.realtime {
         Duration::ZERO
     } else {

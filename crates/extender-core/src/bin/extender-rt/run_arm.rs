@@ -2,8 +2,9 @@
 //! writes) held by a simulated person against a simulated environment, with per-joint
 //! estimators and safety (`extender_core::arm_loop`).
 
-use super::args::{run_samples, RunArgs};
+use super::args::{auth_from, resolve, run_samples, RunArgs, SimArgs};
 use super::loop_setup::{baseline, open_log, start};
+use super::run::udp_config;
 use super::summary::{json_summary, print_summary, Finished};
 use extender_core::arm::kinematics::PlanarKinematics;
 use extender_core::arm::model_file;
@@ -17,6 +18,7 @@ use extender_core::arm_loop::{
 use extender_core::estimator::EstimatorConfig;
 use extender_core::runtime::{LoopConfig, RecordSink};
 use extender_core::sim::HumanProfile;
+use extender_core::udp::{Shape, UdpIo};
 use extender_core::Controller;
 use std::path::Path;
 
@@ -24,7 +26,7 @@ use std::path::Path;
 const DT: f64 = 1e-3;
 
 /// `--push NX:NZ`: the intention's direction in the x-z plane.
-fn parse_push(s: &str) -> Result<[f64; 2], String> {
+pub(super) fn parse_push(s: &str) -> Result<[f64; 2], String> {
     let v: Vec<f64> = s.split(':').filter_map(|p| p.parse().ok()).collect();
     match v.as_slice() {
         [x, z] if x.is_finite() && z.is_finite() && x.hypot(*z) > 1e-12 => {
@@ -72,28 +74,6 @@ pub(super) fn cmd_run_arm(a: &RunArgs, path: &Path) -> Result<(), String> {
     let joints = mf.model.description().joints.clone();
     let bank = controller_bank(a, &mf, &shown)?;
     let mut pipeline = arm_pipeline(a, bank, &mf, &kin, &shown)?;
-    let profile = HumanProfile::parse(&a.sim.human).map_err(|e| e.to_string())?;
-    let push = parse_push(&a.push)?;
-    // the person the design verified against (the model file's), unless --person says
-    let person = match (&a.person, &mf.human) {
-        (Some(spec), _) => parse_person(spec, profile, push)?,
-        (None, Some(h)) => Person {
-            mass: h.mass,
-            damping: h.damping,
-            stiffness: h.stiffness,
-            ..Person::arm3(profile, push)
-        },
-        (None, None) => Person::arm3(profile, push),
-    };
-    let env = ArmEnvironment::parse(&a.sim.env)?;
-    let mut wcfg = ArmWorldConfig::new(person, env);
-    // Four RK4 steps per sample by default (h = 0.25 ms): the grip's fastest mode
-    // (≈ 5.7e3 1/s, world.rs) has |λ| h ≈ 1.4, inside RK4's stability interval (2.78);
-    // one step per sample would be outside it.
-    wcfg.substeps = a.sim.substeps.unwrap_or(4);
-    let world =
-        ArmWorld::new(mf.model, kin, &mf.q0, wcfg).map_err(|e| format!("--plant arm: {e}"))?;
-    let mut io = ArmSimIo::new(world, DT);
     let log_file = match &a.log {
         Some(p) => Some(open_log(
             p,
@@ -114,14 +94,29 @@ pub(super) fn cmd_run_arm(a: &RunArgs, path: &Path) -> Result<(), String> {
     };
     let names: Vec<String> = joints.iter().map(|j| j.name.clone()).collect();
     // the tally (and its borrow of the CSV log) ends here, before the log is flushed
-    let (st, per_joint, cart) = {
+    let (st, per_joint, cart, udp) = {
         let mut tally = ArmTally::new(csv.as_mut().map(|l| l as &mut dyn RecordSink<ArmRecord>));
-        let st = run_arm_loop(&mut io, &mut pipeline, &lcfg, Some(&mut tally), stop);
+        let (st, udp) = match a.io.as_deref() {
+            None => {
+                let world = arm_world(&a.sim, &a.push, a.person.as_deref(), &mf, &kin)?;
+                let mut io = ArmSimIo::new(world, DT);
+                (
+                    run_arm_loop(&mut io, &mut pipeline, &lcfg, Some(&mut tally), stop),
+                    None,
+                )
+            }
+            Some(spec) => {
+                let mut io = connect_arm(a, spec, n)?;
+                let st = run_arm_loop(&mut io, &mut pipeline, &lcfg, Some(&mut tally), stop);
+                (st, Some((*io.stats(), io.failure().map(|f| f.to_string()))))
+            }
+        };
         let per_joint = joint_report(&tally, &names, &st.saturated);
         (
             st,
             per_joint,
             (tally.cartesian_rms_error(), tally.f_e_abs_max),
+            udp,
         )
     };
     if let Some(l) = csv {
@@ -138,7 +133,7 @@ pub(super) fn cmd_run_arm(a: &RunArgs, path: &Path) -> Result<(), String> {
         baseline: baseline(a, 1_000_000, samples, stop),
         setup,
         realtime: a.realtime,
-        udp: None,
+        udp,
     };
     let trip_text = trip.map(|t| {
         let joint = t.joint.map_or("-".to_string(), |j| joints[j].name.clone());
@@ -146,7 +141,8 @@ pub(super) fn cmd_run_arm(a: &RunArgs, path: &Path) -> Result<(), String> {
     });
     if a.json {
         let mut v = json_summary(&run);
-        v["plant"] = serde_json::json!({ "kind": "arm", "model": shown, "joints": n });
+        let io = if a.io.is_some() { "udp" } else { "sim" };
+        v["plant"] = serde_json::json!({ "kind": "arm", "model": shown, "joints": n, "io": io });
         v["joints"] = per_joint;
         v["schedule"] = schedule_report(pipeline.bank(), n);
         v["cartesian"] = serde_json::json!({ "f_e_rms_error_N": cart.0, "f_e_abs_max_N": cart.1 });
@@ -183,6 +179,55 @@ pub(super) fn cmd_run_arm(a: &RunArgs, path: &Path) -> Result<(), String> {
         );
     }
     Ok(())
+}
+
+/// The simulated arm, person and environment from the flags and the model file (the
+/// in-process plant of `run --plant arm:`, and what `plant-server --plant arm:` serves).
+pub(super) fn arm_world(
+    sim: &SimArgs,
+    push: &str,
+    person: Option<&str>,
+    mf: &model_file::ArmModelFile,
+    kin: &PlanarKinematics,
+) -> Result<ArmWorld, String> {
+    let profile = HumanProfile::parse(&sim.human).map_err(|e| e.to_string())?;
+    let push = parse_push(push)?;
+    // the person the design verified against (the model file's), unless --person says
+    let person = match (person, &mf.human) {
+        (Some(spec), _) => parse_person(spec, profile, push)?,
+        (None, Some(h)) => Person {
+            mass: h.mass,
+            damping: h.damping,
+            stiffness: h.stiffness,
+            ..Person::arm3(profile, push)
+        },
+        (None, None) => Person::arm3(profile, push),
+    };
+    let env = ArmEnvironment::parse(&sim.env)?;
+    let mut wcfg = ArmWorldConfig::new(person, env);
+    // Four RK4 steps per sample by default (h = 0.25 ms): the grip's fastest mode
+    // (≈ 5.7e3 1/s, world.rs) has |λ| h ≈ 1.4, inside RK4's stability interval (2.78);
+    // one step per sample would be outside it.
+    wcfg.substeps = sim.substeps.unwrap_or(4);
+    ArmWorld::new(mf.model.clone(), kin.clone(), &mf.q0, wcfg)
+        .map_err(|e| format!("--plant arm: {e}"))
+}
+
+/// `--io udp:HOST:PORT`: the arm's frames over the bridge, n joints (protocol 4).
+fn connect_arm(a: &RunArgs, spec: &str, n: usize) -> Result<UdpIo, String> {
+    let addr = spec
+        .strip_prefix("udp:")
+        .ok_or_else(|| format!("--io is `{spec}`; expected udp:HOST:PORT"))?;
+    let peer = resolve(addr, "--io udp:")?;
+    let auth = auth_from(a.key.as_deref())?;
+    let ucfg = udp_config(a, auth)?;
+    let shape = Shape::arm(n).ok_or_else(|| {
+        format!(
+            "--io: the model has {n} joints; the UDP bridge carries 1..={} joints",
+            extender_core::udp::MAX_JOINTS
+        )
+    })?;
+    UdpIo::connect_shape(peer, ucfg, shape).map_err(|e| format!("--io: {e}"))
 }
 
 /// The controller(s) the flags ask for: `--controller K.json` alone; the model file's

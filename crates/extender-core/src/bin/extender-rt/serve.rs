@@ -1,10 +1,14 @@
 //! `plant-server`: the simulator served over UDP, lock-step.
 
 use super::args::{auth_from, ServeArgs};
+use extender_core::arm::kinematics::PlanarKinematics;
+use extender_core::arm::model_file;
+use extender_core::arm_loop::udp_io::ServedArm;
 use extender_core::runtime::install_stop_handler;
-use extender_core::udp::{bind_server, serve, ServeOptions};
+use extender_core::udp::{bind_server, serve, serve_plant, ServeOptions};
 use std::io::Write as _;
 use std::net::SocketAddr;
+use std::path::Path;
 
 pub(super) fn cmd_serve(a: ServeArgs) -> Result<(), String> {
     let listen: SocketAddr = a.listen.parse().map_err(|_| {
@@ -32,7 +36,11 @@ pub(super) fn cmd_serve(a: ServeArgs) -> Result<(), String> {
         ));
     }
     let auth = auth_from(a.key.as_deref())?;
-    let cfg = a.sim.config()?;
+    let mut arm = match a.plant.as_deref() {
+        None => None,
+        Some(p) => Some(served_arm(&a, p)?),
+    };
+    let cfg = a.sim.config();
     let (sock, local) = bind_server(listen, auth.is_keyed()).map_err(|e| e.to_string())?;
     // The port line is how scripts find a port-0 server.
     println!("listening on {local}");
@@ -49,11 +57,15 @@ pub(super) fn cmd_serve(a: ServeArgs) -> Result<(), String> {
         ..Default::default()
     };
     let stop = install_stop_handler();
-    let st = serve(&sock, &cfg, &opts, stop).map_err(|e| e.to_string())?;
+    let st = match arm.as_mut() {
+        Some(arm) => serve_plant(&sock, arm, &opts, stop),
+        None => serve(&sock, &cfg?, &opts, stop),
+    }
+    .map_err(|e| e.to_string())?;
     println!(
         "served {} session(s): {} commands, {} frames sent, {} dropped, {} bad datagrams, \
          {} bad tags, {} hellos refused, {} challenges, {} bad cookies, {} wrong session, \
-         {} stale, {} out of window, {} of another protocol version",
+         {} stale, {} out of window, {} of another protocol version, {} hellos of another joint count",
         st.sessions,
         st.commands,
         st.sent,
@@ -66,7 +78,29 @@ pub(super) fn cmd_serve(a: ServeArgs) -> Result<(), String> {
         st.wrong_session,
         st.stale,
         st.out_of_window,
-        st.old_version
+        st.old_version,
+        st.shape_refused
     );
     Ok(())
+}
+
+/// `--plant arm:MODEL.json`: the simulated arm of a model file, as `run --plant arm:`
+/// simulates it (`run_arm::arm_world`), at 1 kHz.
+fn served_arm(a: &ServeArgs, plant: &str) -> Result<ServedArm, String> {
+    let path = plant.strip_prefix("arm:").ok_or_else(|| {
+        format!(
+            "--plant is `{plant}`; expected arm:MODEL.json (or no --plant: the one-joint extender)"
+        )
+    })?;
+    let mf = model_file::from_path(Path::new(path)).map_err(|e| format!("--plant arm: {e}"))?;
+    let kin = PlanarKinematics::new(mf.model.description(), path)
+        .map_err(|e| format!("--plant arm: {e}"))?;
+    let world = super::run_arm::arm_world(&a.sim, &a.push, a.person.as_deref(), &mf, &kin)?;
+    ServedArm::new(world, 1e-3).ok_or_else(|| {
+        format!(
+            "--plant arm: {path}: {} joints; the UDP bridge carries 1..={} joints",
+            mf.model.dof(),
+            extender_core::udp::MAX_JOINTS
+        )
+    })
 }
