@@ -15,7 +15,7 @@ use extender_core::sim::Simulator;
 use extender_core::testing::spring_sine;
 use extender_core::udp::{
     bind_server, serve, Auth, ConnectError, Cookie, Packet, PlantFailure, ServeOptions, ServeStats,
-    UdpConfig, UdpIo, COOKIE_LEN, PACKET_LEN, STATUS_FAULT,
+    Shape, UdpConfig, UdpIo, COOKIE_LEN, PACKET_LEN, STATUS_FAULT,
 };
 use extender_core::Controller;
 use std::net::{SocketAddr, UdpSocket};
@@ -62,13 +62,18 @@ fn recv_challenge(s: &UdpSocket, auth: &Auth, session: u64) -> Cookie {
         Packet::Challenge {
             session: id,
             cookie,
+            ..
         } if id == session => cookie,
         p => panic!("expected a challenge for session {session}, got {p:?}"),
     }
 }
 
 fn hello(session: u64, cookie: Cookie) -> Packet {
-    Packet::Hello { session, cookie }
+    Packet::Hello {
+        session,
+        cookie,
+        shape: Shape::ONE,
+    }
 }
 
 /// The two-step hello by hand: asks for a cookie, answers the challenge;
@@ -158,6 +163,39 @@ fn attack_the_server(keyed: bool) {
             let mut magic = [0u8; PACKET_LEN];
             magic[..4].copy_from_slice(b"EXT1");
             host.send(&magic).unwrap();
+            // Protocol 4's shape: a 3-joint command of the live session (sealed
+            // right, from the host's address) must not drive a one-joint plant; a
+            // shape byte forged to 7 joints is refused before the tag; a hello of
+            // 3 joints gets a cookie-less challenge naming the plant's shape.
+            let arm = Packet::ArmCommand {
+                session,
+                joints: 3,
+                seq: k,
+                t_ns: 0,
+                tau: [10.0; 6],
+                cmd_seq: k + 1,
+                flags: 1,
+            };
+            host.send(&arm.encode_any(&auth)).unwrap();
+            let mut seven = command(session, k + 1, 10.0).encode(&auth);
+            seven[6] = 7;
+            host.send(&seven).unwrap();
+            let arm_hello = Packet::Hello {
+                session: 77,
+                cookie: [0; COOKIE_LEN],
+                shape: Shape::arm(3).unwrap(),
+            };
+            attacker.send(&arm_hello.encode(&auth)).unwrap();
+            let mut b = [0u8; 256];
+            let n = attacker.recv(&mut b).expect("the shape refusal within 2 s");
+            assert_eq!(
+                Packet::decode(&b[..n], &auth).unwrap(),
+                Packet::Challenge {
+                    session: 77,
+                    cookie: [0; COOKIE_LEN],
+                    shape: Shape::ONE
+                }
+            );
         }
         let (s, frame, status) = recv_frame(&host, &auth);
         assert_eq!((s, status), (session, 0));
@@ -167,9 +205,16 @@ fn attack_the_server(keyed: bool) {
     let st = server.join().unwrap();
     assert_eq!((st.sessions, st.commands), (1, 200), "{st:?}");
     // Garbage is bad; the version-1 datagram is refused as another version.
+    // bad: the garbage, the 3-joint command and the 7-joint shape byte
     assert_eq!(
-        (st.stale, st.out_of_window, st.bad, st.old_version),
-        (1, 1, 1, 1),
+        (
+            st.stale,
+            st.out_of_window,
+            st.bad,
+            st.old_version,
+            st.shape_refused
+        ),
+        (1, 1, 3, 1, 1),
         "{st:?}"
     );
     assert_eq!(st.bad_cookie, 1, "{st:?}");
@@ -257,13 +302,24 @@ fn forge_frames_to_the_host(keyed: bool) {
         let mut b = [0u8; 128];
         let (_, _) = plant.recv_from(&mut b).unwrap(); // first hello: "lost"
         let (n, host) = plant.recv_from(&mut b).unwrap();
-        let Packet::Hello { session, cookie } = Packet::decode(&b[..n], &pa).unwrap() else {
+        let Packet::Hello {
+            session, cookie, ..
+        } = Packet::decode(&b[..n], &pa).unwrap()
+        else {
             panic!("expected a hello")
         };
         assert_eq!(cookie, [0; COOKIE_LEN], "the first hello asks for a cookie");
         let cookie = [7; COOKIE_LEN];
         plant
-            .send_to(&Packet::Challenge { session, cookie }.encode(&pa), host)
+            .send_to(
+                &Packet::Challenge {
+                    session,
+                    cookie,
+                    shape: Shape::ONE,
+                }
+                .encode(&pa),
+                host,
+            )
             .unwrap();
         let (n, _) = plant.recv_from(&mut b).unwrap();
         assert_eq!(
@@ -296,7 +352,12 @@ fn forge_frames_to_the_host(keyed: bool) {
             sensor(session, u64::MAX, 300.0, 0, &pa), // seq 2^64−1
             f0,                                       // replay
             hello(session, cookie).encode(&pa),       // not a sensor frame
-            Packet::Challenge { session, cookie }.encode(&pa), // not now
+            Packet::Challenge {
+                session,
+                cookie,
+                shape: Shape::ONE,
+            }
+            .encode(&pa), // not now
         ] {
             plant.send_to(&d, host).unwrap();
         }

@@ -6,7 +6,8 @@ use extender_core::io::SensorFrame;
 use extender_core::sim::Simulator;
 use extender_core::testing::spring_sine;
 use extender_core::udp::{
-    bind_server, serve, Auth, Packet, SeqVerdict, SeqWindow, ServeOptions, PACKET_LEN,
+    bind_server, serve, ArmWireFrame, Auth, Packet, SeqVerdict, SeqWindow, ServeOptions, Shape,
+    PACKET_LEN,
 };
 use proptest::prelude::*;
 use std::net::UdpSocket;
@@ -37,19 +38,69 @@ fn arb_packet() -> impl Strategy<Value = Packet> {
                 }
             }
         ),
-        (any::<u64>(), any::<[u8; 16]>())
-            .prop_map(|(session, cookie)| Packet::Hello { session, cookie }),
-        (any::<u64>(), any::<[u8; 16]>())
-            .prop_map(|(session, cookie)| Packet::Challenge { session, cookie }),
+        (any::<u64>(), any::<[u8; 16]>(), arb_shape()).prop_map(|(session, cookie, shape)| {
+            Packet::Hello {
+                session,
+                cookie,
+                shape,
+            }
+        }),
+        (any::<u64>(), any::<[u8; 16]>(), arb_shape()).prop_map(|(session, cookie, shape)| {
+            Packet::Challenge {
+                session,
+                cookie,
+                shape,
+            }
+        }),
         any::<u64>().prop_map(|session| Packet::Bye { session }),
+        // an arm's frame and command: 1..=6 joints, the unused slots zero (as decoded)
+        (
+            1u8..=6,
+            any::<[u64; 3]>(),
+            any::<[f64; 6]>(),
+            any::<[f64; 3]>(),
+            any::<u32>()
+        )
+            .prop_map(|(joints, [session, seq, t_ns], mut q, f_h, status)| {
+                q[joints as usize..].fill(0.0);
+                Packet::ArmSensor {
+                    session,
+                    frame: ArmWireFrame {
+                        joints,
+                        seq,
+                        t_ns,
+                        q,
+                        f_h,
+                    },
+                    status,
+                }
+            }),
+        (1u8..=6, any::<[u64; 4]>(), any::<[f64; 6]>(), any::<u8>()).prop_map(
+            |(joints, [session, seq, t_ns, cmd_seq], mut tau, flags)| {
+                tau[joints as usize..].fill(0.0);
+                Packet::ArmCommand {
+                    session,
+                    joints,
+                    seq,
+                    t_ns,
+                    tau,
+                    cmd_seq,
+                    flags,
+                }
+            }
+        ),
     ]
+}
+
+fn arb_shape() -> impl Strategy<Value = Shape> {
+    (any::<u8>(), any::<u8>()).prop_map(|(joints, forces)| Shape { joints, forces })
 }
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(500))]
 
     #[test]
-    fn random_bytes_never_decode_under_a_key(bytes in prop::collection::vec(any::<u8>(), 0..160)) {
+    fn random_bytes_never_decode_under_a_key(bytes in prop::collection::vec(any::<u8>(), 0..300)) {
         let _ = Packet::decode(&bytes, &Auth::none()); // no panic
         prop_assert!(Packet::decode(&bytes, &Auth::with_key(KEY).unwrap()).is_err());
     }
@@ -60,13 +111,13 @@ proptest! {
         flips in prop::collection::vec((0..PACKET_LEN, 1u8..=255), 1..4),
     ) {
         let auth = Auth::with_key(KEY).unwrap();
-        let b = p.encode(&auth);
+        let b = p.encode_any(&auth).to_vec();
         let back = Packet::decode(&b, &auth).unwrap();
         // Bit-exact (f64 compared through their bits: NaN travels as sent).
-        prop_assert_eq!(back.encode(&auth), b);
-        let mut x = b;
+        prop_assert_eq!(back.encode_any(&auth).to_vec(), b.clone());
+        let mut x = b.clone();
         for (at, m) in flips {
-            x[at] ^= m;
+            x[at % b.len()] ^= m;
         }
         if x != b {
             prop_assert!(Packet::decode(&x, &auth).is_err());
@@ -128,7 +179,7 @@ proptest! {
         let attacker_auth = if keyed { Auth::with_key(b"not the key, not the key, not it!").unwrap() } else { Auth::none() };
         let session = 0xabad_1dea_u64;
         let mut buf = [0u8; 128];
-        host.send(&Packet::Hello { session, cookie: [0; 16] }.encode(&auth)).unwrap();
+        host.send(&Packet::Hello { session, cookie: [0; 16], shape: Shape::ONE }.encode(&auth)).unwrap();
         let n = host.recv(&mut buf).unwrap();
         let Packet::Challenge { cookie, .. } = Packet::decode(&buf[..n], &auth).unwrap() else {
             panic!("expected a challenge")
@@ -140,7 +191,7 @@ proptest! {
                 p => panic!("{p:?}"),
             }
         };
-        host.send(&Packet::Hello { session, cookie }.encode(&auth)).unwrap();
+        host.send(&Packet::Hello { session, cookie, shape: Shape::ONE }.encode(&auth)).unwrap();
         let mut f = recv();
         let mut reference = Simulator::new(spring_sine(10.0, 0.5)).unwrap();
         for k in 0..40u64 {

@@ -644,3 +644,81 @@ fn a_schedule_member_of_another_joint_count_or_period_is_refused_naming_its_file
         "schedule margin is -0.1; expected a hysteresis margin >= 0 rad, finite"
     );
 }
+
+/// The arm served over loopback (protocol 4, 3 joints) and driven by the loop through
+/// `UdpIo`: lock-step, so every sample equals the in-process run's bit for bit; a
+/// one-joint host is refused naming both joint counts.
+#[test]
+fn the_arm_over_udp_reproduces_the_in_process_run_and_refuses_one_joint() {
+    use crate::udp::{
+        bind_server, serve_plant, ConnectError, ServeOptions, Shape, UdpConfig, UdpIo,
+    };
+    let person = || HumanProfile::parse("sine:20:6").unwrap();
+    let env = || ArmEnvironment::parse("spring:4000:1:0").unwrap();
+    let served = |once: bool| {
+        let (sock, addr) = bind_server("127.0.0.1:0".parse().unwrap(), false).unwrap();
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let s2 = stop.clone();
+        let h = std::thread::spawn(move || {
+            let io = world(env(), person());
+            let mut arm = udp_io::ServedArm::new(io.world().clone(), 1e-3).unwrap();
+            let opts = ServeOptions {
+                once,
+                ..Default::default()
+            };
+            serve_plant(&sock, &mut arm, &opts, &s2).unwrap()
+        });
+        (addr, stop, h)
+    };
+    let (addr, _stop, server) = served(true);
+    let ucfg = UdpConfig {
+        wait: std::time::Duration::from_millis(500),
+        ..Default::default()
+    };
+    let (mut a, mut b): (Vec<ArmRecord>, Vec<ArmRecord>) = (Vec::new(), Vec::new());
+    let mut p = pipeline(0.5, None);
+    let st = run(&mut world(env(), person()), &mut p, 200, &mut a);
+    assert!(st.trip.is_none());
+    // connected after the reference run: a session silent for 1 s is taken as dead
+    let mut udp = UdpIo::connect_shape(addr, ucfg.clone(), Shape::arm(3).unwrap()).unwrap();
+    b.reserve(200); // the Vec sink keeps what fits its capacity (no allocation per sample)
+    let mut p = pipeline(0.5, None);
+    let cfg = LoopConfig {
+        samples: 200,
+        realtime: false,
+        spin_ns: 0,
+        period_ns: 1_000_000,
+    };
+    let st = run_arm_loop(
+        &mut udp,
+        &mut p,
+        &cfg,
+        Some(&mut b as &mut dyn RecordSink<ArmRecord>),
+        &AtomicBool::new(false),
+    );
+    assert!(st.trip.is_none(), "{:?}", st.trip);
+    assert_eq!(udp.stats().frames, 200);
+    drop(udp);
+    let stats = server.join().unwrap();
+    assert_eq!(stats.sessions, 1);
+    let (sa, sb): (Vec<_>, Vec<_>) = (
+        a.iter().map(|r| r.sample).collect(),
+        b.iter().map(|r| r.sample).collect(),
+    );
+    assert!(
+        sa.iter().any(|s| s.u[0].abs() > 1e-3),
+        "the loop was exercised"
+    );
+    assert_eq!(sa, sb);
+    // the one-joint extender's host against the arm: refused at the handshake
+    let (addr, stop, server) = served(false);
+    let e = UdpIo::connect(addr, ucfg).unwrap_err();
+    assert!(matches!(e, ConnectError::Shape { .. }), "{e}");
+    assert!(
+        e.to_string().contains("carries 3 joint(s), 3 force channel(s); this run carries 1 joint(s), 1 force channel(s)"),
+        "{e}"
+    );
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let stats = server.join().unwrap();
+    assert_eq!((stats.sessions, stats.shape_refused), (0, 1));
+}

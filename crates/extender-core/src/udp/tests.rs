@@ -23,7 +23,7 @@ fn packets_round_trip_bit_exactly() {
     }
     .encode(&auth);
     // Little-endian: the low byte of seq comes first, at offset 16.
-    assert_eq!(&b[..5], b"EXT3\x01");
+    assert_eq!(&b[..8], b"EXT4\x01\x00\x01\x01");
     assert_eq!(b[16], 0x08);
     assert_eq!(&b[32..40], &(-0.125f64).to_le_bytes());
     match Packet::decode(&b, &auth).unwrap() {
@@ -149,7 +149,7 @@ fn documented_example() {
         q: 0.5,
         f_h: -2.0,
     };
-    let doc = "45 58 54 33 01 00 00 00  ef cd ab 89 67 45 23 01 \
+    let doc = "45 58 54 34 01 00 01 01  ef cd ab 89 67 45 23 01 \
                01 00 00 00 00 00 00 00  40 42 0f 00 00 00 00 00 \
                00 00 00 00 00 00 e0 3f  00 00 00 00 00 00 00 c0 \
                00 00 00 00 00 00 00 00";
@@ -244,6 +244,7 @@ fn cookies_are_bound_to_address_session_and_time() {
     let h = Packet::Hello {
         session: 7,
         cookie: c,
+        shape: Shape::ONE,
     };
     assert_eq!(
         Packet::decode(&h.encode(&Auth::none()), &Auth::none()).unwrap(),
@@ -261,7 +262,7 @@ fn older_protocol_versions_are_refused_by_name() {
     assert_eq!(e, DecodeError::Version(2));
     assert!(
         e.to_string()
-            .contains("protocol version 2; this side speaks version 3"),
+            .contains("protocol version 2; this side speaks version 4"),
         "{e}"
     );
     b[..4].copy_from_slice(b"XYZ3");
@@ -269,4 +270,71 @@ fn older_protocol_versions_are_refused_by_name() {
         Packet::decode(&b, &Auth::none()),
         Err(DecodeError::Magic(_))
     ));
+}
+
+/// Protocol 4's arm frames: sized by the shape (3 joints, 3 forces: 120 bytes), the
+/// fields where docs/udp-protocol.md puts them, and a datagram whose length or shape
+/// does not match refused before its tag is read.
+#[test]
+fn arm_frames_are_sized_by_their_shape_and_checked() {
+    let auth = Auth::with_key(b"0123456789abcdef0123456789abcdef").unwrap();
+    let s3 = Shape::arm(3).unwrap();
+    assert_eq!(
+        (s3.packet_len(), Shape::ONE.packet_len()),
+        (120, PACKET_LEN)
+    );
+    let frame = ArmWireFrame {
+        joints: 3,
+        seq: 9,
+        t_ns: 9_000_000,
+        q: [0.3, -0.6, 0.3, 0.0, 0.0, 0.0],
+        f_h: [1.5, -2.5, 0.25],
+    };
+    let p = Packet::ArmSensor {
+        session: 5,
+        frame,
+        status: 1,
+    };
+    let b = p.encode_any(&auth);
+    assert_eq!(b.len(), 120);
+    assert_eq!(&b[..8], b"EXT4\x01\x00\x03\x03");
+    let f64_at = |at: usize| f64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+    assert_eq!(
+        [32, 40, 48, 56, 64, 72].map(f64_at),
+        [0.3, -0.6, 0.3, 1.5, -2.5, 0.25]
+    );
+    assert_eq!(&b[80..84], &1u32.to_le_bytes());
+    assert_eq!(Packet::decode(&b, &auth).unwrap(), p);
+    let c = Packet::ArmCommand {
+        session: 5,
+        joints: 3,
+        seq: 9,
+        t_ns: 1,
+        tau: [1.0, 2.0, 3.0, 0.0, 0.0, 0.0],
+        cmd_seq: 4,
+        flags: 1,
+    };
+    let cb = c.encode_any(&auth);
+    assert_eq!((cb.len(), &cb[56..64]), (120, &4u64.to_le_bytes()[..]));
+    assert_eq!(Packet::decode(&cb, &auth).unwrap(), c);
+    // truncated to the one-joint length, or padded: refused by length
+    assert_eq!(
+        Packet::decode(&b[..88], &auth),
+        Err(DecodeError::Length(88))
+    );
+    let mut long = b.to_vec();
+    long.extend_from_slice(&[0; 8]);
+    assert_eq!(Packet::decode(&long, &auth), Err(DecodeError::Length(128)));
+    // a shape this side cannot carry: 7 joints, or 2 force channels
+    for (j, f) in [(7u8, 3u8), (0, 3), (3, 2)] {
+        let mut x = b.to_vec();
+        x[6] = j;
+        x[7] = f;
+        assert_eq!(Packet::decode(&x, &auth), Err(DecodeError::Shape(j, f)));
+    }
+    assert!(DecodeError::Shape(7, 3)
+        .to_string()
+        .starts_with("datagram shape is 7 joint(s), 3 force channel(s); expected 1..=6 joints"));
+    assert_eq!(Shape::arm(7), None);
+    assert_eq!(Shape::arm(0), None);
 }
