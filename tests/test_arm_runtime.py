@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import subprocess
+import sys
 from pathlib import Path
 
 import control as ct
@@ -182,3 +183,113 @@ def test_the_model_files_person_is_the_one_simulated(
     assert abs(runs["file"][-1] - runs["file"][0]) > 2 * abs(
         runs["default"][-1] - runs["default"][0]
     )
+
+
+def _scheduled_model(tmp_path: Path, arm_k: Path, *, poses: list[list[float]]) -> Path:
+    """A model file with a two-pose schedule: pose 0 the start pose with ``arm_k``, pose 1
+    with ``arm_k`` at half the gain (so the two members differ), files relative to it."""
+    doc = json.loads(_model(tmp_path / "arm_model.json").read_text())
+    K = ct.append(*[ct.ss(ct.tf([1.0], [1 / 50, 1.0])) for _ in range(3)])
+    extender.export_controller(
+        K, tmp_path / "controller_pose1.json", dt=1e-3,
+        inputs=[(f"tau_error[{i}]", "N m") for i in range(3)],
+        outputs=[(f"torque[{i}]", "N m") for i in range(3)],
+    )  # fmt: skip
+    (tmp_path / "controller_pose0.json").write_bytes(arm_k.read_bytes())
+    files = ["controller_pose0.json", "controller_pose1.json"]
+    doc["schedule"] = {"rule": "nearest", "poses": poses, "controllers": files}
+    (tmp_path / "arm_model.json").write_text(json.dumps(doc))
+    return tmp_path / "arm_model.json"
+
+
+def test_a_scheduled_run_switches_where_its_log_says(arm_k: Path, tmp_path: Path) -> None:
+    # The compiled module's CLI (`python -m extender._rt`), no --controller: the model
+    # file's schedule is run. The person pushes the free arm away from the start pose,
+    # toward pose 1 (where the push moves it: q goes from (0.3, −0.6, 0.3) to about
+    # (0.1, −0.18, 0.09) rad in this second): the bank switches, and the log's pose
+    # column changes exactly at the reported samples.
+    model = _scheduled_model(tmp_path, arm_k, poses=[Q0, [0.2, -0.4, 0.2]])
+    log = tmp_path / "run.csv"
+    p = subprocess.run(
+        [sys.executable, "-m", "extender._rt", "run", "--plant", f"arm:{model}", "--env",
+         "free", "--human", "sine:20:1", "--push", "1:0", "--duration", "1", "--json",
+         "--log", str(log)],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    sched = s["schedule"]
+    assert sched["controllers"] == [str(tmp_path / f"controller_pose{i}.json") for i in (0, 1)]
+    assert sched["margin_rad"] == 0.02 and sched["switch_count"] >= 1, sched
+    assert sum(sched["active_samples"]) == s["samples"] == 1000
+    pose = np.genfromtxt(log, delimiter=",", names=True)["pose"].astype(int)
+    changes = [int(k) for k in np.flatnonzero(np.diff(pose)) + 1]
+    assert changes == [w["sample"] for w in sched["switches"]]
+    assert pose[0] == 0 and [w["to"] for w in sched["switches"]] == list(pose[changes])
+    # each switch went to the nearer pose by more than the margin (Euclidean, rad)
+    for w in sched["switches"]:
+        d = [math.dist(w["q_rad"], q) for q in sched["poses_rad"]]
+        assert d[w["from"]] - d[w["to"]] > 0.02
+
+
+def test_schedule_errors_name_the_file(rt_bin: Path, arm_k: Path, tmp_path: Path) -> None:
+    model = _scheduled_model(tmp_path, arm_k, poses=[Q0, [0.5, -0.6, 0.3]])
+    p = _run(rt_bin, "--schedule", "--controller", str(arm_k), "--plant", f"arm:{model}")
+    assert p.returncode == 2 and "--schedule and --controller" in p.stderr, p.stderr
+    (tmp_path / "controller_pose1.json").unlink()
+    p = _run(rt_bin, "--plant", f"arm:{model}", "--duration", "0.1")
+    assert p.returncode == 2
+    assert f'--plant arm: {model}: "schedule" controller: ' in p.stderr, p.stderr
+    assert str(tmp_path / "controller_pose1.json") in p.stderr, p.stderr
+    doc = json.loads(model.read_text())
+    doc["schedule"]["poses"] = [Q0, [0.5, -0.6]]
+    model.write_text(json.dumps(doc))
+    p = _run(rt_bin, "--plant", f"arm:{model}", "--duration", "0.1")
+    assert p.returncode == 2
+    assert '"schedule"."poses": [1] is [0.5,-0.6]; expected 3 finite joint angles' in p.stderr
+    doc["schedule"]["poses"] = [Q0]
+    model.write_text(json.dumps(doc))
+    p = _run(rt_bin, "--plant", f"arm:{model}", "--duration", "0.1")
+    assert p.returncode == 2
+    assert '"schedule"."controllers": has 2 files for 1 poses' in p.stderr, p.stderr
+    plain = _model(tmp_path / "plain.json")
+    p = _run(rt_bin, "--plant", f"arm:{plain}", "--duration", "0.1")
+    assert p.returncode == 2
+    assert f'--plant arm: {plain} has no "schedule"; expected --controller K.json' in p.stderr
+
+
+def test_the_arm_over_udp_runs_as_in_process(rt_bin: Path, arm_k: Path, tmp_path: Path) -> None:
+    # plant-server serves the simulated arm; run drives it over loopback for 0.2 s,
+    # lock-step, so its per-joint figures equal the in-process run's (same person,
+    # environment and controller; the tool-force figures need the simulator's truth,
+    # which the bridge does not carry).
+    model = _model(tmp_path / "arm.json")
+    env = ["--env", "spring:4000", "--human", "sine:20:1", "--push", "1:1"]
+    srv = subprocess.Popen(
+        [str(rt_bin), "plant-server", "--listen", "127.0.0.1:0", "--once", "--plant",
+         f"arm:{model}", *env], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert srv.stdout is not None
+        line = srv.stdout.readline()
+        assert line.startswith("listening on "), line
+        addr = line.split()[-1]
+        args = ["--controller", str(arm_k), "--plant", f"arm:{model}", "--duration", "0.2",
+                "--json"]  # fmt: skip
+        p = _run(rt_bin, *args, "--io", f"udp:{addr}", "--udp-wait-ms", "2000")
+        assert p.returncode == 0, p.stderr
+        out, _ = srv.communicate(timeout=10)
+    finally:
+        if srv.poll() is None:
+            srv.kill()
+            srv.communicate()
+    s = json.loads(p.stdout)
+    assert (s["samples"], s["trip"], s["plant"]["io"]) == (200, None, "udp")
+    assert s["udp"]["frames"] == 200 and s["udp"]["bad_datagrams"] == 0
+    assert "served 1 session(s): 201 commands" in out, out
+    local = json.loads(_run(rt_bin, *args, *env).stdout)
+    for a, b in zip(s["joints"], local["joints"], strict=True):
+        assert (a["q_min_rad"], a["q_max_rad"], a["tau_abs_max_Nm"]) == (
+            b["q_min_rad"], b["q_max_rad"], b["tau_abs_max_Nm"],
+        )  # fmt: skip
+    assert s["joints"][1]["q_max_rad"] - s["joints"][1]["q_min_rad"] > 1e-4, "it moved"

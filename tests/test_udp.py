@@ -15,7 +15,11 @@ import subprocess
 import time
 from pathlib import Path
 
+import control
+import numpy as np
 import pytest
+
+import extender
 
 SIM = ["--env", "spring:4000", "--human", "sine:20:6", "--noise", "0.3", "--seed", "5"]
 
@@ -174,3 +178,39 @@ def test_lockstep_against_a_dead_plant_ends_in_bounded_time(rt_bin: Path, k_path
     assert out["samples"] == 10_000 and out["faults"]["latched"] == "watchdog"
     assert "no valid frame for" in out["udp"]["plant_failure"]
     assert took < 8.0, took
+
+
+def test_a_plant_of_another_joint_count_is_refused_both_ways(
+    rt_bin: Path, k_path: Path, tmp_path: Path
+) -> None:
+    # Protocol 4: the hello names the host's joint count, the challenge the plant's.
+    # A one-joint run against the served three-joint arm, and the arm's run against the
+    # one-joint plant, each fail at the handshake naming both (no session is bound).
+    root = Path(__file__).resolve().parents[1]
+    model = tmp_path / "arm.json"
+    model.write_text(json.dumps({
+        "format": "extender-arm", "version": 1,
+        "urdf": (root / "examples" / "arm3.urdf").read_text(),
+        "gravity": [0, 0, -9.81], "q0": [0.3, -0.6, 0.3]}))  # fmt: skip
+    arm = _Server(rt_bin, "--plant", f"arm:{model}")
+    try:
+        p = _udp_run(rt_bin, k_path, arm.addr, "--duration", "0.2")
+    finally:
+        out = arm.close()
+    assert p.returncode == 2
+    assert (
+        f"the plant at {arm.addr} carries 3 joint(s), 3 force channel(s); "
+        "this run carries 1 joint(s), 1 force channel(s)"
+    ) in p.stderr, p.stderr
+    assert "served 0 session(s)" in out and "1 hellos of another joint count" in out, out
+    k3 = tmp_path / "K3.json"
+    extender.export_controller(control.ss([], [], [], np.zeros((3, 3))), k3, dt=1e-3)
+    one = _Server(rt_bin)
+    try:
+        p = _run(rt_bin, "run", "--controller", str(k3), "--plant", f"arm:{model}",
+                 "--io", f"udp:{one.addr}", "--duration", "0.2")  # fmt: skip
+    finally:
+        one.close()
+    assert p.returncode == 2
+    want = f"--io: the plant at {one.addr} carries 1 joint(s), 1 force channel(s); this run"
+    assert want + " carries 3 joint(s)" in p.stderr, p.stderr

@@ -107,6 +107,7 @@ def run_arm(
     duration: float = 10.0,
     alpha: float = 0.1,
     realtime: bool = False,
+    schedule: bool = False,
     extra: Sequence[str] = (),
     binary: str | PathLike[str] | None = None,
 ) -> ArmRun:
@@ -129,6 +130,10 @@ def run_arm(
         The force feedback ratio, in (0, 1].
     realtime : bool
         Run on 1 ms deadlines.
+    schedule : bool
+        Run the model file's gain-scheduled family (``--schedule``: the controller of
+        the pose nearest the measured q, switched with hysteresis) instead of
+        ``controller`` (then only checked to exist).
     extra : sequence of str
         More ``extender-rt run`` flags.
     binary : path, optional
@@ -166,7 +171,7 @@ def run_arm(
         raise ValueError(f"duration is {duration!r}; expected a duration in (0, 86400] s")
     exe = [sys.executable, "-m", "extender._rt"] if binary is None else [str(binary)]
     argv = [
-        *exe, "run", "--controller", str(c),
+        *exe, "run", *(["--schedule"] if schedule else ["--controller", str(c)]),
         "--plant", f"arm:{m}", "--env", env, "--human", human, "--push", push,
         "--alpha", repr(float(alpha)), "--duration", repr(float(duration)),
         "--log", str(log), "--json", *(["--realtime"] if realtime else []), *extra,
@@ -247,7 +252,8 @@ def arm_experiments(
     ----------
     design : path
         A directory with ``controller_reduced.json`` and ``arm_model.json``
-        (``extender design-arm --out DIR``).
+        (``extender design-arm --out DIR``); when the model file has a ``schedule`` (the
+        design's one controller per pose), the runs use it (:func:`run_arm`'s ``schedule``).
     out : path
         Output directory: ``arm_<name>.png``, ``arm_<name>.csv`` per experiment and
         ``arm_experiments.json`` (the errors, %, and each run's summary).
@@ -293,7 +299,7 @@ def arm_experiments(
         env, push = env.format(**fields), push.format(**fields)
         run = run_arm(
             ctrl, model, o / f"arm_{name}.csv", env=env, human=human, push=push,
-            duration=duration, alpha=alpha, binary=binary,
+            duration=duration, alpha=alpha, binary=binary, schedule="schedule" in doc,
         )  # fmt: skip
         labels = names if len(names) == run.joints else [f"joint {i}" for i in range(run.joints)]
         _plot(run, name, labels, o / f"arm_{name}.png")

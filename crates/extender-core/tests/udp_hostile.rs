@@ -68,6 +68,24 @@ fn recv_challenge(s: &UdpSocket, auth: &Auth, session: u64) -> Cookie {
     }
 }
 
+fn challenge(session: u64, cookie: Cookie) -> Packet {
+    Packet::Challenge {
+        session,
+        cookie,
+        shape: Shape::ONE,
+    }
+}
+
+/// A hello's session id and cookie (a panic for anything else).
+fn hello_parts(p: Packet) -> (u64, Cookie) {
+    match p {
+        Packet::Hello {
+            session, cookie, ..
+        } => (session, cookie),
+        p => panic!("expected a hello, got {p:?}"),
+    }
+}
+
 fn hello(session: u64, cookie: Cookie) -> Packet {
     Packet::Hello {
         session,
@@ -98,6 +116,36 @@ fn command(session: u64, cmd_seq: u64, u: f64) -> Packet {
         cmd_seq,
         flags: 1,
     }
+}
+
+/// Protocol 4's shape: a 3-joint command of the live session (sealed right, from the
+/// host's address) must not drive a one-joint plant; a shape byte forged to 7 joints
+/// is refused before the tag; a hello of 3 joints gets a cookie-less challenge naming
+/// the plant's shape.
+fn attack_with_shapes(host: &UdpSocket, attacker: &UdpSocket, auth: &Auth, session: u64, k: u64) {
+    let arm = Packet::ArmCommand {
+        session,
+        joints: 3,
+        seq: k,
+        t_ns: 0,
+        tau: [10.0; 6],
+        cmd_seq: k + 1,
+        flags: 1,
+    };
+    host.send(&arm.encode_any(auth)).unwrap();
+    let mut seven = command(session, k + 1, 10.0).encode(auth);
+    seven[6] = 7;
+    host.send(&seven).unwrap();
+    let arm_hello = Packet::Hello {
+        session: 77,
+        cookie: [0; COOKIE_LEN],
+        shape: Shape::arm(3).unwrap(),
+    };
+    attacker.send(&arm_hello.encode(auth)).unwrap();
+    let mut b = [0u8; 256];
+    let n = attacker.recv(&mut b).expect("the shape refusal within 2 s");
+    let refusal = Packet::decode(&b[..n], auth).unwrap();
+    assert_eq!(refusal, challenge(77, [0; COOKIE_LEN]));
 }
 
 /// A legitimate host (by hand, to replay its own datagrams) runs 200 lock-step
@@ -163,39 +211,7 @@ fn attack_the_server(keyed: bool) {
             let mut magic = [0u8; PACKET_LEN];
             magic[..4].copy_from_slice(b"EXT1");
             host.send(&magic).unwrap();
-            // Protocol 4's shape: a 3-joint command of the live session (sealed
-            // right, from the host's address) must not drive a one-joint plant; a
-            // shape byte forged to 7 joints is refused before the tag; a hello of
-            // 3 joints gets a cookie-less challenge naming the plant's shape.
-            let arm = Packet::ArmCommand {
-                session,
-                joints: 3,
-                seq: k,
-                t_ns: 0,
-                tau: [10.0; 6],
-                cmd_seq: k + 1,
-                flags: 1,
-            };
-            host.send(&arm.encode_any(&auth)).unwrap();
-            let mut seven = command(session, k + 1, 10.0).encode(&auth);
-            seven[6] = 7;
-            host.send(&seven).unwrap();
-            let arm_hello = Packet::Hello {
-                session: 77,
-                cookie: [0; COOKIE_LEN],
-                shape: Shape::arm(3).unwrap(),
-            };
-            attacker.send(&arm_hello.encode(&auth)).unwrap();
-            let mut b = [0u8; 256];
-            let n = attacker.recv(&mut b).expect("the shape refusal within 2 s");
-            assert_eq!(
-                Packet::decode(&b[..n], &auth).unwrap(),
-                Packet::Challenge {
-                    session: 77,
-                    cookie: [0; COOKIE_LEN],
-                    shape: Shape::ONE
-                }
-            );
+            attack_with_shapes(&host, &attacker, &auth, session, k);
         }
         let (s, frame, status) = recv_frame(&host, &auth);
         assert_eq!((s, status), (session, 0));
@@ -302,24 +318,11 @@ fn forge_frames_to_the_host(keyed: bool) {
         let mut b = [0u8; 128];
         let (_, _) = plant.recv_from(&mut b).unwrap(); // first hello: "lost"
         let (n, host) = plant.recv_from(&mut b).unwrap();
-        let Packet::Hello {
-            session, cookie, ..
-        } = Packet::decode(&b[..n], &pa).unwrap()
-        else {
-            panic!("expected a hello")
-        };
+        let (session, cookie) = hello_parts(Packet::decode(&b[..n], &pa).unwrap());
         assert_eq!(cookie, [0; COOKIE_LEN], "the first hello asks for a cookie");
         let cookie = [7; COOKIE_LEN];
         plant
-            .send_to(
-                &Packet::Challenge {
-                    session,
-                    cookie,
-                    shape: Shape::ONE,
-                }
-                .encode(&pa),
-                host,
-            )
+            .send_to(&challenge(session, cookie).encode(&pa), host)
             .unwrap();
         let (n, _) = plant.recv_from(&mut b).unwrap();
         assert_eq!(
@@ -352,12 +355,7 @@ fn forge_frames_to_the_host(keyed: bool) {
             sensor(session, u64::MAX, 300.0, 0, &pa), // seq 2^64−1
             f0,                                       // replay
             hello(session, cookie).encode(&pa),       // not a sensor frame
-            Packet::Challenge {
-                session,
-                cookie,
-                shape: Shape::ONE,
-            }
-            .encode(&pa), // not now
+            challenge(session, cookie).encode(&pa),   // not now
         ] {
             plant.send_to(&d, host).unwrap();
         }

@@ -19,6 +19,7 @@
 //! the bridge, both ends)
 //! → [`log`] → [`run`] (← runtime's `drive`).
 
+pub mod error;
 pub mod log;
 pub mod pipeline;
 pub mod run;

@@ -20,6 +20,7 @@
 //! through the same E_f and delay (the one-joint f̂_e = F̂_ex + E_f f_h with the signs
 //! of τ_e acting on the arm).
 
+pub use super::error::ArmPipelineError;
 use super::safety::{ArmSafety, ArmSafetyConfig, Trip};
 use super::schedule::ControllerBank;
 use super::{ArmFrame, MAX_JOINTS};
@@ -31,7 +32,6 @@ use crate::plant::LinkParams;
 use crate::runtime::{check_alpha, ExternalForceEstimator, LinkEstimator};
 use crate::safety::Fault;
 use crate::Controller;
-use thiserror::Error;
 
 /// Settings of the arm's pipeline.
 #[derive(Debug, Clone, PartialEq)]
@@ -50,33 +50,6 @@ pub struct ArmPipelineConfig {
     pub estimator: EstimatorConfig,
     /// Safety.
     pub safety: ArmSafetyConfig,
-}
-
-/// Why the arm's pipeline could not be built.
-#[derive(Debug, Error, PartialEq)]
-pub enum ArmPipelineError {
-    /// The controller's channel counts do not match the model's joints.
-    #[error("{file}: the controller maps {inputs} inputs to {outputs} outputs; expected {joints} and {joints} (one torque error in and one torque out per joint of the {joints}-joint model)")]
-    Joints {
-        /// The controller file (or its name).
-        file: String,
-        /// Its inputs.
-        inputs: usize,
-        /// Its outputs.
-        outputs: usize,
-        /// The model's joints.
-        joints: usize,
-    },
-    /// A setting is out of range.
-    #[error("{field} is {value}; expected {expected}")]
-    Invalid {
-        /// The setting.
-        field: &'static str,
-        /// What was given.
-        value: String,
-        /// What is accepted.
-        expected: String,
-    },
 }
 
 /// Everything one sample produced (fixed size: a log row).

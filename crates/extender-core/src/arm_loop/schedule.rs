@@ -33,7 +33,7 @@
 //! Nothing is allocated per sample: the members, the poses and the switch log are
 //! made at construction ([`SWITCH_LOG`] entries; later switches are counted only).
 
-use super::pipeline::ArmPipelineError;
+use super::error::ArmPipelineError;
 use super::MAX_JOINTS;
 use crate::controller::ControllerError;
 use crate::Controller;

@@ -472,6 +472,58 @@ impl std::ops::Deref for Datagram {
     }
 }
 
+/// An arm's shape for `joints`, or the largest (a frame built with a count out of
+/// range is still encoded whole; its receiver refuses what it did not agree to).
+fn arm_shape(joints: u8) -> Shape {
+    Shape::arm(joints as usize).unwrap_or(Shape {
+        joints: MAX_JOINTS as u8,
+        forces: MAX_FORCES as u8,
+    })
+}
+
+fn encode_header(b: &mut [u8], kind: Kind, s: Shape, session: u64, seq: u64, t_ns: u64) {
+    b[4] = kind as u8;
+    b[6] = s.joints;
+    b[7] = s.forces;
+    put_u64(b, 8, session);
+    put_u64(b, 16, seq);
+    put_u64(b, 24, t_ns);
+}
+
+/// An arm's sensor frame into `b`; returns its length.
+fn encode_arm_sensor(b: &mut [u8], session: u64, f: &ArmWireFrame, status: u32) -> usize {
+    let s = arm_shape(f.joints);
+    let n = s.joints as usize;
+    encode_header(b, Kind::Sensor, s, session, f.seq, f.t_ns);
+    for (i, q) in f.q[..n].iter().enumerate() {
+        put_f64(b, 32 + 8 * i, *q);
+    }
+    for (i, v) in f.f_h.iter().enumerate() {
+        put_f64(b, 32 + 8 * (n + i), *v);
+    }
+    let at = 32 + 8 * (n + MAX_FORCES);
+    b[at..at + 4].copy_from_slice(&status.to_le_bytes());
+    s.packet_len()
+}
+
+/// An arm's command into `b` (`seq`, `t_ns`, `cmd_seq`); returns its length.
+fn encode_arm_command(
+    b: &mut [u8],
+    session: u64,
+    joints: u8,
+    [seq, t_ns, cmd_seq]: [u64; 3],
+    tau: &[f64; MAX_JOINTS],
+) -> usize {
+    let s = arm_shape(joints);
+    let n = s.joints as usize;
+    encode_header(b, Kind::Command, s, session, seq, t_ns);
+    for (i, t) in tau[..n].iter().enumerate() {
+        put_f64(b, 32 + 8 * i, *t);
+    }
+    put_u64(b, 32 + 8 * n, cmd_seq);
+    s.packet_len()
+}
+
 impl Packet {
     /// Encodes and seals a datagram of [`PACKET_LEN`] bytes (a one-joint frame or
     /// command, a hello, challenge or bye; f64 bit patterns are sent as is, so NaN
@@ -531,27 +583,7 @@ impl Packet {
                 session,
                 frame,
                 status,
-            } => {
-                let s = Shape::arm(frame.joints as usize).unwrap_or(Shape {
-                    joints: MAX_JOINTS as u8,
-                    forces: 3,
-                });
-                let n = s.joints as usize;
-                b[4] = Kind::Sensor as u8;
-                shape(&mut b, s);
-                put_u64(&mut b, 8, session);
-                put_u64(&mut b, 16, frame.seq);
-                put_u64(&mut b, 24, frame.t_ns);
-                for (i, q) in frame.q[..n].iter().enumerate() {
-                    put_f64(&mut b, 32 + 8 * i, *q);
-                }
-                for (i, f) in frame.f_h.iter().enumerate() {
-                    put_f64(&mut b, 32 + 8 * (n + i), *f);
-                }
-                let at = 32 + 8 * (n + 3);
-                b[at..at + 4].copy_from_slice(&status.to_le_bytes());
-                s.packet_len()
-            }
+            } => encode_arm_sensor(&mut b, session, &frame, status),
             Packet::ArmCommand {
                 session,
                 joints,
@@ -561,22 +593,8 @@ impl Packet {
                 cmd_seq,
                 flags,
             } => {
-                let s = Shape::arm(joints as usize).unwrap_or(Shape {
-                    joints: MAX_JOINTS as u8,
-                    forces: 3,
-                });
-                let n = s.joints as usize;
-                b[4] = Kind::Command as u8;
                 b[5] = flags;
-                shape(&mut b, s);
-                put_u64(&mut b, 8, session);
-                put_u64(&mut b, 16, seq);
-                put_u64(&mut b, 24, t_ns);
-                for (i, t) in tau[..n].iter().enumerate() {
-                    put_f64(&mut b, 32 + 8 * i, *t);
-                }
-                put_u64(&mut b, 32 + 8 * n, cmd_seq);
-                s.packet_len()
+                encode_arm_command(&mut b, session, joints, [seq, t_ns, cmd_seq], &tau)
             }
             Packet::Hello {
                 session,
