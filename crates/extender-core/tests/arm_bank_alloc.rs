@@ -1,5 +1,7 @@
 //! The pose-scheduled bank's hot path allocates nothing: a counting global allocator
-//! around 400 pipeline samples whose scripted q switches the bank twice.
+//! around 400 pipeline samples whose scripted q switches the bank twice. Only this
+//! thread's allocations are counted (the test harness's own threads allocate at times:
+//! a process-wide count flakes under load).
 
 use extender_core::arm::kinematics::PlanarKinematics;
 use extender_core::arm::ArmModel;
@@ -11,17 +13,24 @@ use extender_core::estimator::EstimatorConfig;
 use extender_core::format::{Matrix, StateSpaceMatrices};
 use extender_core::Controller;
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 struct Counting;
 
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    // const-initialised: reading it never allocates (so the allocator may use it)
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocs() -> usize {
+    ALLOCS.with(Cell::get)
+}
 
 // SAFETY: forwards to the system allocator; only counts.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
         // SAFETY: the caller's layout contract is passed on unchanged.
         unsafe { System.alloc(layout) }
     }
@@ -82,7 +91,7 @@ fn a_switching_bank_allocates_nothing_per_sample() {
     )
     .unwrap();
     let mut p = ArmPipeline::scheduled(cfg, model, kin, &q0, bank).unwrap();
-    let before = ALLOCS.load(Ordering::SeqCst);
+    let before = allocs();
     for k in 0..400u64 {
         let up = if k <= 200 { k } else { 400 - k };
         let mut q = [0.0; MAX_JOINTS];
@@ -94,7 +103,7 @@ fn a_switching_bank_allocates_nothing_per_sample() {
         }));
         assert_eq!(s.fault, 0);
     }
-    let after = ALLOCS.load(Ordering::SeqCst);
+    let after = allocs();
     assert_eq!(after - before, 0, "allocations in the hot path");
     assert_eq!(p.bank().switch_count(), 2);
 }
