@@ -45,7 +45,7 @@ pub(super) fn cmd_run_extender(a: &RunArgs, file: &ControllerFile) -> Result<(),
         Some(path) => {
             let table = a.sim.human.strip_prefix("table:").map(Path::new);
             let inputs = [
-                ("--controller", Some(a.controller.as_path())),
+                ("--controller", a.controller.as_deref()),
                 ("--key", a.key.as_deref()),
                 ("--human table:", table),
             ];
@@ -163,7 +163,7 @@ impl Plant {
 }
 
 /// The UDP client's settings from `--udp-wait-ms` and `--udp-dead-ms`.
-fn udp_config(a: &RunArgs, auth: Auth) -> Result<UdpConfig, String> {
+pub(super) fn udp_config(a: &RunArgs, auth: Auth) -> Result<UdpConfig, String> {
     let wait = if a.realtime {
         Duration::ZERO
     } else {
