@@ -159,8 +159,14 @@ def test_multistart_checkpoints_resume(small, tmp_path):
     ]
     assert [c for c, _ in first.starts] == [1.0, 0.5, 2.0]
 
+    real = dk.hinfsyn
+
     def no_k_step(*a, **k):
-        raise AssertionError("a resumed, finished run must not synthesise")
+        # only the final polish (final_gamma_tol), recomputed from the checkpoint's
+        # best_plant, synthesises: the chain's K-steps are not run again
+        if k.get("gamma_tol") != dk.MusynOptions().final_gamma_tol:
+            raise AssertionError("a resumed, finished run must not synthesise")
+        return real(*a, **k)
 
     mp = pytest.MonkeyPatch()
     mp.setattr(dk, "hinfsyn", no_k_step)

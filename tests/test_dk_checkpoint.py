@@ -241,3 +241,33 @@ def test_no_nan_is_written(good, tmp_path):
     with pytest.raises(CheckpointError, match="non-finite"):
         save_checkpoint(tmp_path / "x.json", {"gamma": float("nan")})
     assert not (tmp_path / "x.json").exists()
+
+
+def test_best_plant_checked(good, tmp_path):
+    """``best_plant`` (the D-scaled plant the final polish re-solves, version 2): missing,
+    of the wrong shape, or one on which best_K's H∞ norm exceeds the recorded γ
+    (1 + gamma_tol) (its disturbance inputs ×2): refused, naming the field."""
+    _refused(good, _edited(good, tmp_path, lambda st: st.update(best_plant=None)), "best_plant")
+
+    def wrong_shape(st: dict) -> None:
+        st["best_plant"]["D"] = [[0.0]]
+
+    _refused(good, _edited(good, tmp_path, wrong_shape), "best_plant.D")
+
+    def louder(st: dict) -> None:
+        B = np.asarray(st["best_plant"]["B"])
+        D = np.asarray(st["best_plant"]["D"])
+        B[:, :-1] *= 2.0
+        D[:, :-1] *= 2.0
+        st["best_plant"]["B"], st["best_plant"]["D"] = B.tolist(), D.tolist()
+
+    msg = _refused(good, _edited(good, tmp_path, louder), "best_plant")
+    assert "H∞ norm" in msg
+
+
+def test_polished_record_or_old_version_refused(good, tmp_path):
+    """A record marked ``polished`` (the polish is recomputed, never stored) and a
+    version-1 checkpoint (no best_plant: it could not be polished after a resume)."""
+    path = _edited(good, tmp_path, lambda st: st["history"][0].update(polished=True))
+    _refused(good, path, "history[0].polished")
+    _refused(good, _edited(good, tmp_path, lambda st: st.update(version=1)), "version 2")

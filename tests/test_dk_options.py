@@ -89,6 +89,7 @@ def test_describe_generates_argparse_options():
         "iterations",
         "starts",
         "start_iterations",
+        "final_gamma_tol",
     }
 
 
@@ -116,17 +117,17 @@ def test_fingerprint_follows_the_fingerprinted_fields():
         return fingerprint(P, BLK, 1, 1, o, **args)
 
     ref = fp(base)
-    for name in ("iterations", "starts", "start_iterations"):
-        other = {"iterations": 9, "starts": (0.5,), "start_iterations": 0}[name]
+    unprinted = ("iterations", "starts", "start_iterations", "final_gamma_tol")
+    for name in unprinted:
+        other = {"iterations": 9, "starts": (0.5,), "start_iterations": 0,
+                 "final_gamma_tol": None}[name]  # fmt: skip
         assert fp(dataclasses.replace(base, **{name: other})) == ref, name
     changed = {
         "dscale_order": 4, "omega": tuple(OMEGA[:-1]), "mixed": True, "gscales": False,
         "fit_tol": 0.01, "stop_tol": 0.0, "patience": 3, "gamma_tol": 1e-4,
         "band_weight": None, "gamma_relax": 0.02, "dfit_method": "trf", "slicot_fits": False,
     }  # fmt: skip
-    assert set(changed) | {"iterations", "starts", "start_iterations"} == {
-        f.name for f in dataclasses.fields(MusynOptions)
-    }
+    assert set(changed) | set(unprinted) == {f.name for f in dataclasses.fields(MusynOptions)}
     for name, value in changed.items():
         assert fp(dataclasses.replace(base, **{name: value})) != ref, name
     assert fp(base, start=0.6) != ref

@@ -340,6 +340,13 @@ class DKIteration:
     score : float or None
         ``score(K)`` of an accepted controller when musyn was given ``score``, else None
         (the μ upper peak ranks it).
+    polished : bool
+        True only for ``MusynResult.history[best]`` when musyn's final polish
+        (``final_gamma_tol``, :func:`_polish_final_k_step`) replaced the best iterate's
+        controller: then γ, the μ peaks and ``omega_peak``, the order, ``accepted``,
+        ``score`` and ``time_k``/``time_mu`` are the polished K-step's (the times
+        added), and the D-step fields still describe the fit made after the original K,
+        which the chain went on with (its record: ``MusynResult.unpolished``).
     """
 
     index: int
@@ -358,6 +365,7 @@ class DKIteration:
     fit_bound: float | None = None
     fit_loss: float | None = None
     score: float | None = None
+    polished: bool = False
 
     @property
     def merit(self) -> float:
@@ -395,6 +403,12 @@ class MusynResult:
         The initial scaling of the chain kept (see ``starts`` in :func:`musyn`).
     starts : list of (float, float)
         Per start tried: (initial scaling, best μ upper peak after the start phase).
+    unpolished : DKIteration or None
+        When the final polish (``final_gamma_tol``) replaced the best iterate's
+        controller: the chain's own record of that iterate (``history[best]`` is then
+        the polished one, ``upper[best]``/``lower[best]`` its μ curves); else None.
+        The checkpoint holds the chain as it ran: the polish is recomputed after a
+        resume (deterministic, one K-step and one μ-step).
     """
 
     K: control.StateSpace
@@ -409,6 +423,7 @@ class MusynResult:
     mu_kind: str = "complex"
     start: float = 1.0
     starts: list[tuple[float, float]] = field(default_factory=list)
+    unpolished: DKIteration | None = None
 
     @property
     def mu_upper_peak(self) -> float:
@@ -1000,10 +1015,10 @@ def musyn(
     chosen, summary = _run_chains(chains, pb, opts.start_iterations, progress)
     if chosen.best_K is None:
         raise RuntimeError("musyn finished without a controller")  # unreachable: total >= 1
-    return MusynResult(
+    result = MusynResult(
         K=chosen.best_K,
         CL=lft(P, chosen.best_K, nmeas, ncon),
-        history=chosen.history,
+        history=list(chosen.history),
         best=int(chosen.state["best"]),
         omega=pb.omega,
         upper=[np.asarray(u, float) for u in chosen.state["upper"]],
@@ -1013,6 +1028,77 @@ def musyn(
         start=chosen.start,
         starts=summary,
     )
+    return _with_polish(result, _polish_final_k_step(chosen, pb, opts.final_gamma_tol), pb)
+
+
+class _Polished(NamedTuple):
+    """The final polish's controller (:func:`_polish_final_k_step`), verified and kept."""
+
+    K: control.StateSpace
+    record: DKIteration  # the best iterate's record, with the polished K's figures
+    upper: np.ndarray  # its μ bounds over the grid (the μ-step's sweep)
+    lower: np.ndarray
+
+
+def _polish_final_k_step(ch: _Chain, pb: _Problem, tol: float | None) -> _Polished | None:
+    """The best iterate's K-step solved again at the tight γ tolerance ``tol``
+    (``final_gamma_tol``), on the same D-scaled plant (``best_plant``), verified like every
+    iterate: closed loop stable, μ by the same μ-step sweep, ``accept`` and ``score``.
+
+    Why: every K-step's γ is optimal only to within ``gamma_tol`` (1e-3: 0.1 %), and μ of a
+    converged D-K loop sits within rounding of its last γ; a tight tolerance in every
+    K-step buys the same for more time (1.25x on p325), because every γ search is
+    longer. MATLAB's musyn likewise refines its last step. Kept only if it is no worse:
+    stable, accepted when the original was, μ upper peak ``<=`` the original's (no
+    tolerance: the polish exists for gains of 1e-4) and, with ``score``, score ``<=``.
+    None (the chain's controller stands) when off (``tol`` None or >= ``gamma_tol``), for
+    fixed-order/structure K-steps (hinfstruct has no γ tolerance to tighten) and a given
+    ``init`` kept as the best, when no controller is found, or when it is worse."""
+    best, raw = ch.state["best"], ch.state.get("best_plant")
+    if tol is None or tol >= pb.gamma_tol or pb.structure is not None or raw is None:
+        return None
+    if best is None or (best == 0 and pb.init is not None):
+        return None
+    rec = ch.history[int(best)]
+    t0 = time.perf_counter()
+    try:
+        got = k_step(
+            _ss_from_json(raw), pb.nmeas, pb.ncon, gamma_tol=tol, bound=rec.gamma,
+            accept=pb.accept, gamma_relax=pb.gamma_relax,
+        )  # fmt: skip
+    except _hinf.HinfError:
+        return None
+    t1 = time.perf_counter()
+    CL = lft(pb.P, got.K, pb.nmeas, pb.ncon)
+    if not np.all(np.linalg.eigvals(CL.A).real < 0):
+        return None  # (hinfsyn verified the scaled loop; the unscaled one is checked too)
+    sweep = mu_sweep(CL, pb.blk_mu, pb.omega, polish=False)
+    score = _checked_score(pb.score, got.K) if pb.score is not None and got.accepted else None
+    worse = sweep.peak_upper > rec.mu_upper_peak or (rec.accepted and not got.accepted)
+    if worse or (rec.score is not None and (score is None or score > rec.score)):
+        return None
+    new = replace(
+        rec, gamma=float(got.gamma), mu_upper_peak=sweep.peak_upper,
+        mu_lower_peak=sweep.peak_lower, omega_peak=sweep.omega_peak,
+        controller_order=int(got.K.nstates), accepted=got.accepted, score=score,
+        time_k=rec.time_k + (t1 - t0), time_mu=rec.time_mu + (time.perf_counter() - t1),
+        polished=True,
+    )  # fmt: skip
+    return _Polished(got.K, new, np.asarray(sweep.upper, float), np.asarray(sweep.lower, float))
+
+
+def _with_polish(r: MusynResult, pol: _Polished | None, pb: _Problem) -> MusynResult:
+    """The result with the polished controller in place of the best iterate's (its record
+    and μ curves at ``best``; the chain's record in ``unpolished``)."""
+    if pol is None:
+        return r
+    b = r.best
+    history, upper, lower = list(r.history), list(r.upper), list(r.lower)
+    history[b], upper[b], lower[b] = pol.record, pol.upper, pol.lower
+    return replace(
+        r, K=pol.K, CL=lft(pb.P, pol.K, pb.nmeas, pb.ncon), history=history, upper=upper,
+        lower=lower, unpolished=r.history[b],
+    )  # fmt: skip
 
 
 def _options(options: MusynOptions | None, keywords: Mapping[str, Any]) -> MusynOptions:
@@ -1311,6 +1397,7 @@ class _Chain:
             "fits": [None] * nb,
             "best": None,
             "best_K": None,
+            "best_plant": None,
             "done": False,
         }
         self.history: list[DKIteration] = []
@@ -1319,6 +1406,7 @@ class _Chain:
         )
         self.best_K: control.StateSpace | None = None
         self.theta: np.ndarray | None = None  # the last K-step's parameters (fixed order)
+        self.k_plant: control.StateSpace | None = None  # the last K-step's scaled plant
         if ckpt is not None and ckpt.exists():
             # every field checked before use (dk_checkpoint): best_K's μ is re-measured here
             def remeasure(K: control.StateSpace) -> float:
@@ -1339,6 +1427,8 @@ class _Chain:
                 gplant_allowed=pb.use_g,
                 remeasure=remeasure,
                 history_type=DKIteration,
+                regamma=lambda Ps, K: hinfnorm(lft(Ps, K, pb.nmeas, pb.ncon))[0],
+                gamma_tol=pb.gamma_tol,
             )
 
     @property
@@ -1368,6 +1458,7 @@ class _Chain:
         breaks an H∞ assumption (the run ends; the best K so far is kept)."""
         pb, st = self.pb, self.state
         Ps = scale_plant(self._k_plant(), pb.blk, self.fits, pb.nmeas, pb.ncon)
+        self.k_plant = Ps  # the best iterate's is checkpointed, for the final polish
         if index == 0 and pb.init is not None:  # the given controller is iteration 0's
             K0, S = pb.init, pb.structure
             self.theta = S.from_controller(K0) if S and S.from_controller else None
@@ -1502,6 +1593,7 @@ class _Chain:
             st["best"] = rec.index
             self.best_K = K
             st["best_K"] = _ss_json(K)
+            st["best_plant"] = None if self.k_plant is None else _ss_json(self.k_plant)
         improved = (prev_best - rec.mu_upper_peak) / prev_best if math.isfinite(prev_best) else 1
         stale = 0 if improved >= pb.stop_tol else int(st.get("stale", 0)) + 1
         st["stale"] = stale

@@ -14,6 +14,9 @@ a problem is refused with one line that names the file and the field
   and ``done`` recomputed from the stopping rule;
 - ``best_K`` of the recorded order, and its μ re-measured on the unscaled plant and
   compared with the recorded peak (a controller scaled ×1000 is refused, not exported);
+- ``best_plant`` (the D-scaled plant whose K-step made ``best_K``: what musyn's final
+  polish solves again) of the plant's shape, and ``best_K``'s H∞ norm on it re-measured
+  and compared with the γ the history records (version 2; version 1 had no such field);
 - the D fits rebuilt from their zeros, poles and gain and compared with the stored
   realisations.
 
@@ -57,7 +60,9 @@ __all__ = [
 ]
 
 CHECKPOINT_FORMAT = "extender.musyn-checkpoint"
-CHECKPOINT_VERSION = 1
+#: 2: ``best_plant`` added (musyn's final polish re-solves the best iterate's K-step on
+#: it; a version-1 checkpoint cannot be polished after a resume, so it is refused).
+CHECKPOINT_VERSION = 2
 #: Relative agreement of a re-measured μ peak with the recorded one. Every step of musyn
 #: is deterministic (the resume tests hold to 1e-9), so 1e-6 only absorbs a different
 #: BLAS; an edited controller moves μ by far more.
@@ -66,6 +71,10 @@ MU_RECHECK_RTOL = 1e-6
 #: from its zeros, poles and gain (the same floating-point construction: exact in
 #: practice; 1e-8 allows a different LAPACK in the balancing).
 FIT_RECHECK_RTOL = 1e-8
+#: Relative slack on ``best_K``'s re-measured H∞ norm on ``best_plant`` above its recorded
+#: verified bound γ (1 + gamma_tol): the same hinfnorm on the same matrices (exact in
+#: practice); 1e-6 absorbs a different BLAS, as MU_RECHECK_RTOL does.
+GAMMA_RECHECK_RTOL = 1e-6
 
 _TOP_KEYS = {
     "format",
@@ -77,6 +86,7 @@ _TOP_KEYS = {
     "fits",
     "best",
     "best_K",
+    "best_plant",
     "done",
     "stale",
     "stopped",
@@ -394,6 +404,8 @@ def load_checkpoint(
     gplant_allowed: bool,
     remeasure: Callable[[control.StateSpace], float],
     history_type: type,
+    regamma: Callable[[control.StateSpace, control.StateSpace], float] | None = None,
+    gamma_tol: float = 0.0,
 ) -> tuple[
     dict[str, Any],
     list[Any],
@@ -406,7 +418,10 @@ def load_checkpoint(
     ``total`` is the requested number of iterations + 1; ``plant_shape`` the plant's
     (outputs, inputs), ``controller_shape`` K's (ncon, nmeas); ``remeasure(K)`` the μ
     upper peak of the unscaled loop with K, as the μ-step computes it; ``history_type``
-    the record class (``DKIteration``). Returns the JSON state (to be updated and saved
+    the record class (``DKIteration``); ``regamma(Ps, K)`` the H∞ norm of the loop of
+    the scaled plant Ps with K (None: ``best_plant`` only shape-checked) and
+    ``gamma_tol`` the chain's K-step tolerance (the recorded γ verifies K's norm to
+    within it). Returns the JSON state (to be updated and saved
     again), the history as records, the fits (:class:`DScaleFit` or None per block),
     best_K (StateSpace or None) and the G-scaled plant (StateSpace or None).
 
@@ -431,6 +446,7 @@ def load_checkpoint(
             raise ck.fail("gplant", "is set, but the request is not D-G-K")
         gplant = ck.statespace(st["gplant"], "gplant", *plant_shape)
     best_K = _read_best(ck, st, history, controller_shape, remeasure)
+    _check_best_plant(ck, st, history, best_K, plant_shape, regamma, gamma_tol)
     return st, history, fits, best_K, gplant
 
 
@@ -454,7 +470,7 @@ def _read_header(ck: _Checker, fingerprint: str) -> dict[str, Any]:
         error=CheckpointError,
         hint="delete it or rerun with --fresh",
     )
-    for key in ("history", "upper", "lower", "fits", "best", "best_K", "done"):
+    for key in ("history", "upper", "lower", "fits", "best", "best_K", "best_plant", "done"):
         if key not in st:
             raise ck.fail(key, "is missing")
     return st
@@ -516,6 +532,9 @@ def _read_history(
             if not h.get("accepted", True):
                 raise ck.fail(f"{fld}.score", "is set for a controller that was not accepted")
             ck.number(h["score"], f"{fld}.score")
+        if h.get("polished", False) is not False:
+            # the records are the chain's; musyn's final polish is recomputed, never stored
+            raise ck.fail(f"{fld}.polished", f"is {h['polished']!r}; expected false")
         history.append(history_type(**h))
     return history
 
@@ -635,3 +654,33 @@ def _read_best(
                 "best_K", f"has μ {mu:.6g} on the plant; history[{best}] records {rec:.6g}"
             )
     return best_K
+
+
+def _check_best_plant(
+    ck: _Checker, st: dict[str, Any], history: list[Any], best_K: control.StateSpace | None,
+    plant_shape: tuple[int, int],
+    regamma: Callable[[control.StateSpace, control.StateSpace], float] | None,
+    gamma_tol: float,
+) -> None:  # fmt: skip
+    """``best_plant`` set exactly when ``best_K`` is, of the plant's shape, and ``best_K``'s
+    norm on it within the verified bound the history records: γ (1 + gamma_tol)."""
+    raw = st["best_plant"]
+    if best_K is None:
+        if raw is not None:
+            raise ck.fail("best_plant", "is set without a best iteration")
+        return
+    if raw is None:
+        raise ck.fail("best_plant", "is missing for the best iteration")
+    Ps = ck.statespace(raw, "best_plant", *plant_shape)
+    if regamma is None:
+        return
+    rec = history[int(st["best"])].gamma
+    try:
+        g = regamma(Ps, best_K)
+    except ValueError as exc:
+        raise ck.fail("best_plant", f"does not fit best_K ({exc})") from None
+    if not (math.isfinite(g) and g <= rec * (1 + gamma_tol) * (1 + GAMMA_RECHECK_RTOL)):
+        raise ck.fail(
+            "best_plant",
+            f"gives best_K an H∞ norm {g:.6g}; history[{st['best']}] records γ {rec:.6g}",
+        )

@@ -173,6 +173,11 @@ def musyn_discrete(
     history = [
         dataclasses.replace(h, omega_peak=float(unwarp(h.omega_peak, T))) for h in res.history
     ]
+    unpolished = res.unpolished and dataclasses.replace(
+        res.unpolished, omega_peak=float(unwarp(res.unpolished.omega_peak, T))
+    )
     sweep = res.sweep and dataclasses.replace(res.sweep, omega=omega.copy())
     CL = lft(P, K, nmeas, ncon)  # systems.lft keeps P's timebase: the loop sampled at T
-    return dataclasses.replace(res, K=K, CL=CL, omega=omega, sweep=sweep, history=history)
+    return dataclasses.replace(
+        res, K=K, CL=CL, omega=omega, sweep=sweep, history=history, unpolished=unpolished
+    )

@@ -164,6 +164,8 @@ class MusynOptions:
     slicot_fits : bool
         Also offer SLICOT SB10YD's fit of every D (complex poles and zeros) in each
         D-step; kept when its certified bound is the lowest.
+    final_gamma_tol : float or None
+        γ tolerance of the polish of the returned iterate's K-step; None: no polish.
 
     The help texts (:meth:`describe`) and :func:`~extender.robust.dk.musyn` say more.
 
@@ -258,6 +260,22 @@ class MusynOptions:
         "it took μ from 0.9851 to 0.9782 (dkpy: 0.9776); False: real-corner fits only.",
     )
 
+    final_gamma_tol: float | None = _opt(
+        1e-6,
+        "Relative γ tolerance of the final polish: after the chain's best iterate is "
+        "chosen, its K-step is solved again on the same D-scaled plant at this tolerance "
+        "and the polished controller is returned when its closed loop is stable and its "
+        "μ (the same μ-step sweep) is not higher (with score: nor its score), in (0, 1]; "
+        "None, or a value >= gamma_tol, disables it. Why: a converged D-K loop's μ sits "
+        "within rounding of its last γ, which gamma_tol (1e-3) leaves up to 0.1 % above "
+        "γ_opt; MATLAB's musyn likewise refines its last step. On dkpy's Mackenroth "
+        "aircraft, gamma_tol 1e-4 in every K-step took μ from 0.9782 to 0.9776 (dkpy's "
+        "0.9776) for 1.25x the time on p325; the polish costs one K-step and one μ-step. "
+        "Full-order K-steps only (a fixed order or structure is not polished, nor a "
+        "given init). Not fingerprinted: it does not change any chain's path.",
+        fingerprint=False,
+    )
+
     def __post_init__(self) -> None:
         # frozen: the normalised values are set through object.__setattr__
         checked: dict[str, Any] = {
@@ -280,6 +298,10 @@ class MusynOptions:
         if self.band_weight is not None:
             checked["band_weight"] = _number(
                 "band_weight", self.band_weight, 0.0, 1.0, "a number (or None)"
+            )
+        if self.final_gamma_tol is not None:
+            checked["final_gamma_tol"] = _number(
+                "final_gamma_tol", self.final_gamma_tol, 0.0, 1.0, "a relative tolerance (or None)"
             )
         if not isinstance(self.dfit_method, str) or self.dfit_method not in DFIT_METHODS:
             raise ValueError(f"dfit_method is {self.dfit_method!r}; expected one of {DFIT_METHODS}")
@@ -342,3 +364,4 @@ class MusynKeywords(TypedDict, total=False):
     start_iterations: int
     dfit_method: str
     slicot_fits: bool
+    final_gamma_tol: float | None
