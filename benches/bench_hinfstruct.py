@@ -14,8 +14,9 @@ defaults, with ``slicot_fits=False`` (the real-corner D fits alone: the before/a
 ratio of issue 26's quality fix, in the same run) and with dkpy (SLICOT H∞, LMI μ
 bisection, SLICOT D fits; its example uses MOSEK, which is not installed, so its default
 cvxpy solver), μ of each recomputed by ``mu_sweep`` on the same grid (target: musyn's
-μ ≤ dkpy's, within 1e-3: musyn's ``gamma_tol``), per-iteration γ / μ / μ with the fitted
-D of both, and the times.
+μ ≤ dkpy's, no slack: musyn's final polish, ``final_gamma_tol``, solves the returned
+iterate's K-step to 1e-6), per-iteration γ / μ / μ with the fitted D of both (musyn's
+polished record marked ``*``, the chain's own μ of it printed beside), and the times.
 
 Part 3, Skogestad & Postlethwaite p. 325 (as ``bench_dk.py`` part 2): musyn at default
 settings against dkpy, the speed ratio (target ≥ 10×) and μ (target ≤ dkpy's); and the
@@ -117,6 +118,18 @@ def _per(r: MusynResult) -> list[tuple[float, float, float | None]]:
     ]  # fmt: skip
 
 
+def _polish(r: MusynResult) -> str:
+    """The final polish's effect: the best iterate's μ (μ-step sweep) before and after."""
+    if r.unpolished is None:
+        return "not polished"
+    h = r.history[r.best]
+    return (
+        f"iteration {r.best} polished: gamma {r.unpolished.gamma:.6f} -> {h.gamma:.6f}, "
+        f"mu {r.unpolished.mu_upper_peak:.6f} -> {h.mu_upper_peak:.6f}, "
+        f"+{h.time_k - r.unpolished.time_k + h.time_mu - r.unpolished.time_mu:.2f} s"
+    )
+
+
 def _dkpy_run(P: control.StateSpace, ny: int, nu: int, omega: np.ndarray, blk: np.ndarray
               ) -> tuple[control.StateSpace, tuple[float, float, float]]:  # fmt: skip
     """dkpy's fixed-order D-K; its K and (wall, CPU of this process, CPU of its workers)."""
@@ -149,31 +162,35 @@ def _compare(name: str, P: control.StateSpace, ny: int, nu: int, omega: np.ndarr
     t_m, c_m = time.perf_counter() - t0, time.process_time() - c0
     mu_m = _mu(P, r.K, blk, ny, nu, omega)
     print(
-        f"{name} musyn (defaults): mu {mu_m:.4f}, order {r.K.nstates}, {t_m:.2f} s wall, "
-        f"{c_m:.2f} s CPU; per iteration gamma / mu / mu with the fitted D: {_per(r)}"
+        f"{name} musyn (defaults): mu {mu_m:.6f}, order {r.K.nstates}, {t_m:.2f} s wall, "
+        f"{c_m:.2f} s CPU; per iteration gamma / mu / mu with the fitted D: {_per(r)}; "
+        f"{_polish(r)}"
     )
     # the same run without the SB10YD D-fit candidate (slicot_fits=False: the real-corner
-    # fits alone, as before issue 26's quality fix), for the before/after ratio
-    t0, c0 = time.perf_counter(), time.process_time()
-    r0 = musyn(P, blk, ny, nu, iterations=3, dscale_order=4, omega=omega, progress=False,
-               slicot_fits=False)  # fmt: skip
-    t_0, c_0 = time.perf_counter() - t0, time.process_time() - c0
-    mu_0 = _mu(P, r0.K, blk, ny, nu, omega)
-    print(
-        f"{name} musyn slicot_fits=False: mu {mu_0:.4f}, order {r0.K.nstates}; defaults/this: "
-        f"mu {mu_m / mu_0:.4f}, CPU time {c_m / c_0:.2f}x, wall {t_m / t_0:.2f}x"
-    )
+    # fits alone, as before issue 26's quality fix) and without the final polish
+    # (final_gamma_tol=None), for the before/after ratios
+    for what, kw in (("slicot_fits=False", {"slicot_fits": False}),
+                     ("final_gamma_tol=None", {"final_gamma_tol": None})):  # fmt: skip
+        t0, c0 = time.perf_counter(), time.process_time()
+        r0 = musyn(P, blk, ny, nu, iterations=3, dscale_order=4, omega=omega, progress=False,
+                   **kw)  # fmt: skip
+        t_0, c_0 = time.perf_counter() - t0, time.process_time() - c0
+        mu_0 = _mu(P, r0.K, blk, ny, nu, omega)
+        print(
+            f"{name} musyn {what}: mu {mu_0:.6f}, order {r0.K.nstates}; defaults/this: "
+            f"mu {mu_m / mu_0:.6f}, CPU time {c_m / c_0:.2f}x, wall {t_m / t_0:.2f}x"
+        )
     if skip_dkpy:
         return r.K
     K_d, (t_d, c_d, w_d) = _dkpy_run(P, ny, nu, omega, blk)
     mu_d = _mu(P, K_d, blk, ny, nu, omega)
     print(
-        f"{name} dkpy: mu {mu_d:.4f}, order {K_d.nstates}, {t_d:.2f} s wall, {c_d + w_d:.2f} s "
+        f"{name} dkpy: mu {mu_d:.6f}, order {K_d.nstates}, {t_d:.2f} s wall, {c_d + w_d:.2f} s "
         f"CPU ({c_d:.2f} s in this process, {w_d:.2f} s in its joblib workers)"
     )
     print(
-        f"{name}: mu ratio musyn/dkpy {mu_m / mu_d:.4f} (target <= 1: "
-        f"{'met' if mu_m <= mu_d * (1 + 1e-3) else 'NOT met'}); speed-up {t_d / t_m:.1f}x "
+        f"{name}: mu ratio musyn/dkpy {mu_m / mu_d:.6f} (target <= 1: "
+        f"{'met' if mu_m <= mu_d else 'NOT met'}); speed-up {t_d / t_m:.1f}x "
         f"wall (p325 target >= 10x: {'met' if t_d / t_m >= 10 else 'NOT met'} by wall "
         f"time), {(c_d + w_d) / c_m:.1f}x CPU"
     )

@@ -426,7 +426,10 @@ def test_rejected_controller_is_replaced_by_a_relaxed_one(small):
     relaxed γ must sit gamma_relax above the optimal one (hinfsyn's 1e-3 tolerance), and
     an accept that rejects everything keeps the optimal controllers, marked unaccepted.
     """
-    kw = {"iterations": 0, "omega": OMEGA, "progress": False, "band_weight": None}
+    # final_gamma_tol=None: the K-steps alone (the final polish asks accept again, and
+    # its γ is not the one relaxed; tests/test_dk_polish.py)
+    kw = {"iterations": 0, "omega": OMEGA, "progress": False, "band_weight": None,
+          "final_gamma_tol": None}  # fmt: skip
     plain = musyn(small, BLK, 1, 1, **kw)
     calls: list[int] = []
 
@@ -507,7 +510,10 @@ def test_failed_k_step_keeps_the_best_controller(small, monkeypatch):
     r = musyn(small, BLK, 1, 1, iterations=3, **kw)
     assert len(r.history) == 1 and r.best == 0
     assert "K-step 1 failed" in r.stopped and "injected" in r.stopped
-    assert r.mu_upper_peak == ref.history[0].mu_upper_peak
+    # the chain's record of its best (the final polish re-solved its K-step: unpolished)
+    kept = r.unpolished or r.history[r.best]
+    assert kept.mu_upper_peak == ref.history[0].mu_upper_peak
+    assert r.mu_upper_peak <= kept.mu_upper_peak
     assert ref.stopped == ""
 
     def always(*a, **k):

@@ -33,13 +33,15 @@ def test_mackenroth_mu_at_most_dkpys():
     """musyn at its defaults (3 iterations, order-4 fits, as dkpy's example) against dkpy
     measured in the same run (20 min wall on the loaded 2-core machine, almost all of it
     dkpy's LMI μ bisection on one core; musyn ~1 min).
-    Measured on this tree: musyn 0.9782 (0.9851 before the SB10YD D-fit candidate),
-    dkpy 0.9776.
+    Measured on this tree: musyn 0.977593 (0.978249 without the final polish,
+    ``final_gamma_tol=None``; 0.9851 before the SB10YD D-fit candidate), dkpy 0.977601.
 
-    Tolerance: musyn's μ <= dkpy's × (1 + 1e-3). 1e-3 is musyn's ``gamma_tol``: every
-    K-step's γ is optimal only to within it (on the grid (1 + gamma_tol)^k), where
-    dkpy's SB10AD runs to its own sqrt(eps), and μ of a converged D-K loop sits within
-    rounding of its last γ; with gamma_tol 1e-4 the same run gave 0.97756 < 0.97760."""
+    Tolerance: none, musyn's μ <= dkpy's. Both numbers come from the same ``mu_sweep`` on
+    the same grid (the same computation on two loops, so no tool's own μ report is
+    compared), and the final polish solves the returned iterate's K-step to 1e-6 in γ,
+    where gamma_tol 1e-3 left μ 0.07 % above dkpy's. The margin is small (8e-6 relative:
+    both controllers are at the same D-K fixed point within their γ tolerances); a
+    failure here on another BLAS means the polish's γ no longer reaches it."""
     dkpy = pytest.importorskip("dkpy", reason="dkpy (the reference D-K) is not installed")
     warnings.simplefilter("ignore", FutureWarning)
     eg = dkpy.example_mackenroth2004_p430()
@@ -57,4 +59,4 @@ def test_mackenroth_mu_at_most_dkpys():
     )
     K = dk_iter.synthesize(eg["P"], ny, nu, OMEGA, BLK)[0]
     mu_dkpy = _mu(P, control.ss(K.A, K.B, K.C, K.D), ny, nu)
-    assert mu_ours <= mu_dkpy * (1 + 1e-3), (mu_ours, mu_dkpy)
+    assert mu_ours <= mu_dkpy, (mu_ours, mu_dkpy)

@@ -29,11 +29,12 @@ certified-bound rule, the real-corner rounds skipped when SB10YD's fits already 
 the loop within 0.3 %. Measured (same code, ``slicot_fits`` True / False): Mackenroth μ
 0.9782 / 0.9851 (dkpy 0.9776; the rest is the K-steps' γ tolerance: ``gamma_tol`` 1e-4
 gave 0.97756, but cost p325 1.25× its CPU time, measured in one process, for 0.05 % of
-μ, so 1e-3 stays); S&P p325 (default starts) 0.9618
-/ 0.9695, from D = I alone 1.0374 / 1.0283; the distillation table (§8.12.4, 6
-iterations) 1.3070, 1.0037, 0.9608 after 2 D-fits against 1.3070, 1.0161, 0.9685; the
-paper's design (2 iterations) μ of the full / reduced controller 1.0446 / 1.0548 at 63 /
-12 states against 1.0416 / 1.0604 at 51 / 12 (the
+μ, so 1e-3 stays, and musyn's final polish, ``final_gamma_tol``, solves only the
+returned iterate's K-step tightly: 0.977593 against dkpy's 0.977601, :mod:`.dk`); S&P
+p325 (default starts) 0.9618 / 0.9695, from D = I alone 1.0374 / 1.0283; the
+distillation table (§8.12.4, 6 iterations) 1.3070, 1.0037, 0.9608 after 2 D-fits against
+1.3070, 1.0161, 0.9685; the paper's design (2 iterations) μ of the full / reduced
+controller 1.0446 / 1.0548 at 63 / 12 states against 1.0416 / 1.0604 at 51 / 12 (the
 design's score, the worse of the two, 1.0548 against 1.0604).
 """
 

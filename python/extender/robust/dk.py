@@ -18,7 +18,14 @@ Synthesis Toolbox):
 **Mackenroth's aircraft** (dkpy's example 6, ``benches/bench_hinfstruct.py`` part 2):
 why musyn lost to dkpy there (0.9851 against 0.9776: the real-corner D fits), what
 ``slicot_fits`` changed (0.9782) and its effect on p325, the distillation table and the
-paper's design: :mod:`.dfit_slicot`'s docstring.
+paper's design: :mod:`.dfit_slicot`'s docstring. The last 0.07 % was the K-step's
+``gamma_tol`` (1e-3): μ of a converged D-K loop sits within rounding of its last γ, and
+dkpy's SB10AD iterates γ to sqrt(eps). ``gamma_tol`` 1e-4 in every K-step reached
+0.97756 but cost 1.25x on p325 (every γ search longer), so only the returned iterate's
+K-step is solved again, at ``final_gamma_tol`` 1e-6, on the D-scaled plant it was built
+on (:func:`_polish_final_k_step`, the checkpoint's ``best_plant``), as MATLAB's musyn
+refines its last step: μ 0.978249 → 0.977593 against dkpy's 0.977601 (1e-4: 0.977654,
+1e-5: 0.977595, 1e-7: 0.977592; both by the same ``mu_sweep``).
 
 BLAS runs single-threaded inside :func:`musyn` (:func:`extender.blas.single_threaded`):
 the matrices are small, OpenBLAS threads on a loaded 2-core machine slowed SB10AD ~25×,
@@ -955,6 +962,14 @@ def musyn(
         (:func:`extender.robust.dfit_slicot.fit_dscale_sb10yd`: complex poles and
         zeros), kept when its certified bound is the lowest (default True; module
         docstring, "Mackenroth's aircraft": μ 0.9851 → 0.9782 there, dkpy 0.9776).
+    final_gamma_tol : float or None
+        The final polish (:func:`_polish_final_k_step`): once the chain's best iterate is
+        chosen, its K-step is solved again on the same D-scaled plant with this γ
+        tolerance (default 1e-6), and the polished controller is returned when its loop
+        is stable, its μ upper peak (the μ-step's sweep) is not higher and, with
+        ``score``, nor is its score; ``history[best]`` is then its record
+        (``polished=True``) and ``MusynResult.unpolished`` the chain's. None (or a value
+        >= ``gamma_tol``) disables it; fixed-order/structure K-steps are not polished.
 
     Returns
     -------

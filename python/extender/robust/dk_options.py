@@ -268,11 +268,12 @@ class MusynOptions:
         "μ (the same μ-step sweep) is not higher (with score: nor its score), in (0, 1]; "
         "None, or a value >= gamma_tol, disables it. Why: a converged D-K loop's μ sits "
         "within rounding of its last γ, which gamma_tol (1e-3) leaves up to 0.1 % above "
-        "γ_opt; MATLAB's musyn likewise refines its last step. On dkpy's Mackenroth "
-        "aircraft, gamma_tol 1e-4 in every K-step took μ from 0.9782 to 0.9776 (dkpy's "
-        "0.9776) for 1.25x the time on p325; the polish costs one K-step and one μ-step. "
-        "Full-order K-steps only (a fixed order or structure is not polished, nor a "
-        "given init). Not fingerprinted: it does not change any chain's path.",
+        "γ_opt; gamma_tol 1e-4 in every K-step cost 1.25x on p325, the polish one K-step "
+        "and one μ-step (MATLAB's musyn likewise refines its last step). On dkpy's "
+        "Mackenroth aircraft it took μ from 0.978249 to 0.977593 (dkpy: 0.977601; 1e-4: "
+        "0.977654, above dkpy's; 1e-5: 0.977595; 1e-7: 0.977592, so 1e-6 is where the gain "
+        "ends). Full-order K-steps only (a fixed order or structure is not polished, nor "
+        "a given init). Not fingerprinted: it does not change any chain's path.",
         fingerprint=False,
     )
 
