@@ -585,7 +585,10 @@ def test_breakdown_per_iteration(small, tmp_path):
     )  # fmt: skip
     assert r.mu_kind == "complex"
     state = json.loads(ck.read_text())
-    last = r.history[-1]
+    # the chain's record of its last iteration (the final polish's record, history[-1]
+    # when it is the best, has no D-step: its controller was not fitted)
+    last = r.unpolished or r.history[-1]
+    assert last.index == r.history[-1].index
     assert last.mu_fit_peak is not None and last.fit_bound is not None
     fit = fit_from_json(state["fits"][0])
     K = control.ss(*(np.asarray(state["best_K"][m]) for m in "ABCD"))

@@ -55,6 +55,7 @@ def test_polish_keeps_the_chain_and_replaces_only_the_best(runs):
     b = on.best
     rec = on.history[b]
     assert rec.polished and off.unpolished is None
+    assert on.unpolished is not None
     assert _figures(on.unpolished) == _figures(off.history[b])
     assert [_figures(h) for i, h in enumerate(on.history) if i != b] == [
         _figures(h) for i, h in enumerate(off.history) if i != b
@@ -64,6 +65,8 @@ def test_polish_keeps_the_chain_and_replaces_only_the_best(runs):
     assert float(on.upper[b].max()) == rec.mu_upper_peak
     assert on.mu_upper_peak == rec.mu_upper_peak
     assert on.K.nstates == rec.controller_order
+    # no D fit was made for the polished K: its record's D-step fields are empty
+    assert rec.fit_orders == [] and rec.mu_fit_peak is None and rec.fit_loss is None
 
 
 def test_polished_controller_verified_independently(runs):

@@ -350,10 +350,11 @@ class DKIteration:
     polished : bool
         True only for ``MusynResult.history[best]`` when musyn's final polish
         (``final_gamma_tol``, :func:`_polish_final_k_step`) replaced the best iterate's
-        controller: then γ, the μ peaks and ``omega_peak``, the order, ``accepted``,
-        ``score`` and ``time_k``/``time_mu`` are the polished K-step's (the times
-        added), and the D-step fields still describe the fit made after the original K,
-        which the chain went on with (its record: ``MusynResult.unpolished``).
+        controller: then γ, the μ peaks and ``omega_peak``, the order, ``accepted`` and
+        ``score`` are the polished K's, ``time_k``/``time_mu`` the iteration's plus the
+        polish's, and the D-step fields are empty (no D fit was made for the polished K;
+        the fit the chain went on with is in the chain's record,
+        ``MusynResult.unpolished``).
     """
 
     index: int
@@ -1097,6 +1098,8 @@ def _polish_final_k_step(ch: _Chain, pb: _Problem, tol: float | None) -> _Polish
         mu_lower_peak=sweep.peak_lower, omega_peak=sweep.omega_peak,
         controller_order=int(got.K.nstates), accepted=got.accepted, score=score,
         time_k=rec.time_k + (t1 - t0), time_mu=rec.time_mu + (time.perf_counter() - t1),
+        # no D-step was made for this controller (the chain's fit is in its own record)
+        fit_orders=[], fit_errors=[], mu_fit_peak=None, fit_bound=None, fit_loss=None,
         polished=True,
     )  # fmt: skip
     return _Polished(got.K, new, np.asarray(sweep.upper, float), np.asarray(sweep.lower, float))
