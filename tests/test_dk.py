@@ -49,7 +49,10 @@ def small() -> control.StateSpace:
 
 @pytest.fixture(scope="module")
 def run3(small):
-    return musyn(small, BLK, 1, 1, iterations=3, dscale_order=3, omega=OMEGA, progress=False)
+    # the chain as it ran (final_gamma_tol=None): these tests read every iteration's
+    # record and curve; the final polish replaces the best's (tests/test_dk_polish.py)
+    return musyn(small, BLK, 1, 1, iterations=3, dscale_order=3, omega=OMEGA, progress=False,
+                 final_gamma_tol=None)  # fmt: skip
 
 
 def test_mu_decreases_and_respects_gamma(run3):
@@ -630,7 +633,10 @@ def test_distillation_first_d_fits():
     assert mu[0] == pytest.approx(1.1798, rel=1e-3)
     assert mu[1] <= 1.050
     assert mu[2] <= 1.045
-    assert r.starts == [(1.0, pytest.approx(min(mu)))]
+    # the start's summary is the chain's best μ (before the final polish of that iterate)
+    chain_best = (r.unpolished or r.history[r.best]).mu_upper_peak
+    assert r.starts == [(1.0, pytest.approx(chain_best))]
+    assert min(mu) <= chain_best
     for h in r.history:
         assert h.mu_lower_peak >= 0.99 * h.mu_upper_peak  # exact μ on this problem
 

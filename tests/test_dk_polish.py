@@ -80,7 +80,13 @@ def test_polished_controller_verified_independently(runs):
     mu = mu_sweep(CL, np.asarray(BLK), OMEGA, polish=False).peak_upper
     np.testing.assert_allclose(mu, on.history[on.best].mu_upper_peak, rtol=1e-12)
     Ps = ss_from_json(st["best_plant"])
-    assert hinfnorm(lft(Ps, on.K, 1, 1))[0] <= on.history[on.best].gamma * (1 + TOL)
+    rec = on.history[on.best]
+    assert hinfnorm(lft(Ps, on.K, 1, 1))[0] <= rec.gamma * (1 + TOL)
+    # the D-K theorem, as test_dk checks every iterate: the polished γ bounds |w(jω)| μ(ω)
+    # (w the low-edge weight, closed form; 1e-6 for the μ bound's own tolerance)
+    wc = OMEGA[0] / 10
+    w_mag = np.sqrt((OMEGA**2 + (0.9 * wc) ** 2) / (OMEGA**2 + wc**2))
+    assert np.max(w_mag * on.upper[on.best]) <= rec.gamma * (1 + TOL + 1e-6)
 
 
 def _sb10ad_feasible(Ps: control.StateSpace, gamma: float) -> bool:

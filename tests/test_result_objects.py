@@ -169,6 +169,8 @@ def test_musyn_on_a_discrete_plant_is_dk_on_the_unit_circle() -> None:
     assert r.history[1].mu_upper_peak < 0.8 * r.history[0].mu_upper_peak
     assert all(0 < h.omega_peak < np.pi / T for h in r.history)
     assert r.history[r.best].omega_peak in set(om)  # mapped back onto the user's grid
+    # the final polish's chain record too (final_gamma_tol, tests/test_dk_polish.py)
+    assert r.unpolished is not None and r.unpolished.omega_peak in set(om)
     _same(r, pickle.loads(pickle.dumps(r)))
     musyn(Pd, BLK, 1, 1, iterations=0, omega=om, progress=False, score=score)
     assert seen and set(seen) == {T}  # score sees the discrete controller
