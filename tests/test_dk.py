@@ -49,7 +49,10 @@ def small() -> control.StateSpace:
 
 @pytest.fixture(scope="module")
 def run3(small):
-    return musyn(small, BLK, 1, 1, iterations=3, dscale_order=3, omega=OMEGA, progress=False)
+    # the chain as it ran (final_gamma_tol=None): these tests read every iteration's
+    # record and curve; the final polish replaces the best's (tests/test_dk_polish.py)
+    return musyn(small, BLK, 1, 1, iterations=3, dscale_order=3, omega=OMEGA, progress=False,
+                 final_gamma_tol=None)  # fmt: skip
 
 
 def test_mu_decreases_and_respects_gamma(run3):
@@ -159,8 +162,14 @@ def test_multistart_checkpoints_resume(small, tmp_path):
     ]
     assert [c for c, _ in first.starts] == [1.0, 0.5, 2.0]
 
+    real = dk.hinfsyn
+
     def no_k_step(*a, **k):
-        raise AssertionError("a resumed, finished run must not synthesise")
+        # only the final polish (final_gamma_tol), recomputed from the checkpoint's
+        # best_plant, synthesises: the chain's K-steps are not run again
+        if k.get("gamma_tol") != dk.MusynOptions().final_gamma_tol:
+            raise AssertionError("a resumed, finished run must not synthesise")
+        return real(*a, **k)
 
     mp = pytest.MonkeyPatch()
     mp.setattr(dk, "hinfsyn", no_k_step)
@@ -420,7 +429,10 @@ def test_rejected_controller_is_replaced_by_a_relaxed_one(small):
     relaxed γ must sit gamma_relax above the optimal one (hinfsyn's 1e-3 tolerance), and
     an accept that rejects everything keeps the optimal controllers, marked unaccepted.
     """
-    kw = {"iterations": 0, "omega": OMEGA, "progress": False, "band_weight": None}
+    # final_gamma_tol=None: the K-steps alone (the final polish asks accept again, and
+    # its γ is not the one relaxed; tests/test_dk_polish.py)
+    kw = {"iterations": 0, "omega": OMEGA, "progress": False, "band_weight": None,
+          "final_gamma_tol": None}  # fmt: skip
     plain = musyn(small, BLK, 1, 1, **kw)
     calls: list[int] = []
 
@@ -501,7 +513,10 @@ def test_failed_k_step_keeps_the_best_controller(small, monkeypatch):
     r = musyn(small, BLK, 1, 1, iterations=3, **kw)
     assert len(r.history) == 1 and r.best == 0
     assert "K-step 1 failed" in r.stopped and "injected" in r.stopped
-    assert r.mu_upper_peak == ref.history[0].mu_upper_peak
+    # the chain's record of its best (the final polish re-solved its K-step: unpolished)
+    kept = r.unpolished or r.history[r.best]
+    assert kept.mu_upper_peak == ref.history[0].mu_upper_peak
+    assert r.mu_upper_peak <= kept.mu_upper_peak
     assert ref.stopped == ""
 
     def always(*a, **k):
@@ -573,7 +588,10 @@ def test_breakdown_per_iteration(small, tmp_path):
     )  # fmt: skip
     assert r.mu_kind == "complex"
     state = json.loads(ck.read_text())
-    last = r.history[-1]
+    # the chain's record of its last iteration (the final polish's record, history[-1]
+    # when it is the best, has no D-step: its controller was not fitted)
+    last = r.unpolished or r.history[-1]
+    assert last.index == r.history[-1].index
     assert last.mu_fit_peak is not None and last.fit_bound is not None
     fit = fit_from_json(state["fits"][0])
     K = control.ss(*(np.asarray(state["best_K"][m]) for m in "ABCD"))
@@ -615,7 +633,10 @@ def test_distillation_first_d_fits():
     assert mu[0] == pytest.approx(1.1798, rel=1e-3)
     assert mu[1] <= 1.050
     assert mu[2] <= 1.045
-    assert r.starts == [(1.0, pytest.approx(min(mu)))]
+    # the start's summary is the chain's best μ (before the final polish of that iterate)
+    chain_best = (r.unpolished or r.history[r.best]).mu_upper_peak
+    assert r.starts == [(1.0, pytest.approx(chain_best))]
+    assert min(mu) <= chain_best
     for h in r.history:
         assert h.mu_lower_peak >= 0.99 * h.mu_upper_peak  # exact μ on this problem
 

@@ -91,6 +91,7 @@ def test_describe_generates_argparse_options():
         "starts",
         "start_iterations",
         "use_parallel",
+        "final_gamma_tol",
     }
 
 
@@ -118,11 +119,10 @@ def test_fingerprint_follows_the_fingerprinted_fields():
         return fingerprint(P, BLK, 1, 1, o, **args)
 
     ref = fp(base)
-    unprinted = ("iterations", "starts", "start_iterations", "use_parallel")
+    unprinted = ("iterations", "starts", "start_iterations", "use_parallel", "final_gamma_tol")
     for name in unprinted:
-        other = {"iterations": 9, "starts": (0.5,), "start_iterations": 0, "use_parallel": True}[
-            name
-        ]
+        other = {"iterations": 9, "starts": (0.5,), "start_iterations": 0,
+                 "use_parallel": True, "final_gamma_tol": None}[name]  # fmt: skip
         assert fp(dataclasses.replace(base, **{name: other})) == ref, name
     changed = {
         "dscale_order": 4, "omega": tuple(OMEGA[:-1]), "mixed": True, "gscales": False,

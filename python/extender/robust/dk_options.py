@@ -167,6 +167,8 @@ class MusynOptions:
     use_parallel : bool
         Run the start chains in worker processes (spawn; bit-identical to the serial
         run; default False: a worker's start-up costs ~2 s of CPU).
+    final_gamma_tol : float or None
+        γ tolerance of the polish of the returned iterate's K-step; None: no polish.
 
     The help texts (:meth:`describe`) and :func:`~extender.robust.dk.musyn` say more.
 
@@ -270,6 +272,22 @@ class MusynOptions:
         "about p325's whole start phase. Not fingerprinted: it does not change the numbers.",
         fingerprint=False,
     )
+    final_gamma_tol: float | None = _opt(
+        1e-6,
+        "Relative γ tolerance of the final polish: after the chain's best iterate is "
+        "chosen, its K-step is solved again on the same D-scaled plant at this tolerance "
+        "and the polished controller is returned when its closed loop is stable and its "
+        "μ (the same μ-step sweep) is not higher (with score: nor its score), in (0, 1]; "
+        "None, or a value >= gamma_tol, disables it. Why: a converged D-K loop's μ sits "
+        "within rounding of its last γ, which gamma_tol (1e-3) leaves up to 0.1 % above "
+        "γ_opt; gamma_tol 1e-4 in every K-step cost 1.25x on p325, the polish one K-step "
+        "and one μ-step (MATLAB's musyn likewise refines its last step). On dkpy's "
+        "Mackenroth aircraft it took μ from 0.978249 to 0.977593 (dkpy: 0.977601; 1e-4: "
+        "0.977654, above dkpy's; 1e-5: 0.977595; 1e-7: 0.977592, so 1e-6 is where the gain "
+        "ends). Full-order K-steps only (a fixed order or structure is not polished, nor "
+        "a given init). Not fingerprinted: it does not change any chain's path.",
+        fingerprint=False,
+    )
 
     def __post_init__(self) -> None:
         # frozen: the normalised values are set through object.__setattr__
@@ -294,6 +312,10 @@ class MusynOptions:
         if self.band_weight is not None:
             checked["band_weight"] = _number(
                 "band_weight", self.band_weight, 0.0, 1.0, "a number (or None)"
+            )
+        if self.final_gamma_tol is not None:
+            checked["final_gamma_tol"] = _number(
+                "final_gamma_tol", self.final_gamma_tol, 0.0, 1.0, "a relative tolerance (or None)"
             )
         if not isinstance(self.dfit_method, str) or self.dfit_method not in DFIT_METHODS:
             raise ValueError(f"dfit_method is {self.dfit_method!r}; expected one of {DFIT_METHODS}")
@@ -357,3 +379,4 @@ class MusynKeywords(TypedDict, total=False):
     dfit_method: str
     slicot_fits: bool
     use_parallel: bool
+    final_gamma_tol: float | None
