@@ -1,6 +1,6 @@
 """SB10YD D-scale fits (extender.robust.dfit_slicot) against closed forms, their checks,
 their round trip through a D-K checkpoint, and D-K's rule for skipping the real-corner
-rounds after them (dk.SLICOT_SKIP_RTOL)."""
+rounds after them (dk_dstep.SLICOT_SKIP_RTOL)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from test_dk import BLK, OMEGA, _small_plant
 
-from extender.robust import dk, fit_dscale, fit_dscale_sb10yd
+from extender.robust import dk_dstep, fit_dscale, fit_dscale_sb10yd
 from extender.robust.dfit import _cascade
 from extender.robust.dfit_slicot import realise_roots
 from extender.robust.dk_checkpoint import CheckpointError, fit_json
@@ -101,11 +101,11 @@ def test_complex_fit_round_trips_through_a_checkpoint(tmp_path):
 
 @pytest.mark.parametrize(("excess", "skipped"), [(0.009, True), (0.011, False)])
 def test_slicot_candidate_within_skip_rtol_skips_the_rounds(monkeypatch, excess, skipped):
-    """dk.SLICOT_SKIP_RTOL (1 %): an SB10YD candidate certifying the loop 0.9 % above the
+    """dk_dstep.SLICOT_SKIP_RTOL (1 %): an SB10YD candidate certifying the loop 0.9 % above the
     μ peak is kept with no real-corner round fitted; at 1.1 % the rounds run and rank
     against it. The candidate and the certified bounds are stand-ins (the rule, not
     SB10YD, is under test); the sweep is a real one of the small plant's H∞ loop."""
-    from extender.robust.dk import _constant_fit, _fit_block_scalings
+    from extender.robust.dk_dstep import _constant_fit, _fit_block_scalings
     from extender.robust.hinf import hinfsyn
     from extender.robust.mu import freqresp, mu_sweep
     from extender.robust.systems import lft
@@ -116,10 +116,10 @@ def test_slicot_candidate_within_skip_rtol_skips_the_rounds(monkeypatch, excess,
     sweep = mu_sweep(CL, BLK, OMEGA, polish=False)
     peak = float(np.max(sweep.upper))
     cand = [_constant_fit(1.0), None]
-    monkeypatch.setattr(dk, "_slicot_round", lambda *a: (cand, peak * (1 + excess)))
+    monkeypatch.setattr(dk_dstep, "_slicot_round", lambda *a: (cand, peak * (1 + excess)))
     rounds = []
-    real_fit_blocks = dk._fit_blocks
-    monkeypatch.setattr(dk, "_fit_blocks", lambda *a: rounds.append(1) or real_fit_blocks(*a))
+    real_fit_blocks = dk_dstep._fit_blocks
+    monkeypatch.setattr(dk_dstep, "_fit_blocks", lambda *a: rounds.append(1) or real_fit_blocks(*a))
 
     def certify(fits):  # the candidate's bound as given, every round's 5 % above the peak
         return peak * (1 + excess) if fits is cand else peak * 1.05
@@ -127,4 +127,4 @@ def test_slicot_candidate_within_skip_rtol_skips_the_rounds(monkeypatch, excess,
     fits = _fit_block_scalings(sweep, BLK, 3, 0.05, freqresp(CL, OMEGA), certify, slicot=True)[0]
     assert fits is cand  # kept either way: its bound is the lowest
     assert (not rounds) is skipped
-    assert dk.SLICOT_SKIP_RTOL == 0.01
+    assert dk_dstep.SLICOT_SKIP_RTOL == 0.01

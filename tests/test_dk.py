@@ -747,7 +747,7 @@ def test_least_bound_certifies_only_what_it_must():
     that a round's grid peak is a lower bound on its bound: rounds are certified in order
     of grid peak until the best bound is below every remaining grid peak. Against
     certifying all rounds, on random cases with bound = grid peak × (1 + slack)."""
-    from extender.robust.dk import _least_bound
+    from extender.robust.dk_dstep import _least_bound
 
     rng = np.random.default_rng(5)
     saved = 0

@@ -16,8 +16,8 @@ import pytest
 
 from extender.robust import gamma_grid, hinfsyn
 from extender.robust import hinf as hinf_mod
-from extender.robust.dk import _least_bound
 from extender.robust.dk_checkpoint import becomes_best
+from extender.robust.dk_dstep import _least_bound
 from extender.robust.reduce import balred, hsvd, order_for_tol
 from extender.robust.ties import MERIT_RTOL, first_least, is_lower, meets
 

@@ -56,6 +56,7 @@ LAYERS: dict[str, int] = {
     "robust.mu_real": 1,
     "robust.dfit_slicot": 1,
     "robust.dk_parallel": 1,
+    "robust.dk_dstep": 1,
     "uncertain": 1,
     "uncertain_file": 1,
     "uncertain_ops": 1,

@@ -26,7 +26,7 @@ corners fit that as an envelope. With the same K, SB10YD's order-4 fits (a pole 
 0.9783, dkpy's own path. SB10YD alone is not better everywhere (on that chain's iteration
 2 its bound was 1.0310 against 1.0097), so both are candidates of every D-step under the
 certified-bound rule, the real-corner rounds skipped when SB10YD's fits already certify
-the loop within 1 % (``dk.SLICOT_SKIP_RTOL``; 0.3 % when the figures below were measured,
+the loop within 1 % (``dk_dstep.SLICOT_SKIP_RTOL``; 0.3 % when the figures below were measured,
 and the same on p325, Mackenroth and the paper's design at 1 %). Measured (same code,
 ``slicot_fits`` True / False): Mackenroth μ
 0.9782 / 0.9851 (dkpy 0.9776; the rest is the K-steps' γ tolerance: ``gamma_tol`` 1e-4
@@ -39,7 +39,7 @@ distillation table (§8.12.4, 6 iterations) 1.3070, 1.0037, 0.9608 after 2 D-fit
 controller 1.0446 / 1.0548 at 63 / 12 states against 1.0416 / 1.0604 at 51 / 12 (the
 design's score, the worse of the two, 1.0548 against 1.0604).
 
-**Skipping the rounds** (``dk.SLICOT_SKIP_RTOL`` = 1 %, issue 26's speed target). Every
+**Skipping the rounds** (``dk_dstep.SLICOT_SKIP_RTOL`` = 1 %, issue 26's speed target). Every
 fit's certified bound is at least the μ-step's grid peak (the exact D minimise
 σ̄(D M D⁻¹) per frequency, up to the μ-step's accuracy), so when SB10YD's fits certify the
 loop within a fraction τ of the peak, the real-corner rounds could lower the next K-step's
