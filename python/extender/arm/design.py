@@ -9,19 +9,26 @@ at the others fails (its loop is unstable at two of the example's five poses: th
 joint-space stiffness Jᵀ K_h J changes its directions with the pose, :mod:`.problem`), so
 the pose is a **scheduled** parameter: the runtime holds the controller of the nearest
 design pose (the schedule is in the model file). What is verified is each controller at
-its own pose; the switching between them and the poses in between are not (the summary's
-cross table says how each controller does at the other poses).
+its own pose and then, where the config declares a ``[workspace]``, each controller on
+the region where the rule makes it active (its Voronoi cell widened by the runtime's
+hysteresis; :mod:`.schedule`): where a cell fails, its worst sampled pose is added to the
+schedule and designed (``refine`` rounds), and what still fails is reported. The switch
+itself (a controller's state handed over) is not verified.
+
+Each pose's design is checkpointed (``checkpoint_pose{i}.npz`` in the output directory):
+``resume=True`` loads a checkpoint whose pose and problem match instead of designing again.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from os import PathLike
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import control as ct
 import numpy as np
@@ -34,6 +41,7 @@ from ..robust import balred, mu_sweep, musyn, robstab
 from ..robust.generalized import musyn_arguments
 from ..robust.systems import lft
 from .problem import ArmProblem, N
+from .schedule import ScheduleCheck, verify_schedule
 
 __all__ = ["ArmDesign", "PoseDesign", "design_arm", "write_arm_model"]
 
@@ -111,6 +119,10 @@ class ArmDesign:
     controller, model : Path
         ``controller_reduced.json`` (the first pose's controller, the one a runtime
         without the schedule loads) and ``arm_model.json`` (with the schedule).
+    schedule : ScheduleCheck or None
+        Each controller verified on its cell (None: the config declares no workspace).
+    added : int
+        Poses the refinement added to the config's (the last ``added`` of ``poses``).
     """
 
     poses: list[PoseDesign]
@@ -118,11 +130,15 @@ class ArmDesign:
     omega: np.ndarray
     controller: Path
     model: Path
+    schedule: ScheduleCheck | None = None
+    added: int = 0
 
     @property
     def verified(self) -> bool:
-        """Whether every pose's controller is verified at its pose."""
-        return all(p.verified for p in self.poses)
+        """Whether every pose's controller is verified at its pose and, with a workspace,
+        every cell passes."""
+        cells = self.schedule is None or self.schedule.passed
+        return bool(cells and all(p.verified for p in self.poses))
 
     @property
     def mu_full(self) -> list[float]:
@@ -205,6 +221,8 @@ def design_arm(
     order: int | None = None,
     omega: tuple[float, float, int] | None = None,
     poses: list[int] | None = None,
+    refine: int | None = None,
+    resume: bool = False,
 ) -> ArmDesign:
     """Design the arm's scheduled controllers from a TOML config (examples/arm3.toml).
 
@@ -213,8 +231,13 @@ def design_arm(
     ``out/controller_reduced.json`` (the first pose's) and ``out/arm_model.json`` (with
     the schedule). ``iterations``, ``order`` and ``omega`` (the D-K grid: min rad/s,
     max rad/s, points) override the config's ``[design]`` table; ``poses`` (indices)
-    designs a subset (default: all; the schedule then holds those). The config's own
-    design (4 iterations, 25 frequencies, five poses) takes ~10 min on a loaded core.
+    designs a subset (default: all; the schedule then holds those). With a
+    ``[workspace]`` in the config the schedule is verified on each controller's cell
+    (:func:`~extender.arm.schedule.verify_schedule`) and, for ``refine`` rounds (the
+    config's ``[design] refine``), a failing cell's worst pose is added and designed
+    (``controller_pose{i}.json`` numbered after the config's poses). ``resume`` reuses
+    the output directory's checkpoints. The example's five poses take ~7 min on a
+    loaded core, their verification ~2 min.
 
     Examples
     --------
@@ -224,15 +247,20 @@ def design_arm(
     >>> import tempfile
     >>> with tempfile.TemporaryDirectory() as d:  # doctest: +ELLIPSIS
     ...     res = design_arm("examples/arm3.toml", d, iterations=2, omega=(0.01, 1000, 12),
-    ...                      poses=[0])
+    ...                      poses=[0], refine=0)
     >>> p = res.poses[0]
     >>> len(res.poses), p.K_reduced.nstates <= p.K.nstates, res.verified == p.verified
     (1, True, True)
+    >>> len(res.schedule.cells), res.added  # one pose: its cell is the whole workspace
+    (1, 0)
     """
     prob = ArmProblem.from_toml(config)
     d = prob.design
     iters = int(d.get("iterations", 4) if iterations is None else iterations)
     k_order = int(d.get("order", 12) if order is None else order)
+    rounds = int(d.get("refine", 0) if refine is None else refine)
+    if rounds < 0:
+        raise ValueError(f"refine is {rounds}; expected a number of rounds >= 0")
     om = _grid(d.get("omega", [0.01, 1000.0, 25]) if omega is None else omega)
     om_v = np.concatenate([[0.0], _grid(d.get("verify_omega", [1e-3, 1e4, 400]))])
     which = list(range(len(prob.poses))) if poses is None else [int(i) for i in poses]
@@ -241,14 +269,47 @@ def design_arm(
             raise ValueError(f"poses holds {i}; expected indices 0 … {len(prob.poses) - 1}")
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    designs = [_design_pose(prob, i, om, om_v, iters, k_order, out_dir) for i in which]
-    cross = _cross_mu(prob, which, [p.K_reduced for p in designs], om_v)
+    settings = _Settings(iters, k_order, om, om_v, out_dir, resume)
+    designs = [_design_pose(prob, i, settings) for i in which]
+    check, designs, added = _refine(prob, designs, len(prob.poses), rounds, settings)
+    sched = replace(prob, poses=np.array([p.pose for p in designs]))
+    cross = _cross_mu(sched, list(range(len(designs))), [p.K_reduced for p in designs], om_v)
     ctrl_path = out_dir / "controller_reduced.json"
     shutil.copyfile(designs[0].controller, ctrl_path)
-    sub = prob if poses is None else _subset(prob, which)
     names = [p.controller.name for p in designs]
-    model = write_arm_model(sub, out_dir / "arm_model.json", prob.arm.path, names)
-    return ArmDesign(designs, cross, om_v, ctrl_path, model)
+    model = write_arm_model(sched, out_dir / "arm_model.json", prob.arm.path, names)
+    return ArmDesign(designs, cross, om_v, ctrl_path, model, check, added)
+
+
+def _refine(
+    prob: ArmProblem, designs: list[PoseDesign], first: int, rounds: int, settings: _Settings
+) -> tuple[ScheduleCheck | None, list[PoseDesign], int]:
+    """Verify the schedule on its cells; add each failing cell's worst pose, ``rounds``
+    times at most. Returns (the last check, the designs, the number of poses added)."""
+    if prob.workspace is None:
+        return None, designs, 0
+    v = prob.verify
+    opts = {
+        "hysteresis": float(v.get("hysteresis", 0.02)),
+        "candidates": int(v.get("candidates", 2000)),
+        "interior": int(v.get("interior", 8)),
+        "boundary": int(v.get("boundary", 3)),
+        "seed": int(v.get("seed", 25)),
+    }
+    added = 0
+    while True:
+        sched = replace(prob, poses=np.array([p.pose for p in designs]))
+        Ks = [p.K_reduced for p in designs]
+        check = verify_schedule(sched, Ks, prob.workspace, settings.om_v, **opts)  # type: ignore[arg-type]
+        if check.passed or rounds == 0:
+            return check, designs, added
+        rounds -= 1
+        # a failing cell's worst point becomes a design pose (rounded to 1 mrad)
+        new = np.array([np.round(c.worst_pose, 3) for c in check.failing])
+        ext = replace(prob, poses=np.vstack([sched.poses, new]))
+        for _ in range(len(new)):
+            designs.append(_design_pose(ext, len(designs), settings, name=first + added))
+            added += 1
 
 
 def _grid(spec: Any) -> np.ndarray:
@@ -259,24 +320,30 @@ def _grid(spec: Any) -> np.ndarray:
     return np.logspace(np.log10(float(lo)), np.log10(float(hi)), int(n))
 
 
-def _subset(prob: ArmProblem, which: list[int]) -> ArmProblem:
-    """The problem with the poses ``which`` only."""
-    from dataclasses import replace
+class _Settings(NamedTuple):
+    """The design's settings shared by every pose."""
 
-    return replace(prob, poses=prob.poses[which])
+    iterations: int
+    order: int
+    om: np.ndarray  # the D-K grid, rad/s
+    om_v: np.ndarray  # the verification grid, rad/s
+    out_dir: Path
+    resume: bool
 
 
 @single_threaded
 def _design_pose(
-    prob: ArmProblem,
-    i: int,
-    om: np.ndarray,
-    om_v: np.ndarray,
-    iterations: int,
-    order: int,
-    out_dir: Path,
+    prob: ArmProblem, i: int, settings: _Settings, name: int | None = None
 ) -> PoseDesign:
-    """D-K at pose ``i``, the reduction, the checks at that pose and the file."""
+    """D-K at pose ``i``, the reduction, the checks at that pose and the file
+    (``controller_pose{name}.json``, ``name`` defaulting to ``i``); checkpointed."""
+    iterations, order, om, om_v, out_dir, resume = settings
+    tag = i if name is None else name
+    path = out_dir / f"controller_pose{tag}.json"
+    key = _checkpoint_key(prob, i, om, om_v, iterations, order)
+    ckpt = out_dir / f"checkpoint_pose{tag}.npz"
+    if resume and path.is_file() and (loaded := _load_checkpoint(ckpt, key, path)) is not None:
+        return loaded
     usys = prob.generalized_plant(i)
     P, blk, _, _ = musyn_arguments(usys, N, N, None)
 
@@ -289,20 +356,66 @@ def _design_pose(
     mu_red, st_red = _mu(P, blk, K_red, om_v)
     margin = robstab(U.lft(usys, K_red), om_v).lower if st_red else 0.0
     rho = float(analysis.sampled_loop_spectral_radius(P, K_red, N, N, DT))
-    path = out_dir / f"controller_pose{i}.json"
     efforts = [float(prob.arm.model.effortLimit[j]) for j in range(N)]
     export.export_controller(
-        K_red, path, dt=DT, name=f"arm3-mu-pose{i}",
+        K_red, path, dt=DT, name=f"arm3-mu-pose{tag}",
         inputs=[(f"tau_error[{j}]", "N m") for j in range(N)],
         outputs=[(f"torque[{j}]", "N m") for j in range(N)],
         limits=[(-e, e) for e in efforts],
         order_full=int(res.K.nstates), mu_full=mu_full, mu_reduced=mu_red, alpha=prob.alpha,
         pose=[float(v) for v in prob.poses[i]], robstab_margin=float(margin),
     )  # fmt: skip
-    return PoseDesign(
+    pd = PoseDesign(
         [float(v) for v in prob.poses[i]], res.K, K_red, mu_full, mu_red,
         st_full, st_red, float(margin), rho, path,
     )  # fmt: skip
+    _save_checkpoint(ckpt, key, pd)
+    return pd
+
+
+def _checkpoint_key(
+    prob: ArmProblem, i: int, om: np.ndarray, om_v: np.ndarray, iterations: int, order: int
+) -> str:
+    """A digest of what a pose's design depends on: the pose, the problem, the settings."""
+    doc = {
+        "pose": [float(v) for v in prob.poses[i]],
+        "urdf": Path(prob.arm.path).read_text(),
+        "human": [np.diag(m).tolist() for m in (prob.human.M, prob.human.D, prob.human.K)],
+        "intention": [prob.intention.tolist(), prob.intention_bandwidth],
+        "environment": [prob.k_e, prob.normal.tolist(), prob.alpha],
+        "weights": prob.weights,
+        "grids": [om.tolist(), om_v.tolist(), iterations, order],
+    }
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def _ss_arrays(prefix: str, K: ct.StateSpace) -> dict[str, np.ndarray]:
+    return {f"{prefix}_{m}": np.asarray(getattr(K, m), float) for m in "ABCD"}
+
+
+def _save_checkpoint(path: Path, key: str, p: PoseDesign) -> None:
+    """The pose's design (both controllers and the checks) in an .npz, atomically."""
+    scalars = [p.mu_full, p.mu_reduced, p.stable_full, p.stable_reduced]
+    scalars += [p.robstab_margin, p.sampled_radius]
+    tmp = path.with_suffix(".tmp.npz")
+    arrays = {"key": np.array(key), "pose": np.array(p.pose), "scalars": np.array(scalars)}
+    arrays |= _ss_arrays("K", p.K) | _ss_arrays("Kr", p.K_reduced)
+    np.savez(tmp, allow_pickle=False, **arrays)
+    tmp.replace(path)
+
+
+def _load_checkpoint(path: Path, key: str, controller: Path) -> PoseDesign | None:
+    """The checkpoint's design if it is there and its key matches (else None: design)."""
+    if not path.is_file():
+        return None
+    with np.load(path) as z:
+        if str(z["key"]) != key:
+            return None
+        K = ct.ss(*(z[f"K_{m}"] for m in "ABCD"))
+        Kr = ct.ss(*(z[f"Kr_{m}"] for m in "ABCD"))
+        mf, mr, sf, sr, rm, rho = (float(v) for v in z["scalars"])
+        pose = [float(v) for v in z["pose"]]
+    return PoseDesign(pose, K, Kr, mf, mr, bool(sf), bool(sr), rm, rho, controller)
 
 
 def _mu(P: ct.StateSpace, blk: np.ndarray, K: ct.StateSpace, om: np.ndarray) -> tuple[float, bool]:

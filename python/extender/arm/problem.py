@@ -52,6 +52,7 @@ import numpy.typing as npt
 from .. import uncertain as U
 from .impedance import HumanImpedance, contact_stiffness
 from .pinocchio_arm import ArmLinearization, PinocchioArm
+from .workspace import Workspace
 
 __all__ = ["ArmProblem"]
 
@@ -91,6 +92,10 @@ class ArmProblem:
     alpha: float
     weights: dict[str, Any]
     design: dict[str, Any] = field(default_factory=dict)
+    #: The tool's box the schedule is verified on (``[workspace]``; None: not declared).
+    workspace: Workspace | None = None
+    #: The schedule's verification settings (``[verify]``: hysteresis, counts, seed).
+    verify: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def from_toml(cls, path: str | PathLike[str]) -> ArmProblem:
@@ -128,6 +133,12 @@ class ArmProblem:
             alpha=alpha,
             weights=_weights(p, w),
             design=dict(doc.get("design", {})),
+            workspace=(
+                Workspace.from_table(doc["workspace"], f"{p}: [workspace]")
+                if "workspace" in doc
+                else None
+            ),
+            verify=dict(doc.get("verify", {})),
         )
 
     def linearization(self, pose: int = 0) -> ArmLinearization:
