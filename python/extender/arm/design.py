@@ -174,7 +174,7 @@ def write_arm_model(
     >>> with tempfile.TemporaryDirectory() as d:
     ...     doc = json.loads(write_arm_model(prob, f"{d}/arm.json", prob.arm.path).read_text())
     >>> doc["format"], doc["q0"], doc["joint_names"]
-    ('extender-arm', [0.3, -0.6, 0.3], ['shoulder', 'elbow', 'wrist'])
+    ('extender-arm', [0.8, -1.6, 0.6], ['shoulder', 'elbow', 'wrist'])
     >>> doc["schedule"]["rule"]
     'nearest'
     >>> doc["human"]["mass"], doc["human"]["damping"]

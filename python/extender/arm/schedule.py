@@ -23,10 +23,10 @@ At each point the arm is linearized (pinocchio, as the design is: the problem's
 checked: the 1 kHz sampled loop's spectral radius (< 1), the continuous nominal loop's
 stability and the robust stability margin, 1 / peak μ of the loop's uncertainty channels
 (the actuators' ``ultidyn`` and the k_e disk, the design's uncertainty) on the design's
-verification grid. The worst point of each cell is then certified by
-:func:`~extender.robust.robstab` (its lower bound, polished between grid points).
-A cell passes when every point's sampled loop is stable and the worst point's robstab
-lower bound is ≥ 1.
+verification grid. The worst point of each cell, and up to three more that the grid puts
+within 3 % of 1, are then certified by :func:`~extender.robust.robstab` (its lower bound,
+polished between grid points). A cell passes when every point's sampled loop is stable
+and the least certified robstab lower bound is ≥ 1.
 """
 
 from __future__ import annotations
@@ -191,10 +191,37 @@ def _margin(prob: ArmProblem, q: Array, K: ct.StateSpace, om: Array) -> tuple[fl
     return (np.inf if peak <= 0.0 else 1.0 / peak), rho
 
 
+#: Grid margins below this are certified by robstab too (besides each cell's worst).
+_CLOSE = 1.03
+
+
 def _certify(prob: ArmProblem, q: Array, K: ct.StateSpace, om: Array) -> float:
     """robstab's lower bound at q (0 when the nominal loop is unstable)."""
     usys = replace(prob, poses=np.asarray(q, float)[None, :]).generalized_plant(0)
     return float(robstab(U.lft(usys, K), om).lower)
+
+
+def _check_cell(
+    prob: ArmProblem, i: int, K: ct.StateSpace, pts: Array, nb: int, om: Array
+) -> CellCheck:
+    """Cell i's points checked on the grid; the worst ones certified by robstab."""
+    if not len(pts):  # a cell without workspace points is never active: nothing to hold
+        pose = [float(v) for v in prob.poses[i]]
+        return CellCheck(i, pose, 0, 0, pose, np.inf, np.inf, 0.0, 0.0)
+    checks = [_margin(prob, q, K, om) for q in pts]
+    margins = np.array([m for m, _ in checks])
+    order = np.argsort(margins)
+    # robstab certifies the worst point and every point the grid puts within 3 % of 1 (the
+    # grid's peak can miss the true one by a few %: 0.829 on the grid, 0.815 certified, at
+    # the example's worst corner), four at most
+    near = [int(k) for k in order[1:4] if margins[k] < _CLOSE]
+    certified = {int(k): _certify(prob, pts[k], K, om) for k in [int(order[0]), *near]}
+    k = min(certified, key=lambda j: certified[j])
+    return CellCheck(
+        i, [float(v) for v in prob.poses[i]], len(pts), nb, [float(v) for v in pts[k]],
+        float(margins[k]), float(certified[k]), max(r for _, r in checks),
+        float(np.linalg.norm(pts[k] - prob.poses[i])),
+    )  # fmt: skip
 
 
 @single_threaded
@@ -266,22 +293,5 @@ def verify_schedule(
     cells = []
     for i, K in enumerate(controllers):
         pts, nb = _cell_points(prob, workspace, qs, i, hysteresis, interior, boundary, seed)
-        checks = [_margin(prob, q, K, om) for q in pts]
-        k = int(np.argmin([m for m, _ in checks])) if checks else 0
-        worst = pts[k] if len(pts) else prob.poses[i]
-        # certified at the worst point; a cell with no workspace point is never active
-        cert = (_certify(prob, worst, K, om) if checks[k][0] > 0.0 else 0.0) if checks else np.inf
-        cells.append(
-            CellCheck(
-                i,
-                [float(v) for v in prob.poses[i]],
-                len(pts),
-                nb,
-                [float(v) for v in worst],
-                float(checks[k][0]) if checks else np.inf,
-                cert,
-                max((r for _, r in checks), default=0.0),
-                float(np.linalg.norm(worst - prob.poses[i])),
-            )  # fmt: skip
-        )
+        cells.append(_check_cell(prob, i, K, pts, nb, om))
     return ScheduleCheck(cells, float(hysteresis), int(candidates), int(seed))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 #: The subcommand's name, its one-line help and its ``--help`` description.
 NAME = "design-arm"
@@ -14,8 +15,11 @@ DESCRIPTION = (
     "(extender.robust.musyn), balanced reduction, and at that pose mu of the full and reduced "
     "loop, robstab and the 1 kHz sampled loop; writes OUT/controller_pose{i}.json, "
     "OUT/controller_reduced.json (the first pose's) and OUT/arm_model.json (with the "
-    "schedule: the nearest pose's controller) for extender-rt. Exits 0 only when every "
-    "pose's controller is verified at its pose."
+    "schedule: the nearest pose's controller) for extender-rt. With a [workspace] in the "
+    "config, each controller is verified on its cell (the region where the nearest-pose "
+    "rule, widened by the runtime's hysteresis, holds it) and failing cells get a new pose "
+    "(--refine rounds). Exits 0 only when every pose's controller is verified at its pose "
+    "and every cell passes."
 )
 
 
@@ -33,6 +37,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--poses", type=int, nargs="+", default=None, metavar="I",
         help="design these poses only (indices of the config's; default all)",
     )  # fmt: skip
+    p.add_argument(
+        "--refine", type=int, default=None, metavar="R",
+        help="rounds of poses added where a cell fails (config's [design] refine)",
+    )  # fmt: skip
+    p.add_argument(
+        "--resume", action="store_true",
+        help="reuse OUT's per-pose checkpoints whose pose and problem match",
+    )  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -44,10 +56,12 @@ def run(args: argparse.Namespace) -> int:
         v = getattr(args, name)
         if v is not None and v < 1:
             raise ValueError(f"--{name} is {v}; expected an integer >= 1")
+    if args.refine is not None and args.refine < 0:
+        raise ValueError(f"--refine is {args.refine}; expected a number of rounds >= 0")
     om = None if args.omega is None else (args.omega[0], args.omega[1], int(args.omega[2]))
     res = design_arm(
         args.config, args.out, iterations=args.iterations, order=args.order, omega=om,
-        poses=args.poses,
+        poses=args.poses, refine=args.refine, resume=args.resume,
     )  # fmt: skip
     print(
         f"design-arm {args.config}: wrote {res.controller}, {res.model} and one controller per pose"
@@ -67,8 +81,37 @@ def run(args: argparse.Namespace) -> int:
     print("μ of each pose's reduced controller at every pose (rows: controller; inf: unstable):")
     for i, row in enumerate(res.cross_mu):
         print(f"{i:>4}  " + "  ".join(f"{m:7.3f}" for m in row))
-    print(
-        "the schedule (the nearest pose's controller) is not verified between the poses "
-        "nor across a switch"
-    )
+    _print_cells(res)
     return 0 if res.verified else 1
+
+
+def _print_cells(res: Any) -> None:
+    """The schedule's per-cell table (:func:`extender.arm.schedule.verify_schedule`)."""
+    chk = res.schedule
+    if chk is None:
+        print("the config declares no [workspace]: the schedule is not verified between poses")
+        return
+    print(
+        f"schedule verified on each controller's cell (nearest pose, hysteresis "
+        f"{chk.hysteresis:g} rad; {chk.candidates} workspace samples, seed {chk.seed}; "
+        f"{res.added} pose(s) added): robust stability margin 1/μ (actuators, k_e disk) on "
+        "the grid, robstab at the worst point, the 1 kHz loop's largest spectral radius"
+    )
+    print("cell  pose (rad)                  points (boundary)  worst pose (rad)            "
+          "|Δq| rad  1/μ     robstab  radius     ok")  # fmt: skip
+    for c in chk.cells:
+        pose = "(" + ", ".join(f"{v:6.3f}" for v in c.pose) + ")"
+        worst = "(" + ", ".join(f"{v:6.3f}" for v in c.worst_pose) + ")"
+        print(
+            f"{c.index:>4}  {pose:<26}  {c.points:>4} ({c.boundary_points:>2})          "
+            f"{worst:<26}  {c.worst_distance:<8.3f}  {c.worst_margin:<6.3f}  "
+            f"{c.worst_robstab:<7.3f}  {c.worst_radius:.7f}  {c.passed}"
+        )
+    bad = [c.index for c in chk.failing]
+    print(
+        "every cell passes"
+        if not bad
+        else f"cells {bad} fail: the region they cover is not "
+        "verified (robstab < 1 or an unstable sampled loop at their worst pose)"
+    )
+    print("not verified: the switch itself (the controllers' states across a change of pose)")
