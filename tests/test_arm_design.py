@@ -16,6 +16,7 @@ its performance gain (hinfnorm, a Hamiltonian bisection, not the μ sweep) is be
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -151,34 +152,44 @@ def _sampled_checks(prob: ArmProblem, pose: int, K, n: int = 40) -> tuple[float,
 
 @pytest.mark.slow  # 15-45 s: with -m slow, to keep CI under its 20 min
 def test_design_arm_exit_status_says_what_was_verified(tmp_path: Path, capsys) -> None:
-    """A short run at one pose (two iterations on 12 frequencies, ~30 s): whatever μ it
-    reaches, the command exits 0 exactly when the summary's checks all hold, and the files
-    carry what it printed."""
+    """A short run at one pose (two iterations on 12 frequencies, ~30 s, no refinement):
+    whatever μ it reaches, the command exits 0 exactly when the summary's checks all hold
+    (at the pose and on its cell, here the whole workspace), and the files carry what it
+    printed."""
     from extender import load_controller
     from extender.cli import main
 
     rc = main(["design-arm", "--config", str(CONFIG), "--out", str(tmp_path), "--poses", "0",
-               "--iterations", "2", "--omega", "0.01", "1000", "12"])  # fmt: skip
+               "--iterations", "2", "--omega", "0.01", "1000", "12", "--refine", "0"])  # fmt: skip
     out = capsys.readouterr().out
     row = next(line for line in out.splitlines() if line.startswith("   0  ")).split()
     # pose, order, →, order, stable, /, stable, μ full, μ reduced, robstab, radius, ok
     stable = row[4] == "True" and row[6] == "True"
     mu_full, mu_red, margin, radius = (float(v) for v in row[7:11])
     checks = stable and mu_full < 1 and mu_red < 1 and margin > 1 and radius < 1
-    assert row[11] == str(checks) and rc == (0 if checks else 1)
+    assert row[11] == str(checks)
+    # the cell's row: index, pose (3), points, (boundary), worst pose (3), |Δq|, 1/μ,
+    # robstab, radius, ok
+    lines = out.splitlines()
+    cell = lines[lines.index(next(x for x in lines if x.startswith("cell  pose"))) + 1]
+    cell_ok = cell.split()[-1]
+    robstab_cell, radius_cell = (float(v) for v in cell.split()[-3:-1])
+    assert cell_ok == str(robstab_cell >= 1 and radius_cell < 1)
+    assert rc == (0 if checks and cell_ok == "True" else 1)
     ctrl = load_controller(tmp_path / "controller_reduced.json")
     assert ctrl.inputs == 3 and ctrl.outputs == 3 and ctrl.order == int(row[3])
     assert abs(ctrl.metadata["mu_reduced"] - mu_red) <= 5e-5 * max(1.0, mu_red)  # printed %.4f
     model = json.loads((tmp_path / "arm_model.json").read_text())
-    assert model["schedule"] == {"rule": "nearest", "poses": [[0.3, -0.6, 0.3]],
+    assert model["schedule"] == {"rule": "nearest", "poses": [[0.8, -1.6, 0.6]],
                                  "controllers": ["controller_pose0.json"]}  # fmt: skip
 
 
 @pytest.mark.slow
 def test_design_arm_example_is_verified_at_every_pose(tmp_path: Path) -> None:
-    """The example's design, as configured (~10 min on a loaded core): every pose
-    verified, and each pose's reduced loop checked independently by sampling (40 seeded
-    samples: all stable, their performance H∞ norm < 1)."""
+    """The example's design, as configured (~15 min on a loaded core): every pose
+    verified, every cell of the schedule passes, and each pose's reduced loop checked
+    independently by sampling (40 seeded samples: all stable, their performance H∞ norm
+    < 1)."""
     from extender import load_controller
     from extender.arm.design import design_arm
 
@@ -186,7 +197,9 @@ def test_design_arm_example_is_verified_at_every_pose(tmp_path: Path) -> None:
     assert res.verified, [(p.mu_full, p.mu_reduced, p.robstab_margin) for p in res.poses]
     prob = ArmProblem.from_toml(CONFIG)
     model = json.loads((tmp_path / "arm_model.json").read_text())
-    assert model["schedule"]["poses"] == prob.poses.tolist()
+    assert model["schedule"]["poses"][: len(prob.poses)] == prob.poses.tolist()
+    assert res.schedule is not None and res.schedule.passed
+    prob = replace(prob, poses=np.array(model["schedule"]["poses"]))  # with the added poses
     for i, (p, name) in enumerate(zip(res.poses, model["schedule"]["controllers"], strict=True)):
         ctrl = load_controller(tmp_path / name)
         assert ctrl.order == p.K_reduced.nstates and ctrl.metadata["mu_reduced"] < 1

@@ -1,22 +1,29 @@
-"""The three-joint arm's spring and wire experiments (the paper's Sec. 5 in Cartesian
-space): the Rust loop ``extender-rt run --plant arm:MODEL.json`` run for a spring and a
-wire at the tool, and the estimated against the true environment force, per joint and in
-Cartesian space, with its error.
+"""The three-joint arm's experiments (the paper's Sec. 5 in Cartesian space): the Rust
+loop ``extender-rt run --plant arm:MODEL.json`` run in free space, against a spring and
+against a slack wire at the tool, each along two directions, and the estimated against
+the true environment force, per joint and in Cartesian space, with its error.
 
 The loop runs in the compiled ``extender._core`` (``python -m extender._rt``: the same
 Rust code as ``target/release/extender-rt``) in a subprocess, so a run is the binary's run,
 its JSON summary and its CSV log (per-joint columns, ``arm_loop::log`` in Rust).
-The two experiments (:data:`EXPERIMENTS`), both in the environment the design verified
-(the model file's ``environment``: the stiffness disk's centre k_0 along the normal n;
-examples/arm3.toml: 12.5 kN/m along (1, 0)):
+The experiments (:data:`EXPERIMENTS`) use the environment the design verified (the model
+file's ``environment``: the stiffness disk's centre k_0 along the normal n;
+examples/arm3.toml: 12.5 kN/m along (1, 0)) along n and along the tangent t = (−n_z, n_x);
+the person pushes 20 N (the design's intention scale on x and z) as a sine at 1 rad/s
+along the same direction:
 
-- ``spring``: a spring of k_0 along n at the tool's start; the person pushes 20 N (the
-  design's intention scale on x) at 1 rad/s along n;
-- ``wire``: a wire of k_0 along n, taut from the start (no slack); the same push: the
-  force is one-sided, with the wire's switch in it, and the arm moves freely (inward,
-  away from n) on the sine's other half. With 5 mm of slack pose 0's controller trips
-  (the arm meets the wire 5 mm from its reach's edge already moving; not verified by
-  the design, whose contact is the k_e disk at the pose).
+- ``free_n``, ``free_t``: no environment; the arm follows the person, whose 200 N/m
+  holds the handle 10 cm from the start at the push's peak (the estimate's error is in N:
+  the true force is 0);
+- ``spring_n``, ``spring_t``: a spring of k_0 at the tool's start;
+- ``wire_n``, ``wire_t``: a wire of k_0 with 5 mm of slack: the arm moves 5 mm freely,
+  meets it moving, and moves freely (away from it) on the sine's other half.
+
+Along t the contact is not the design's (its k_e disk acts along n only): those runs are
+the controller outside what μ verified. Each run also says how far the tool and the joints
+went (the joints' closest approach to their URDF limits) and, with the model file's
+schedule, for what fraction of the run the arm was outside the nominal pose's cell (the
+runtime holds the nominal pose's controller throughout).
 
 The error figure of a signal is RMS(estimate − true) / max |true| over the run (%).
 """
@@ -42,10 +49,15 @@ __all__ = ["EXPERIMENTS", "ArmRun", "arm_experiments", "run_arm"]
 Array = npt.NDArray[np.float64]
 
 #: The experiments: name → (``--env``, ``--human``, ``--push``), the environment's and the
-#: push's ``{k}`` (N/m), ``{nx}``, ``{nz}`` filled in with the design's (:func:`_environment`).
+#: push's ``{k}`` (N/m), ``{nx}``, ``{nz}`` (the normal) and ``{tx}``, ``{tz}`` (the
+#: tangent) filled in with the design's (:func:`_environment`); the wire's slack in m.
 EXPERIMENTS: dict[str, tuple[str, str, str]] = {
-    "spring": ("spring:{k}:{nx}:{nz}", "sine:20:1", "{nx}:{nz}"),
-    "wire": ("wire:{k}:{nx}:{nz}:0", "sine:20:1", "{nx}:{nz}"),
+    "free_n": ("free", "sine:20:1", "{nx}:{nz}"),
+    "free_t": ("free", "sine:20:1", "{tx}:{tz}"),
+    "spring_n": ("spring:{k}:{nx}:{nz}", "sine:20:1", "{nx}:{nz}"),
+    "spring_t": ("spring:{k}:{tx}:{tz}", "sine:20:1", "{tx}:{tz}"),
+    "wire_n": ("wire:{k}:{nx}:{nz}:0.005", "sine:20:1", "{nx}:{nz}"),
+    "wire_t": ("wire:{k}:{tx}:{tz}:0.005", "sine:20:1", "{tx}:{tz}"),
 }
 
 
@@ -65,7 +77,7 @@ def _environment(path: Path, doc: dict[str, Any]) -> dict[str, str]:
             f'{path}: "environment" is {env!r}; expected a stiffness >= 0 N/m and a '
             "non-zero finite normal"
         )
-    return {"k": repr(k), "nx": repr(nx), "nz": repr(nz)}
+    return {"k": repr(k), "nx": repr(nx), "nz": repr(nz), "tx": repr(-nz + 0.0), "tz": repr(nx)}
 
 
 @dataclass(frozen=True)
@@ -200,6 +212,49 @@ def _errors(run: ArmRun) -> dict[str, float]:
     err = np.hypot(lg["fe_x_hat"] - lg["fe_x_true"], lg["fe_z_hat"] - lg["fe_z_true"])
     scale = float(np.max(np.hypot(lg["fe_x_true"], lg["fe_z_true"])))
     out["cartesian_norm"] = 100.0 * float(np.sqrt(np.mean(err**2))) / scale if scale else np.nan
+    # absolute: what a run without a true force (free space) can only say
+    out["cartesian_rms_N"] = float(np.sqrt(np.mean(err**2)))
+    out["cartesian_true_max_N"] = scale
+    return out
+
+
+#: The runtime's switching margin, rad: a controller is kept until another pose is nearer
+#: by this much (the schedule's hysteresis; extender.arm.schedule verifies the cells so).
+HYSTERESIS = 0.02
+
+
+def _urdf_limits(urdf: str) -> list[tuple[float, float]]:
+    """The movable joints' ``<limit lower upper>`` (rad), in the file's order."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(urdf)
+    out = []
+    for j in root.iter("joint"):
+        lim = j.find("limit")
+        if j.get("type") in ("revolute", "prismatic") and lim is not None:
+            out.append((float(lim.get("lower", "nan")), float(lim.get("upper", "nan"))))
+    return out
+
+
+def _motion(run: ArmRun, doc: dict[str, Any]) -> dict[str, Any]:
+    """How far the run went: the tool's excursion (m), the joints' closest approach to
+    their limits (rad) and, with a schedule, the time outside the nominal pose's cell."""
+    lg, n = run.log, run.joints
+    q = np.column_stack([lg[f"q{i}"] for i in range(n)])
+    out: dict[str, Any] = {
+        "tool_dx_max_m": float(np.max(np.abs(lg["x_true"] - lg["x_true"][0]))),
+        "tool_dz_max_m": float(np.max(np.abs(lg["z_true"] - lg["z_true"][0]))),
+    }
+    limits = _urdf_limits(str(doc.get("urdf", "<robot/>")))
+    if len(limits) == n:
+        lo, hi = np.array(limits).T
+        out["joint_limit_margin_rad"] = float(np.min(np.minimum(q - lo, hi - q)))
+    poses = np.asarray((doc.get("schedule") or {}).get("poses") or [], float)
+    if poses.ndim == 2 and poses.shape[1] == n and len(poses):
+        d = np.linalg.norm(q[:, None, :] - poses[None, :, :], axis=2)
+        out["outside_cell0_fraction"] = float(np.mean(d[:, 0] > d.min(axis=1) + HYSTERESIS))
+        out["cells_visited"] = sorted({int(k) for k in np.argmin(d, axis=1)})
+        out["cell0_distance_max_rad"] = float(np.max(d[:, 0]))
     return out
 
 
@@ -250,7 +305,7 @@ def arm_experiments(
         (``extender design-arm --out DIR``).
     out : path
         Output directory: ``arm_<name>.png``, ``arm_<name>.csv`` per experiment and
-        ``arm_experiments.json`` (the errors, %, and each run's summary).
+        ``arm_experiments.json`` (the errors, the motion and each run's summary).
     duration : float
         Simulated seconds per experiment.
     binary : path, optional
@@ -261,7 +316,10 @@ def arm_experiments(
     dict
         Per experiment: ``env`` and ``push`` (the flags run), ``errors`` (per joint
         ``joint<i>`` and ``cartesian_x``, ``cartesian_z``, ``cartesian_norm``: RMS error /
-        max |true|, %) and ``summary``.
+        max |true|, %, nan without a true force; ``cartesian_rms_N``: the error vector's
+        RMS, N), ``motion`` (the tool's excursion ``tool_dx_max_m``, ``tool_dz_max_m``, the
+        joints' ``joint_limit_margin_rad`` and, with the model file's schedule,
+        ``outside_cell0_fraction``, ``cells_visited``) and ``summary``.
 
     Examples
     --------
@@ -275,11 +333,11 @@ def arm_experiments(
     ...     "version": 1, "urdf": pathlib.Path("examples/arm3.urdf").read_text(),
     ...     "gravity": [0, 0, -9.81], "q0": [0.3, -0.6, 0.3], "alpha": 0.1,
     ...     "environment": {"stiffness": 12500.0, "normal": [1.0, 0.0]}}))
-    >>> res = arm_experiments(d, d / "out", duration=0.5)
-    >>> sorted(res), sorted(p.name for p in (d / "out").glob("*.png"))
-    (['spring', 'wire'], ['arm_spring.png', 'arm_wire.png'])
-    >>> res["spring"]["env"], res["wire"]["env"], res["wire"]["push"]
-    ('spring:12500.0:1.0:0.0', 'wire:12500.0:1.0:0.0:0', '1.0:0.0')
+    >>> res = arm_experiments(d, d / "out", duration=0.2)
+    >>> sorted(res) == sorted(EXPERIMENTS), len(list((d / "out").glob("arm_*.png")))
+    (True, 6)
+    >>> res["spring_n"]["env"], res["wire_t"]["env"], res["wire_t"]["push"]
+    ('spring:12500.0:1.0:0.0', 'wire:12500.0:0.0:1.0:0.005', '0.0:1.0')
     """
     d, o = Path(design), Path(out)
     ctrl, model = d / "controller_reduced.json", d / "arm_model.json"
@@ -297,6 +355,9 @@ def arm_experiments(
         )  # fmt: skip
         labels = names if len(names) == run.joints else [f"joint {i}" for i in range(run.joints)]
         _plot(run, name, labels, o / f"arm_{name}.png")
-        results[name] = {"env": env, "push": push, "errors": _errors(run), "summary": run.summary}
+        results[name] = {
+            "env": env, "push": push, "errors": _errors(run), "motion": _motion(run, doc),
+            "summary": run.summary,
+        }  # fmt: skip
     fileio.atomic_write_text(o / "arm_experiments.json", fileio.strict_json(results) + "\n")
     return results

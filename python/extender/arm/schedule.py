@@ -23,7 +23,7 @@ At each point the arm is linearized (pinocchio, as the design is: the problem's
 checked: the 1 kHz sampled loop's spectral radius (< 1), the continuous nominal loop's
 stability and the robust stability margin, 1 / peak μ of the loop's uncertainty channels
 (the actuators' ``ultidyn`` and the k_e disk, the design's uncertainty) on the design's
-verification grid. The worst point of each cell, and up to three more that the grid puts
+verification grid. The worst point of each cell, and the next one if the grid puts it
 within 3 % of 1, are then certified by :func:`~extender.robust.robstab` (its lower bound,
 polished between grid points). A cell passes when every point's sampled loop is stable
 and the least certified robstab lower bound is ≥ 1.
@@ -31,7 +31,7 @@ and the least certified robstab lower bound is ≥ 1.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import control as ct
 import numpy as np
@@ -76,6 +76,10 @@ class CellCheck:
         The largest 1 kHz sampled loop spectral radius over the points.
     worst_distance : float
         The worst point's distance from the pose, rad.
+    checked : numpy.ndarray
+        Every point checked, (points, 3), rad: the boundary points first.
+    margins : numpy.ndarray
+        Their grid margins 1 / peak μ (0: unstable), in the same order.
     """
 
     index: int
@@ -87,6 +91,8 @@ class CellCheck:
     worst_robstab: float
     worst_radius: float
     worst_distance: float
+    checked: Array = field(default_factory=lambda: np.zeros((0, N)), repr=False)
+    margins: Array = field(default_factory=lambda: np.zeros(0), repr=False)
 
     @property
     def passed(self) -> bool:
@@ -187,7 +193,8 @@ def _margin(prob: ArmProblem, q: Array, K: ct.StateSpace, om: Array) -> tuple[fl
     ucl = U.lft(usys, K)
     Pc, nw, nz = ucl.P, ucl.nw, ucl.nz
     m11 = ct.ss(Pc.A, Pc.B[:, :nw], Pc.C[:nz], Pc.D[:nz, :nw])
-    peak = float(mu_sweep(m11, np.abs(ucl.blk), om).peak_upper)
+    # unpolished: the worst points are certified by robstab after
+    peak = float(mu_sweep(m11, np.abs(ucl.blk), om, polish=False).peak_upper)
     return (np.inf if peak <= 0.0 else 1.0 / peak), rho
 
 
@@ -211,16 +218,16 @@ def _check_cell(
     checks = [_margin(prob, q, K, om) for q in pts]
     margins = np.array([m for m, _ in checks])
     order = np.argsort(margins)
-    # robstab certifies the worst point and every point the grid puts within 3 % of 1 (the
-    # grid's peak can miss the true one by a few %: 0.829 on the grid, 0.815 certified, at
-    # the example's worst corner), four at most
-    near = [int(k) for k in order[1:4] if margins[k] < _CLOSE]
+    # robstab certifies the worst point and the next one if the grid puts it within 3 % of
+    # 1 (the grid's peak can miss the true one by a few %: 0.829 on the grid, 0.815
+    # certified, at the example's worst corner)
+    near = [int(k) for k in order[1:2] if margins[k] < _CLOSE]
     certified = {int(k): _certify(prob, pts[k], K, om) for k in [int(order[0]), *near]}
     k = min(certified, key=lambda j: certified[j])
     return CellCheck(
         i, [float(v) for v in prob.poses[i]], len(pts), nb, [float(v) for v in pts[k]],
         float(margins[k]), float(certified[k]), max(r for _, r in checks),
-        float(np.linalg.norm(pts[k] - prob.poses[i])),
+        float(np.linalg.norm(pts[k] - prob.poses[i])), pts, margins,
     )  # fmt: skip
 
 

@@ -7,10 +7,11 @@ from pathlib import Path
 
 #: The subcommand's name, its one-line help and its ``--help`` description.
 NAME = "arm-experiments"
-HELP = "spring and wire experiments of a three-joint arm design in the Rust 1 kHz loop"
+HELP = "free-space, spring and wire experiments of a three-joint arm design in the 1 kHz loop"
 DESCRIPTION = (
     "Runs extender-rt run --plant arm:DESIGN/arm_model.json with DESIGN/controller_reduced.json "
-    "(extender design-arm --out DESIGN) against a spring and a wire at the tool; writes, into "
+    "(extender design-arm --out DESIGN) in free space, against a spring and against a wire with "
+    "5 mm of slack at the tool, each along the design's normal and its tangent; writes, into "
     "OUT, per experiment the CSV log and a figure of the estimated vs the true environment "
     "force per joint and in Cartesian space, and arm_experiments.json (the errors, %)."
 )
@@ -32,9 +33,35 @@ def run(args: argparse.Namespace) -> int:
     from ..arm_experiments import arm_experiments
 
     res = arm_experiments(args.design, args.out, duration=args.duration, binary=args.rt)
+    print(
+        "experiment  env  push  | τ_e error per joint, % | tool force error x, z, vector, % | "
+        "vector RMS N, max |true| N | tool |dx|, |dz| max m | joint-limit margin rad | "
+        "outside cell 0 | trip"
+    )
     for name, r in res.items():
-        errs = "  ".join(f"{k} {v:.1f} %" for k, v in r["errors"].items())
-        trip = r["summary"].get("trip")
-        print(f"{name:<7} {errs}" + (f"  (tripped: {trip})" if trip else ""))
-    print(f"wrote {args.out}/arm_spring.png, arm_wire.png, arm_experiments.json")
+        e, m = r["errors"], r["motion"]
+        joints = ", ".join(_pct(e[k]) for k in sorted(e) if k.startswith("joint"))
+        cart = ", ".join(_pct(e[f"cartesian_{a}"]) for a in ("x", "z", "norm"))
+        outside = m.get("outside_cell0_fraction")
+        print(
+            f"{name}  {r['env']}  {r['push']}  | {joints} | {cart} | "
+            f"{e['cartesian_rms_N']:.2f}, {e['cartesian_true_max_N']:.1f} | "
+            f"{m['tool_dx_max_m']:.3f}, {m['tool_dz_max_m']:.3f} | "
+            f"{m.get('joint_limit_margin_rad', float('nan')):.2f} | "
+            f"{'-' if outside is None else f'{100 * outside:.0f} %'} | {_trip(r['summary'])}"
+        )
+    print(f"wrote {args.out}/arm_<experiment>.png, .csv and arm_experiments.json")
     return 0
+
+
+def _pct(v: float) -> str:
+    return "-" if v != v else f"{v:.1f}"  # nan: no true force
+
+
+def _trip(summary: dict[str, object]) -> str:
+    """'none' or the latched fault and its time."""
+    faults = summary.get("faults")
+    if isinstance(faults, dict) and faults.get("latched"):
+        at = faults.get("latched_at_sample")
+        return f"{faults['latched']} at sample {at}"
+    return "none"
