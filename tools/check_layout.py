@@ -70,6 +70,7 @@ LAYERS: dict[str, int] = {
     "plots": 3,
     "sweeps": 3,
     "arm.design": 3,
+    "arm.schedule": 3,
     "arm_experiments": 3,
     # 4: the paper, built from all of the above
     "paper": 4,

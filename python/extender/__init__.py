@@ -24,6 +24,7 @@ from ._core import (
 )
 from ._version import __version__
 from .arm.design import ArmDesign, PoseDesign, design_arm
+from .arm.schedule import CellCheck, ScheduleCheck, verify_schedule
 from .arm_experiments import arm_experiments, run_arm
 from .export import (
     ControllerPoleWarning,
@@ -40,6 +41,7 @@ _moved.install()
 
 __all__ = [
     "ArmDesign",
+    "CellCheck",
     "Controller",
     "arm",
     "arm_experiments",
@@ -53,6 +55,7 @@ __all__ = [
     "PlantFileError",
     "PoseDesign",
     "PotterRls",
+    "ScheduleCheck",
     "SimResult",
     "__version__",
     "design_arm",
@@ -68,6 +71,7 @@ __all__ = [
     "simulate_link",
     "sweep",
     "uncertain",
+    "verify_schedule",
 ]
 
 

@@ -4,7 +4,9 @@
 - :class:`PinocchioArm`, :class:`ArmLinearization`: the same arm in pinocchio (the
   ``arm`` extra), its tool Jacobian and its linearization about a pose;
 - :class:`HumanImpedance`, :func:`joint_stiffness`, :func:`contact_stiffness`: the
-  person and the environment at the tool, mapped into joint space.
+  person and the environment at the tool, mapped into joint space;
+- :class:`Workspace`, :func:`inverse_kinematics`: the tool's box the schedule is verified
+  on, and the joint angles of a tool pose.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from .impedance import HumanImpedance, contact_stiffness, joint_stiffness
 from .pinocchio_arm import ArmLinearization, PinocchioArm
 from .problem import ArmProblem
 from .rigid import ArmModel
+from .workspace import Workspace, inverse_kinematics
 
 __all__ = [
     "ArmLinearization",
@@ -20,6 +23,8 @@ __all__ = [
     "ArmProblem",
     "HumanImpedance",
     "PinocchioArm",
+    "Workspace",
     "contact_stiffness",
+    "inverse_kinematics",
     "joint_stiffness",
 ]
