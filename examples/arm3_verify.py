@@ -1,13 +1,15 @@
 """Re-check a ``design-arm`` output directory on its own, from the files the runtime loads.
 
-    python examples/arm3_verify.py DIR [--config examples/arm3.toml] [--points 4000]
+    python examples/arm3_verify.py DIR [--config examples/arm3.toml] [--points 4000] [--cells]
 
 For every controller of DIR/arm_model.json's schedule (its continuous realisation, stored
 in the controller file) at its own pose: the μ upper and lower bounds of robust
 performance on a grid denser than the design's (``--points`` log-spaced from 1e-4 to
 1e5 rad/s, and ω = 0), ``robstab`` of the uncertain loop, and 40 seeded ``usample``
 closed loops (actuator Δ and k_e drawn on the disk's diameter): their slowest pole and
-their performance H∞ norm (``hinfnorm``, which μ < 1 bounds by 1).
+their performance H∞ norm (``hinfnorm``, which μ < 1 bounds by 1). With ``--cells``, the
+schedule's cells again (:func:`extender.verify_schedule` with the config's ``[workspace]``
+and ``[verify]``, from the controller files, on the denser grid and with another seed).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from extender import load_controller
+from extender import load_controller, verify_schedule
 from extender import uncertain as U
 from extender.arm import ArmProblem
 from extender.robust import hinfnorm, mu_sweep, robstab
@@ -55,14 +57,25 @@ def main() -> None:
     ap.add_argument("out", type=Path, help="a design-arm output directory")
     ap.add_argument("--config", type=Path, default=ROOT / "examples" / "arm3.toml")
     ap.add_argument("--points", type=int, default=4000, help="frequencies (log, 1e-4 … 1e5)")
+    ap.add_argument("--cells", action="store_true", help="also verify the schedule's cells")
     args = ap.parse_args()
     schedule = json.loads((args.out / "arm_model.json").read_text())["schedule"]
     # the schedule's poses (a design of a subset holds only those)
     prob = replace(ArmProblem.from_toml(args.config), poses=np.array(schedule["poses"]))
     om = np.concatenate([[0.0], np.logspace(-4, 5, args.points)])
-    for i, name in enumerate(schedule["controllers"]):
-        A, B, C, D = load_controller(args.out / name).continuous
-        print(check_pose(prob, i, ct.ss(A, B, C, D), om), flush=True)
+    Ks = [ct.ss(*load_controller(args.out / name).continuous) for name in schedule["controllers"]]
+    for i, K in enumerate(Ks):
+        print(check_pose(prob, i, K, om), flush=True)
+    if args.cells and prob.workspace is not None:
+        v = dict(prob.verify, seed=int(prob.verify.get("seed", 25)) + 1)  # other samples
+        chk = verify_schedule(prob, Ks, prob.workspace, om, **v)
+        for c in chk.cells:
+            print(
+                f"cell {c.index}: {c.points} points ({c.boundary_points} on the boundary); "
+                f"worst {np.round(c.worst_pose, 3).tolist()} rad: 1/μ {c.worst_margin:.4f}, "
+                f"robstab {c.worst_robstab:.4f}, radius {c.worst_radius:.7f}; {c.passed}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -123,6 +123,9 @@ class ArmDesign:
         Each controller verified on its cell (None: the config declares no workspace).
     added : int
         Poses the refinement added to the config's (the last ``added`` of ``poses``).
+    refinements : list of ScheduleCheck
+        The checks that failed and led to the added poses, in order (the last check,
+        ``schedule``, not among them).
     """
 
     poses: list[PoseDesign]
@@ -132,6 +135,7 @@ class ArmDesign:
     model: Path
     schedule: ScheduleCheck | None = None
     added: int = 0
+    refinements: tuple[ScheduleCheck, ...] = ()
 
     @property
     def verified(self) -> bool:
@@ -271,23 +275,24 @@ def design_arm(
     out_dir.mkdir(parents=True, exist_ok=True)
     settings = _Settings(iters, k_order, om, om_v, out_dir, resume)
     designs = [_design_pose(prob, i, settings) for i in which]
-    check, designs, added = _refine(prob, designs, len(prob.poses), rounds, settings)
+    check, designs, history = _refine(prob, designs, len(prob.poses), rounds, settings)
     sched = replace(prob, poses=np.array([p.pose for p in designs]))
     cross = _cross_mu(sched, list(range(len(designs))), [p.K_reduced for p in designs], om_v)
     ctrl_path = out_dir / "controller_reduced.json"
     shutil.copyfile(designs[0].controller, ctrl_path)
     names = [p.controller.name for p in designs]
     model = write_arm_model(sched, out_dir / "arm_model.json", prob.arm.path, names)
-    return ArmDesign(designs, cross, om_v, ctrl_path, model, check, added)
+    added = len(designs) - len(which)
+    return ArmDesign(designs, cross, om_v, ctrl_path, model, check, added, tuple(history))
 
 
 def _refine(
     prob: ArmProblem, designs: list[PoseDesign], first: int, rounds: int, settings: _Settings
-) -> tuple[ScheduleCheck | None, list[PoseDesign], int]:
+) -> tuple[ScheduleCheck | None, list[PoseDesign], list[ScheduleCheck]]:
     """Verify the schedule on its cells; add each failing cell's worst pose, ``rounds``
-    times at most. Returns (the last check, the designs, the number of poses added)."""
+    times at most. Returns (the last check, the designs, the failed checks before it)."""
     if prob.workspace is None:
-        return None, designs, 0
+        return None, designs, []
     v = prob.verify
     opts = {
         "hysteresis": float(v.get("hysteresis", 0.02)),
@@ -297,13 +302,15 @@ def _refine(
         "seed": int(v.get("seed", 25)),
     }
     added = 0
+    history: list[ScheduleCheck] = []
     while True:
         sched = replace(prob, poses=np.array([p.pose for p in designs]))
         Ks = [p.K_reduced for p in designs]
         check = verify_schedule(sched, Ks, prob.workspace, settings.om_v, **opts)  # type: ignore[arg-type]
         if check.passed or rounds == 0:
-            return check, designs, added
+            return check, designs, history
         rounds -= 1
+        history.append(check)
         # a failing cell's worst point becomes a design pose (rounded to 1 mrad)
         new = np.array([np.round(c.worst_pose, 3) for c in check.failing])
         ext = replace(prob, poses=np.vstack([sched.poses, new]))

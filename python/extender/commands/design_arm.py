@@ -97,6 +97,13 @@ def _print_cells(res: Any) -> None:
         f"{res.added} pose(s) added): robust stability margin 1/μ (actuators, k_e disk) on "
         "the grid, robstab at the worst point, the 1 kHz loop's largest spectral radius"
     )
+    for k, old in enumerate(res.refinements):
+        for c in old.failing:
+            print(
+                f"refinement {k + 1}: cell {c.index} of {len(old.cells)} failed at "
+                f"({', '.join(f'{v:.3f}' for v in c.worst_pose)}) rad (1/μ {c.worst_margin:.3f}, "
+                f"robstab {c.worst_robstab:.3f}, radius {c.worst_radius:.7f}): added as a pose"
+            )
     print("cell  pose (rad)                  points (boundary)  worst pose (rad)            "
           "|Δq| rad  1/μ     robstab  radius     ok")  # fmt: skip
     for c in chk.cells:
