@@ -279,10 +279,18 @@ def _plot(run: ArmRun, name: str, names: Sequence[str], path: Path) -> None:
         top.plot(t, lg[est], "--", label="estimated", lw=1.0)
         top.set_title(label)
         bottom.plot(t, lg[est] - lg[true], color="C3", lw=1.0)
-        bottom.set_title(f"error ({_error_pct(lg[est], lg[true]):.1f} % of max)")
+        pct = _error_pct(lg[est], lg[true])
+        rms = float(np.sqrt(np.mean((lg[est] - lg[true]) ** 2)))
+        # without a true force (free space) only the absolute error says something
+        bottom.set_title(f"error ({pct:.1f} % of max)" if pct == pct else f"error (RMS {rms:.3g})")
         bottom.set_xlabel("t, s")
     axes[0, 0].legend()
-    fig.suptitle(f"arm3 {name}: the environment's force, estimated vs true")
+    dx = float(np.max(np.abs(lg["x_true"] - lg["x_true"][0])))
+    dz = float(np.max(np.abs(lg["z_true"] - lg["z_true"][0])))
+    fig.suptitle(
+        f"arm3 {name}: the environment's force, estimated vs true (the tool moved up to "
+        f"{100 * dx:.1f} cm in x, {100 * dz:.1f} cm in z)"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
