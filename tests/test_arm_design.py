@@ -205,3 +205,42 @@ def test_design_arm_example_is_verified_at_every_pose(tmp_path: Path) -> None:
         assert ctrl.order == p.K_reduced.nstates and ctrl.metadata["mu_reduced"] < 1
         pole, gain = _sampled_checks(prob, i, p.K_reduced)
         assert pole < 0 and gain < 1, (i, pole, gain)
+
+
+@pytest.mark.slow
+def test_design_arm_refines_a_failing_cell(tmp_path: Path) -> None:
+    """A reduced config (the example's first two poses, short D-K, a coarse verification
+    of the whole workspace): where the first check fails, the failing cells' worst poses
+    (rounded to 1 mrad) are the added poses, with their own controller files, and the last
+    check is the one reported; resuming from the checkpoints gives the same schedule."""
+    from extender.arm.design import design_arm
+
+    text = CONFIG.read_text().replace('urdf = "arm3.urdf"', f'urdf = "{ROOT}/examples/arm3.urdf"')
+    a = text.index("poses = [")
+    b = text.index("]\n", text.index("[0.605")) + 2
+    text = text[:a] + "poses = [[0.800, -1.600, 0.600], [0.605, -1.198, 0.393]]\n" + text[b:]
+    text = text.replace("candidates = 2000", "candidates = 300").replace(
+        "interior = 6", "interior = 3"
+    )
+    text = text.replace("boundary = 2 ", "boundary = 1 ")
+    text = text.replace(
+        "verify_omega = [0.001, 10000.0, 400]", "verify_omega = [0.001, 10000.0, 80]"
+    )
+    cfg = tmp_path / "reduced.toml"
+    cfg.write_text(text)
+    res = design_arm(cfg, tmp_path / "out", iterations=1, omega=(0.01, 1000, 10), refine=1)
+    assert res.schedule is not None and len(res.schedule.cells) == len(res.poses)
+    assert len(res.refinements) == (1 if res.added else 0)
+    if res.added:
+        wanted = [np.round(c.worst_pose, 3).tolist() for c in res.refinements[0].failing]
+        assert [p.pose for p in res.poses[2:]] == wanted
+        assert all((tmp_path / "out" / f"controller_pose{2 + k}.json").is_file()
+                   for k in range(res.added))  # fmt: skip
+    model = json.loads((tmp_path / "out" / "arm_model.json").read_text())
+    assert model["schedule"]["poses"] == [p.pose for p in res.poses]
+    again = design_arm(cfg, tmp_path / "out", iterations=1, omega=(0.01, 1000, 10), refine=1,
+                       resume=True)  # fmt: skip
+    assert [p.pose for p in again.poses] == [p.pose for p in res.poses]
+    assert [c.worst_robstab for c in again.schedule.cells] == [
+        c.worst_robstab for c in res.schedule.cells
+    ]

@@ -302,9 +302,10 @@ def arm_experiments(
     *,
     duration: float = 10.0,
     binary: str | PathLike[str] | None = None,
+    only: Sequence[str] | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """Run :data:`EXPERIMENTS` with a design's controller and model file; figures and a
-    summary into ``out``.
+    """Run :data:`EXPERIMENTS` (or those named in ``only``) with a design's controller
+    and model file; figures and a summary into ``out``.
 
     Parameters
     ----------
@@ -318,6 +319,8 @@ def arm_experiments(
         Simulated seconds per experiment.
     binary : path, optional
         The ``extender-rt`` executable (:func:`run_arm`'s).
+    only : sequence of str, optional
+        Names of :data:`EXPERIMENTS` to run (default: all).
 
     Returns
     -------
@@ -341,12 +344,16 @@ def arm_experiments(
     ...     "version": 1, "urdf": pathlib.Path("examples/arm3.urdf").read_text(),
     ...     "gravity": [0, 0, -9.81], "q0": [0.3, -0.6, 0.3], "alpha": 0.1,
     ...     "environment": {"stiffness": 12500.0, "normal": [1.0, 0.0]}}))
-    >>> res = arm_experiments(d, d / "out", duration=0.2)
-    >>> sorted(res) == sorted(EXPERIMENTS), len(list((d / "out").glob("arm_*.png")))
-    (True, 6)
-    >>> res["spring_n"]["env"], res["wire_t"]["env"], res["wire_t"]["push"]
-    ('spring:12500.0:1.0:0.0', 'wire:12500.0:0.0:1.0:0.005', '0.0:1.0')
+    >>> res = arm_experiments(d, d / "out", duration=0.2, only=["free_t", "wire_t"])
+    >>> sorted(res), sorted(p.name for p in (d / "out").glob("*.png"))
+    (['free_t', 'wire_t'], ['arm_free_t.png', 'arm_wire_t.png'])
+    >>> res["free_t"]["env"], res["wire_t"]["env"], res["wire_t"]["push"]
+    ('free', 'wire:12500.0:0.0:1.0:0.005', '0.0:1.0')
     """
+    names_run = list(EXPERIMENTS) if only is None else list(only)
+    unknown = [n for n in names_run if n not in EXPERIMENTS]
+    if unknown or not names_run:
+        raise ValueError(f"only is {only!r}; expected names of {sorted(EXPERIMENTS)}")
     d, o = Path(design), Path(out)
     ctrl, model = d / "controller_reduced.json", d / "arm_model.json"
     doc = json.loads(_check_file("design's arm_model.json", model).read_text())
@@ -355,7 +362,8 @@ def arm_experiments(
     names = doc.get("joint_names") or []
     o.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict[str, Any]] = {}
-    for name, (env, human, push) in EXPERIMENTS.items():
+    for name in names_run:
+        env, human, push = EXPERIMENTS[name]
         env, push = env.format(**fields), push.format(**fields)
         run = run_arm(
             ctrl, model, o / f"arm_{name}.csv", env=env, human=human, push=push,
