@@ -222,7 +222,7 @@ def test_design_arm_refines_a_failing_cell(tmp_path: Path) -> None:
     text = text.replace("candidates = 2000", "candidates = 300").replace(
         "interior = 6", "interior = 3"
     )
-    text = text.replace("boundary = 2 ", "boundary = 1 ")
+    text = text.replace("boundary = 4 ", "boundary = 1 ")
     text = text.replace(
         "verify_omega = [0.001, 10000.0, 400]", "verify_omega = [0.001, 10000.0, 80]"
     )

@@ -91,3 +91,13 @@ def test_the_readme_names_the_commands_and_the_figures() -> None:
         if name.startswith(("free_", "spring_", "wire_")):
             fig = f"docs/figures/arm3_{name}.png"
             assert fig in sec and (ROOT / fig).is_file(), fig
+
+
+def test_the_recheck_the_readme_quotes() -> None:
+    """docs/results/arm3_verify.txt (examples/arm3_verify.py --cells): the least robstab
+    over the cells is the one the README states, and every cell passed."""
+    text = (ROOT / "docs" / "results" / "arm3_verify.txt").read_text(encoding="utf-8")
+    cells = re.findall(r"^cell \d+: .*robstab (\S+), .*; (True|False)$", text, flags=re.M)
+    assert cells and all(ok == "True" for _, ok in cells)
+    least = min(cells, key=lambda c: float(c[0]))[0]
+    assert f"the least robstab {least}" in _section().replace("\n", " ")

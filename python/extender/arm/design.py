@@ -240,7 +240,7 @@ def design_arm(
     (:func:`~extender.arm.schedule.verify_schedule`) and, for ``refine`` rounds (the
     config's ``[design] refine``), a failing cell's worst pose is added and designed
     (``controller_pose{i}.json`` numbered after the config's poses). ``resume`` reuses
-    the output directory's checkpoints. The example (five poses, one added) took ~25 min
+    the output directory's checkpoints. The example (five poses, two added) took ~25 min
     of one core at load 11-15: ~5 min per pose, ~3 min per verification of the schedule.
 
     Examples
