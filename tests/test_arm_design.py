@@ -220,7 +220,7 @@ def test_design_arm_refines_a_failing_cell(tmp_path: Path) -> None:
     b = text.index("]\n", text.index("[0.605")) + 2
     text = text[:a] + "poses = [[0.800, -1.600, 0.600], [0.605, -1.198, 0.393]]\n" + text[b:]
     text = text.replace("candidates = 2000", "candidates = 300").replace(
-        "interior = 6", "interior = 3"
+        "interior = 8", "interior = 3"
     )
     text = text.replace("boundary = 4 ", "boundary = 1 ")
     text = text.replace(
