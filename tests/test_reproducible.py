@@ -3,7 +3,9 @@
 A probe computes, in a fresh interpreter, numpy ufuncs (numpy's own SIMD dispatch),
 ``math`` functions (glibc's libm, whose FMA variants SLICOT's and scipy's compiled code
 also call), a matrix product and an eigenvalue problem (OpenBLAS's kernels and LAPACK
-on them), and an H∞ synthesis through slycot, and prints a hash of every bit.
+on them), an H∞ synthesis through slycot and its controller stepped by the Rust runtime,
+and prints a hash of every bit (the probe of tools/cross_cpu_check.py, which runs it
+under emulated CPUs: tests/test_cross_cpu.py).
 
 - Control: on a CPU with AVX2 and FMA, releasing any one layer's pin while keeping the
   others changes the hash: each pin is needed (skipped on a CPU without them, where the
@@ -14,37 +16,34 @@ on them), and an H∞ synthesis through slycot, and prints a hash of every bit.
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 import os
 import subprocess
 import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
 from extender import reproducible
 from extender.reproducible import PINNED, is_pinned, pinned_environment
 
-PROBE = r"""
-import hashlib, math
-import numpy as np, scipy.linalg as sl
-from extender.paper.models import ExtenderProblem
-from extender.robust import hinfsyn
-h = hashlib.sha256()
-r = np.random.default_rng(7)
-x = r.uniform(-30, 30, 200_000)
-for a in (np.exp(x / 10), np.sin(x), np.log(np.abs(x) + 1e-3), np.tanh(x / 10), np.cumsum(x)):
-    h.update(a.tobytes())
-h.update(np.array([math.exp(v / 10) + math.sin(v) + math.atan(v) for v in x[:50_000]]).tobytes())
-A = r.standard_normal((150, 150))
-h.update((A @ A.T).tobytes())
-h.update(np.sort_complex(sl.eigvals(A)).tobytes())
-P, _, nmeas, ncon = ExtenderProblem().generalized_plant(noise=True)
-K, CL, gamma = hinfsyn(P, nmeas, ncon)[:3]
-h.update(np.asarray(K.A).tobytes() + np.float64(gamma).tobytes())
-print(h.hexdigest())
-"""
-
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load_tool() -> ModuleType:
+    """tools/cross_cpu_check.py, whose probe this file runs natively (one probe for both)."""
+    path = ROOT / "tools/cross_cpu_check.py"
+    spec = importlib.util.spec_from_file_location("cross_cpu_check", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclass looks its module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+PROBE: str = _load_tool().PROBE
 
 
 def _probe(env: dict[str, str]) -> str:
@@ -94,7 +93,13 @@ def test_each_pin_is_needed(layer: str) -> None:
     """Releasing one layer's pin (the others kept) changes the probe on this CPU."""
     pinned = pinned_environment(_clean())
     released = {k: v for k, v in pinned.items() if k != layer}
-    assert _probe(released) != _probe(pinned), layer
+    assert _probe(released) != _pinned_probe(), layer
+
+
+@functools.cache
+def _pinned_probe() -> str:
+    """The pinned probe, run once for every layer's case (each run costs ~6 s)."""
+    return _probe(pinned_environment(_clean()))
 
 
 def test_environment_helpers() -> None:

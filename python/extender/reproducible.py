@@ -1,8 +1,8 @@
 """Reproducible numerics: the CPU-dependent code paths pinned to their x86-64 baselines.
 
 Why: D-K turns last-bit differences into decisions (which D order a fit keeps, which
-local minimum a start lands in, which γ SB10AD accepts), and three layers below the
-toolbox pick their code by the CPU they run on:
+local minimum a start lands in, which γ SB10AD accepts), and four layers pick
+their code by the CPU they run on:
 
 - **OpenBLAS** picks its kernels by CPU family (Haswell, Zen, SkylakeX, ...): blocking
   and FMA use differ, so a matrix product's last bits do. ``OPENBLAS_CORETYPE=Prescott``
@@ -14,8 +14,16 @@ toolbox pick their code by the CPU they run on:
   Python's ``math``) has FMA variants chosen by CPU feature.
   ``GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA,-AVX`` keeps the plain ones.
 
-Each of the three changes the numbers of a design on an AVX2/FMA machine (the
-tests/test_reproducible.py probe shows each one alone). Pinned, a machine with more
+- **the Rust runtime** (``extender._core``, ``extender-rt``) steps a controller with an
+  AVX2+FMA build of its kernel where the CPU has them; a fused multiply-add rounds once
+  where ``c + a*b`` rounds twice. ``EXTENDER_RUNTIME_KERNEL=baseline`` keeps the plain
+  kernel (found by tools/cross_cpu_check.py: the three pins above left a simulation's
+  bits differing between this machine and an emulated SSE4.2-only CPU).
+
+Each of the four changes the numbers on an AVX2/FMA machine (the
+tests/test_reproducible.py probe shows each one alone), and pinned, the probe and a
+design give the same bits on emulated CPUs with SSE4.2 only, with AVX and with AVX2+FMA
+(tools/cross_cpu_check.py, tests/test_cross_cpu.py). Pinned, a machine with more
 features runs the same instructions as one with fewer, so the same lock gives the same
 numbers on any x86-64 Linux machine: what Intel MKL calls conditional numerical
 reproducibility (``MKL_CBWR=COMPATIBLE``), done here for OpenBLAS, numpy and glibc. The
@@ -48,6 +56,8 @@ PINNED: dict[str, str] = {
     # the CPU lacks; the lock fixes the numpy whose names these are)
     "NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR",
     "GLIBC_TUNABLES": "glibc.cpu.hwcaps=-AVX2,-FMA,-AVX",
+    # the Rust runtime's controller step: the plain kernel, not its AVX2+FMA build
+    "EXTENDER_RUNTIME_KERNEL": "baseline",
 }
 
 #: The environment switch: ``reproducible`` (the default) or ``native``.

@@ -112,7 +112,8 @@ pub struct Controller {
     x_prev: Vec<f64>,
     /// The last step ran and its outputs can be conditioned.
     conditionable: bool,
-    /// Use the AVX2+FMA build of the kernel (detected once in `new`).
+    /// Use the AVX2+FMA build of the kernel (detected once in `new`; off when
+    /// [`KERNEL_ENV`] is `baseline`).
     simd: bool,
 }
 
@@ -426,10 +427,24 @@ fn hanus_gain(ss: &StateSpaceMatrices) -> (AntiWindup, Vec<f64>) {
     (AntiWindup::Hanus, l.as_slice().to_vec())
 }
 
+/// The environment variable that keeps every controller on the plain kernel (no fused
+/// multiply-adds) when it is `baseline`: a fused multiply-add rounds once where `c + a*b`
+/// rounds twice, so an AVX2+FMA CPU and one without would step the same controller to
+/// different last bits. `extender.reproducible` sets it with its other pins.
+pub const KERNEL_ENV: &str = "EXTENDER_RUNTIME_KERNEL";
+
+/// Whether [`KERNEL_ENV`] asks for the plain kernel.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+fn baseline_requested() -> bool {
+    std::env::var_os(KERNEL_ENV).is_some_and(|v| v == "baseline")
+}
+
 fn simd_available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        !baseline_requested()
+            && std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
