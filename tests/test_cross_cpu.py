@@ -15,8 +15,8 @@ host here has AVX2+FMA.
   the native pinned design's controllers to the bit.
 
 Skipped without qemu-x86_64 (Debian: ``apt-get install qemu-user``). Emulation is
-7-15x slower than native (the probe: ~6 s native, 40-100 s emulated on the shared
-2-core machine; the design ~17 s native, minutes emulated): marked slow.
+7-15x slower than native (the probe: 6-36 s native, 40-360 s emulated on the shared
+2-core machine; the design 17-68 s native, 17-47 min emulated): marked slow.
 """
 
 from __future__ import annotations

@@ -16,13 +16,13 @@ emulation really changes the code paths. Exit status 1 when a pinned result diff
 
 - ``--what probe``: :data:`PROBE` (also tests/test_reproducible.py's probe): numpy
   ufuncs, libm through ``math``, a matrix product and eigenvalues (OpenBLAS, LAPACK), an
-  H∞ synthesis (slycot) and its controller stepped by the Rust runtime; ~6 s native,
-  40-100 s emulated.
+  H∞ synthesis (slycot) and its controller stepped by the Rust runtime; 6-36 s native,
+  40-360 s emulated (the more the machine's load, the more).
 - ``--what design``: :data:`DESIGN`: the paper's design (D-K, hinfsyn, balanced
   truncation, μ analysis) at one D-K iteration on a 60-point grid, its controllers'
-  matrices hashed; ~17 s native, a few minutes emulated.
+  matrices hashed; 17-68 s native, 17-47 min emulated (a ratio of about 15).
 
-Run it niced (emulation is 7-15x slower and the machine is shared)::
+Run it niced (emulation is 7-15x slower in CPU and the machine is shared)::
 
     nice python tools/cross_cpu_check.py --what probe --cpus Nehalem SandyBridge Haswell
 
