@@ -21,12 +21,13 @@ their code by the CPU they run on:
   bits differing between this machine and an emulated SSE4.2-only CPU).
 
 Each of the four changes the numbers on an AVX2/FMA machine (the
-tests/test_reproducible.py probe shows each one alone), and pinned, the probe and a
-design give the same bits on emulated CPUs with SSE4.2 only, with AVX and with AVX2+FMA
-(tools/cross_cpu_check.py, tests/test_cross_cpu.py). Pinned, a machine with more
+tests/test_reproducible.py probe shows each one alone), and pinned, the probe gives the
+same bits on emulated CPUs with SSE4.2 only, with AVX and with AVX2+FMA, and a
+one-iteration design on the first two (tools/cross_cpu_check.py, tests/test_cross_cpu.py). Pinned, a machine with more
 features runs the same instructions as one with fewer, so the same lock gives the same
 numbers on any x86-64 Linux machine: what Intel MKL calls conditional numerical
-reproducibility (``MKL_CBWR=COMPATIBLE``), done here for OpenBLAS, numpy and glibc. The
+reproducibility (``MKL_CBWR=COMPATIBLE``), done here for OpenBLAS, numpy, glibc and the
+runtime. The
 cost is small for this toolbox's matrices (a few hundred states at most: hinfsyn on the
 paper's plant took 0.66 s pinned against 0.72 s native for three calls).
 
