@@ -23,13 +23,13 @@ their code by the CPU they run on:
 Each of the four changes the numbers on an AVX2/FMA machine (the
 tests/test_reproducible.py probe shows each one alone), and pinned, the probe gives the
 same bits on emulated CPUs with SSE4.2 only, with AVX and with AVX2+FMA, and a
-one-iteration design on the first two (tools/cross_cpu_check.py, tests/test_cross_cpu.py). Pinned, a machine with more
-features runs the same instructions as one with fewer, so the same lock gives the same
-numbers on any x86-64 Linux machine: what Intel MKL calls conditional numerical
-reproducibility (``MKL_CBWR=COMPATIBLE``), done here for OpenBLAS, numpy, glibc and the
-runtime. The
-cost is small for this toolbox's matrices (a few hundred states at most: hinfsyn on the
-paper's plant took 0.66 s pinned against 0.72 s native for three calls).
+one-iteration design on the first two (tools/cross_cpu_check.py, tests/test_cross_cpu.py).
+Pinned, a machine with more features runs the same instructions as one with fewer, so
+the same lock gives the same numbers on any x86-64 Linux machine: what Intel MKL calls
+conditional numerical reproducibility (``MKL_CBWR=COMPATIBLE``), done here for OpenBLAS,
+numpy, glibc and the runtime. The cost is small for this toolbox's matrices (a few
+hundred states at most: hinfsyn on the paper's plant took 0.66 s pinned against 0.72 s
+native for three calls).
 
 The variables act only when a process starts (each library reads them once, when it is
 loaded), so the ``extender`` command starts itself again with them when they are not
