@@ -20,16 +20,17 @@ polished record marked ``*``, the chain's own μ of it printed beside), and the 
 
 Part 3, Skogestad & Postlethwaite p. 325 (as ``bench_dk.py`` part 2): musyn at default
 settings against dkpy, the speed ratio (target ≥ 10×) and μ (target ≤ dkpy's), and
-musyn with ``use_parallel=True`` (start chains in spawned workers: the same controller to
-the bit, its wall and CPU time with the workers' start-up); and the
+musyn with ``use_parallel=False`` (every start chain in this process, where the default
+forks workers for them: the same controller to the bit, and the wall-time ratio); and the
 fixed-order designs (order 2 and 4 by ``musyn(order=k)``) against the balanced truncation
 of the full-order design to the same order.
 
 Times are printed as wall and CPU time (on a shared, loaded machine the CPU time is the
-fairer figure for extender's single-threaded code: a run that waits for a core is not
-slower code). dkpy's μ-steps run in joblib worker processes on every core: its CPU time
-is this process's plus its worker processes' (psutil), and the speed-up is printed both
-by wall time (the issue's figure) and by CPU time. Both tools run in the same process,
+fairer figure: a run that waits for a core is not slower code). musyn's CPU time is its
+process's and its forked start-chain workers' (RUSAGE_CHILDREN). dkpy's μ-steps run in
+joblib worker processes on every core: its CPU time is this process's plus its worker
+processes' (psutil), and the speed-up is printed both by wall time (the issue's figure)
+and by CPU time. Both tools run in the same process,
 one after the other, so the ratios are of the same machine state; absolute times on a
 loaded machine are not.
 
@@ -158,34 +159,38 @@ def _dkpy_run(P: control.StateSpace, ny: int, nu: int, omega: np.ndarray, blk: n
     return control.ss(K.A, K.B, K.C, K.D), (t_wall, t_cpu, workers)
 
 
-def _compare_parallel(
-    name: str, P: control.StateSpace, ny: int, nu: int, omega: np.ndarray, blk: np.ndarray,
-    r: MusynResult, serial: tuple[float, float],
-) -> None:  # fmt: skip
-    """musyn(use_parallel=True) against the serial defaults run ``r`` (wall, CPU): the
-    same controller to the bit, and its wall and CPU time (this process's and its spawned
-    workers', which have ended and been waited for: RUSAGE_CHILDREN)."""
+def _timed_musyn(*args: object, **kw: object) -> tuple[MusynResult, float, float]:
+    """musyn(*args, **kw), its wall time and its CPU time: this process's and that of its
+    worker processes (forked or spawned, ended and waited for: RUSAGE_CHILDREN)."""
     ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0, c0 = time.perf_counter(), time.process_time()
-    rp = musyn(P, blk, ny, nu, iterations=3, dscale_order=4, omega=omega, progress=False,
-               use_parallel=True)  # fmt: skip
-    t_p, c_p = time.perf_counter() - t0, time.process_time() - c0
+    r = musyn(*args, progress=False, **kw)  # type: ignore[arg-type]
+    t, c = time.perf_counter() - t0, time.process_time() - c0
     ch1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    w_p = (ch1.ru_utime + ch1.ru_stime) - (ch0.ru_utime + ch0.ru_stime)
-    same = all(np.array_equal(getattr(r.K, m), getattr(rp.K, m)) for m in "ABCD")
+    return r, t, c + (ch1.ru_utime + ch1.ru_stime) - (ch0.ru_utime + ch0.ru_stime)
+
+
+def _compare_serial(
+    name: str, P: control.StateSpace, ny: int, nu: int, omega: np.ndarray, blk: np.ndarray,
+    r: MusynResult, default: tuple[float, float],
+) -> None:  # fmt: skip
+    """musyn(use_parallel=False) (every chain in this process) against the defaults run
+    ``r`` (wall, CPU; its start chains in forked workers where that is safe): the same
+    controller to the bit, and the wall-time ratio."""
+    rs, t_s, c_s = _timed_musyn(P, blk, ny, nu, iterations=3, dscale_order=4, omega=omega,
+                                use_parallel=False)  # fmt: skip
+    same = all(np.array_equal(getattr(r.K, m), getattr(rs.K, m)) for m in "ABCD")
     print(
-        f"{name} musyn use_parallel=True: the same K to the bit: {same}; {t_p:.2f} s wall, "
-        f"{c_p + w_p:.2f} s CPU ({c_p:.2f} s here, {w_p:.2f} s in its spawned workers, their "
-        f"imports included); serial/parallel wall {serial[0] / t_p:.2f}x"
+        f"{name} musyn use_parallel=False (serial): the same K to the bit: {same}; "
+        f"{t_s:.2f} s wall, {c_s:.2f} s CPU; serial/default wall {t_s / default[0]:.2f}x, "
+        f"CPU {c_s / default[1]:.2f}x"
     )
 
 
 def _compare(name: str, P: control.StateSpace, ny: int, nu: int, omega: np.ndarray,
              blk: np.ndarray, skip_dkpy: bool, parallel: bool = False
              ) -> control.StateSpace:  # fmt: skip
-    t0, c0 = time.perf_counter(), time.process_time()
-    r = musyn(P, blk, ny, nu, iterations=3, dscale_order=4, omega=omega, progress=False)
-    t_m, c_m = time.perf_counter() - t0, time.process_time() - c0
+    r, t_m, c_m = _timed_musyn(P, blk, ny, nu, iterations=3, dscale_order=4, omega=omega)
     mu_m = _mu(P, r.K, blk, ny, nu, omega)
     print(
         f"{name} musyn (defaults): mu {mu_m:.6f}, order {r.K.nstates}, {t_m:.2f} s wall, "
@@ -197,17 +202,15 @@ def _compare(name: str, P: control.StateSpace, ny: int, nu: int, omega: np.ndarr
     # (final_gamma_tol=None), for the before/after ratios
     for what, kw in (("slicot_fits=False", {"slicot_fits": False}),
                      ("final_gamma_tol=None", {"final_gamma_tol": None})):  # fmt: skip
-        t0, c0 = time.perf_counter(), time.process_time()
-        r0 = musyn(P, blk, ny, nu, iterations=3, dscale_order=4, omega=omega, progress=False,
-                   **kw)  # fmt: skip
-        t_0, c_0 = time.perf_counter() - t0, time.process_time() - c0
+        r0, t_0, c_0 = _timed_musyn(P, blk, ny, nu, iterations=3, dscale_order=4,
+                                    omega=omega, **kw)  # fmt: skip
         mu_0 = _mu(P, r0.K, blk, ny, nu, omega)
         print(
             f"{name} musyn {what}: mu {mu_0:.6f}, order {r0.K.nstates}; defaults/this: "
             f"mu {mu_m / mu_0:.6f}, CPU time {c_m / c_0:.2f}x, wall {t_m / t_0:.2f}x"
         )
     if parallel:
-        _compare_parallel(name, P, ny, nu, omega, blk, r, (t_m, c_m))
+        _compare_serial(name, P, ny, nu, omega, blk, r, (t_m, c_m))
     if skip_dkpy:
         return r.K
     K_d, (t_d, c_d, w_d) = _dkpy_run(P, ny, nu, omega, blk)

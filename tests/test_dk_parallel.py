@@ -1,7 +1,13 @@
 """musyn's start chains in worker processes (use_parallel, robust.dk_parallel): the same
-controller to the bit as the serial run, the numerics environment checked, clear errors."""
+controller to the bit as the serial run (forked, the default where safe, and spawned), the
+numerics environment checked, a dead worker's chains stepped again, a worker's error
+raised, clear errors."""
 
 from __future__ import annotations
+
+import os
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -20,20 +26,135 @@ KW = {
 }
 
 
-def test_parallel_start_phase_is_the_serial_run_to_the_bit():
-    """Two chains, the first in this process and the other in a spawned worker (on 2
-    cores): the controller matrices, every iteration's γ and μ and the starts' summary
-    are equal, not close (the same arithmetic in a process with the same numerics)."""
-    P = _small_plant()
-    serial = musyn(P, BLK, 1, 1, **KW)
-    par = musyn(P, BLK, 1, 1, use_parallel=True, **KW)
+def _assert_same_run(serial, par) -> None:
     for m in "ABCD":
         assert np.array_equal(getattr(serial.K, m), getattr(par.K, m)), m
     assert [(h.gamma, h.mu_upper_peak, h.fit_orders) for h in serial.history] == [
         (h.gamma, h.mu_upper_peak, h.fit_orders) for h in par.history
     ]
     assert serial.starts == par.starts and serial.start == par.start
-    assert len(serial.starts) == 2
+    assert len(serial.starts) == len(par.starts) >= 2
+
+
+needs_fork = pytest.mark.skipif(
+    dk_parallel._fork_is_safe() is not None,
+    reason=f"forked workers are not used here: {dk_parallel._fork_is_safe()}",
+)
+
+
+@needs_fork
+def test_default_forks_and_is_the_serial_run_to_the_bit(monkeypatch):
+    """The default (use_parallel=None) on 2+ CPUs steps the chains in forked workers: the
+    controller matrices, every iteration's γ and μ and the starts' summary are equal to
+    the serial run's, not close (the same arithmetic in a copy of this process). Three
+    chains on the 2 cores: this process takes chain 0 and then whatever is left."""
+    made = []
+    real = dk_parallel.ForkedChains
+
+    class Spy(real):  # type: ignore[misc, valid-type]
+        def __init__(self, *a, **k):
+            made.append(len(a[0]))
+            super().__init__(*a, **k)
+
+    monkeypatch.setattr(dk_parallel, "ForkedChains", Spy)
+    P = _small_plant()
+    kw = {**KW, "starts": (1.0, 0.6, 1.7)}
+    serial = musyn(P, BLK, 1, 1, use_parallel=False, **kw)
+    assert made == []
+    par = musyn(P, BLK, 1, 1, **kw)
+    assert made == [3]
+    _assert_same_run(serial, par)
+
+
+def test_spawned_workers_are_the_serial_run_to_the_bit(monkeypatch):
+    """use_parallel=True where a fork is not safe (forced here) spawns fresh interpreters,
+    checked to share this process's numerics variables: the same run to the bit."""
+    monkeypatch.setattr(dk_parallel, "_fork_is_safe", lambda: "forced for the test")
+    P = _small_plant()
+    serial = musyn(P, BLK, 1, 1, use_parallel=False, **KW)
+    par = musyn(P, BLK, 1, 1, use_parallel=True, **KW)
+    _assert_same_run(serial, par)
+
+
+def test_parallel_mode_rules(monkeypatch):
+    """False: serial; None: fork only where safe and the chains pickle, else serial; True:
+    fork where safe, else spawn, and an unpicklable chain is an error."""
+    ok, bad = [[1], [2]], [[1], [lambda: 0]]
+    assert dk_parallel.parallel_mode(False, ok) is None
+    assert dk_parallel.parallel_mode(None, [[1]]) is None
+    monkeypatch.setattr(dk_parallel, "_fork_is_safe", lambda: None)
+    assert dk_parallel.parallel_mode(None, ok) == "fork"
+    assert dk_parallel.parallel_mode(True, ok) == "fork"
+    assert dk_parallel.parallel_mode(None, bad) is None  # the default never fails on it
+    with pytest.raises(ValueError, match="cannot be sent to a worker"):
+        dk_parallel.parallel_mode(True, bad)
+    monkeypatch.setattr(dk_parallel, "_fork_is_safe", lambda: "2 threads alive")
+    assert dk_parallel.parallel_mode(None, ok) is None
+    assert dk_parallel.parallel_mode(True, ok) == "spawn"
+
+
+def test_fork_is_unsafe_with_another_thread_alive():
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait, daemon=True)
+    t.start()
+    try:
+        assert "threads alive" in (dk_parallel._fork_is_safe() or "")
+    finally:
+        stop.set()
+        t.join()
+
+
+def _grow(ch: list, upto: int, bar: object, label: bool) -> None:
+    ch.extend(range(len(ch), upto))
+
+
+PARENT = os.getpid()
+RUNNING: list[dk_parallel.ForkedChains] = []
+
+
+def _let_the_worker_take(ch: list) -> None:
+    """In this process, chain 0 (empty) waits until a worker has taken chain 1, so the
+    worker, not this process, steps it (30 s at most: never a hang)."""
+    if os.getpid() == PARENT and not ch and RUNNING:
+        deadline = time.monotonic() + 30.0
+        while RUNNING[-1].counter.value < 2 and time.monotonic() < deadline:
+            time.sleep(0.005)
+
+
+def _dies_in_worker(ch: list, upto: int, bar: object, label: bool) -> None:
+    _let_the_worker_take(ch)
+    if os.getpid() != PARENT and ch and ch[0] == "die":
+        os._exit(3)  # killed mid-chain: nothing sent back
+    _grow(ch, upto, bar, label)
+
+
+def _fails_in_worker(ch: list, upto: int, bar: object, label: bool) -> None:
+    _let_the_worker_take(ch)
+    if os.getpid() != PARENT and ch and ch[0] == "fail":
+        raise ArithmeticError(f"chain {ch!r} failed in the worker")
+    _grow(ch, upto, bar, label)
+
+
+def _forked(chains: list, advance) -> dk_parallel.ForkedChains:
+    RUNNING.append(dk_parallel.ForkedChains(chains, 3, advance))
+    return RUNNING[-1]
+
+
+@needs_fork
+def test_forked_chains_order_and_a_dead_worker():
+    """Every chain comes back in the given order; a worker that dies without sending its
+    chain costs time, not the result: the chain is stepped again here, with a warning."""
+    got = dk_parallel.ForkedChains([[], [0], [0, 1]], 4, _grow).run()
+    assert got == [[0, 1, 2, 3]] * 3
+    with pytest.warns(RuntimeWarning, match="ended without its chains"):
+        got = _forked([[], ["die"]], _dies_in_worker).run()
+    assert got == [[0, 1, 2], ["die", 1, 2]]
+
+
+@needs_fork
+def test_forked_worker_error_is_raised_here():
+    with pytest.raises(ArithmeticError, match="failed in the worker"):
+        _forked([[], ["fail"]], _fails_in_worker).run()
 
 
 def test_worker_refuses_other_numerics_variables():

@@ -208,9 +208,10 @@ own per-iteration overhead), plus the ``certify`` H∞ norms. Now (``benches/ben
   scaled plant (``hinfsyn(gamma_hint=)``): 89 SB10AD solves instead of 130.
 - *SB10YD first* (:data:`.dk_dstep.SLICOT_SKIP_RTOL`, 1 %): p325's D-fits fell from ~2/3 of
   musyn's profile to ~1/3 (the μ- and K-steps a third each), the same controller
-  (:mod:`.dfit_slicot`, "Skipping the rounds"). Start chains in worker processes
-  (``use_parallel``, :mod:`.dk_parallel`) are off by default: a worker's imports cost
-  more than p325's start phase.
+  (:mod:`.dfit_slicot`, "Skipping the rounds").
+- *Start chains at once* (``use_parallel``, :mod:`.dk_parallel`): forked workers (no
+  imports to pay) and this process share the chains; on 2 cores p325's start phase
+  (0.5 + 0.9 + 0.5 s of chains) takes about the longest pair's time.
 
 ``design()`` takes 9-15 s (this VM's speed varies by ~1.5x; in both bench runs of this
 release 14.3 s, the D-step 26 % of it, against 42-44 s with ``"trf"`` fits). The fits are
@@ -660,11 +661,14 @@ def musyn(
         (:func:`extender.robust.dfit_slicot.fit_dscale_sb10yd`: complex poles and
         zeros), kept when its certified bound is the lowest (default True; module
         docstring, "Mackenroth's aircraft": μ 0.9851 → 0.9782 there, dkpy 0.9776).
-    use_parallel : bool
-        Start chains in ``spawn``-ed worker processes (:mod:`extender.robust.dk_parallel`),
-        the serial run's result to the bit. Default False, as MATLAB's ``UseParallel``
-        (dkpy uses every core by default): a worker's imports (~2 s of CPU) cost more than
-        p325's start phase. ``accept`` and ``score`` must then be picklable.
+    use_parallel : bool or None
+        Start chains in worker processes (:mod:`extender.robust.dk_parallel`), the serial
+        run's result to the bit. None (default): forked workers where a fork is safe
+        (:func:`~extender.robust.dk_parallel.parallel_mode`: two or more usable CPUs, no
+        other thread in this process, picklable ``accept`` and ``score``), else serially;
+        True: forked where safe, else spawned (each spawned worker's imports cost ~2 s of
+        CPU), and ``accept`` and ``score`` must be picklable; False: serially (MATLAB's
+        ``UseParallel`` default; dkpy uses every core by default).
     final_gamma_tol : float or None
         The final polish (:func:`_polish_final_k_step`): once the chain's best iterate is
         chosen, its K-step is solved again on the same D-scaled plant with this γ
@@ -875,12 +879,19 @@ def _problem(
 
 def _run_chains(
     chains: list[_Chain], pb: _Problem, start_iterations: int, progress: bool,
-    parallel: bool = False,
+    parallel: bool | None = None,
 ) -> tuple[_Chain, list[tuple[float, float]]]:  # fmt: skip
     """The start phase (every chain to ``start_iterations + 1`` iterations; in worker
-    processes with ``parallel``), then the best chain to the end: the chain chosen, and
-    per start (scaling, its μ after the phase)."""
+    processes as ``parallel``, ``MusynOptions.use_parallel``, decides:
+    :func:`.dk_parallel.parallel_mode`), then the best chain to the end: the chain chosen,
+    and per start (scaling, its μ after the phase)."""
     probe = min(pb.total, start_iterations + 1) if len(chains) > 1 else pb.total
+    from . import dk_parallel
+
+    todo = [ch for ch in chains if len(ch.history) < probe and not ch.finished]
+    mode = dk_parallel.parallel_mode(parallel, chains) if len(todo) > 1 else None
+    # forked before the bar exists: its monitor thread would make the fork unsafe
+    forked = dk_parallel.ForkedChains(chains, probe, _advance) if mode == "fork" else None
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -890,10 +901,8 @@ def _run_chains(
         bar = tqdm(total=n_bar, initial=done_bar, desc="D-K", unit="iter", leave=True)
 
     try:
-        if parallel and len(chains) > 1:
-            from .dk_parallel import start_phase
-
-            chains = start_phase(chains, probe, _advance, bar)
+        if mode is not None:
+            chains = dk_parallel.start_phase(chains, probe, _advance, bar, forked)
         else:
             for ch in chains:
                 _advance(ch, probe, bar, len(chains) > 1)

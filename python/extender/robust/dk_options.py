@@ -164,9 +164,9 @@ class MusynOptions:
     slicot_fits : bool
         Also offer SLICOT SB10YD's fit of every D (complex poles and zeros) in each
         D-step; kept when its certified bound is the lowest.
-    use_parallel : bool
-        Run the start chains in worker processes (spawn; bit-identical to the serial
-        run; default False: a worker's start-up costs ~2 s of CPU).
+    use_parallel : bool or None
+        Run the start chains in worker processes (bit-identical to the serial run);
+        None (default): in forked workers where that is safe, else serially.
     final_gamma_tol : float or None
         γ tolerance of the polish of the returned iterate's K-step; None: no polish.
 
@@ -263,13 +263,17 @@ class MusynOptions:
         "it took μ from 0.9851 to 0.9782 (dkpy: 0.9776); False: real-corner fits only.",
     )
 
-    use_parallel: bool = _opt(
-        False,
-        "Run the start chains (starts) in spawned worker processes, one per other core, "
-        "each on one BLAS thread, the first chain in this process; the numbers are the "
-        "serial run's to the bit. Off by default (as MATLAB's musynOptions UseParallel; "
-        "dkpy uses every core by default): each worker imports the toolbox, ~2 s of CPU, "
-        "about p325's whole start phase. Not fingerprinted: it does not change the numbers.",
+    use_parallel: bool | None = _opt(
+        None,
+        "Run the start chains (starts) in worker processes, one per other usable CPU, "
+        "each on one BLAS thread, this process taking its share; the numbers are the "
+        "serial run's to the bit (which process steps a chain changes none of its "
+        "arithmetic). None (default): forked workers where a fork is safe (two or more "
+        "usable CPUs, this process runs no other thread and is not a daemon, accept and "
+        "score picklable), else serially; on p325 the start phase takes the time of its "
+        "longest pair of chains. True: forked where safe, else spawned (a spawned worker "
+        "imports the toolbox, ~2 s of CPU); False: serially, as MATLAB's musynOptions "
+        "UseParallel default. Not fingerprinted: it does not change the numbers.",
         fingerprint=False,
     )
     final_gamma_tol: float | None = _opt(
@@ -307,7 +311,9 @@ class MusynOptions:
             "starts": _starts(self.starts),
             "start_iterations": _integer("start_iterations", self.start_iterations, 0),
             "slicot_fits": _boolean("slicot_fits", self.slicot_fits),
-            "use_parallel": _boolean("use_parallel", self.use_parallel),
+            "use_parallel": (
+                None if self.use_parallel is None else _boolean("use_parallel", self.use_parallel)
+            ),
         }
         if self.band_weight is not None:
             checked["band_weight"] = _number(
@@ -378,5 +384,5 @@ class MusynKeywords(TypedDict, total=False):
     start_iterations: int
     dfit_method: str
     slicot_fits: bool
-    use_parallel: bool
+    use_parallel: bool | None
     final_gamma_tol: float | None

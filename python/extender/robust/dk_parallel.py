@@ -1,27 +1,35 @@
 """The start phase of :func:`extender.robust.dk.musyn` in worker processes (``use_parallel``).
 
 What it is for: musyn's start chains (``starts``) are independent D-K runs until the best
-one is chosen, so they can run at once. The first chain runs in the calling process; the
-others go to a ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn`` start method
-(a fresh interpreter: no forked BLAS thread pools or locks), at most one worker per other
-core. Each worker steps its chains exactly as the serial loop does (the same function,
-:func:`extender.robust.dk._advance`, on the same pickled chain) with BLAS on one thread
-(:func:`extender.blas.single_threaded`), and sends the chain back; the chosen chain then
-continues in the calling process. The numbers are the serial run's to the bit
-(tests/test_dk_parallel.py compares the controller matrices).
+one is chosen, so they can run at once. Each worker steps its chains exactly as the
+serial loop does (the same function, :func:`extender.robust.dk._advance`) with BLAS on
+one thread (:func:`extender.blas.single_threaded`) and sends them back; the chosen chain
+then continues in the calling process. The numbers are the serial run's to the bit
+(tests/test_dk_parallel.py compares the controller matrices): which process steps which
+chain, and when, changes no chain's arithmetic. So the choice below is about time only.
 
-**The numerics environment.** A spawned interpreter loads OpenBLAS, numpy and libm again,
-and they read their CPU-dispatch variables (:data:`extender.reproducible.PINNED`) as they
-load: a worker computes like its parent only if it starts with the parent's values.
-``spawn`` passes the parent's ``os.environ``; each worker also receives the parent's
-values explicitly and refuses to run (``RuntimeError``) when its own differ, so a parent
-that changed ``os.environ`` after loading its libraries cannot silently get other bits.
+**Forked workers** (:class:`ForkedChains`, the default where it is safe: see
+:func:`parallel_mode`). ``fork`` copies the calling process, its loaded libraries and
+their state (the BLAS kernel chosen, the one-thread limit) included, so a worker computes
+as its parent does and starts in milliseconds. The calling process steps the first chain
+and then takes the next untaken one, as each worker does (a shared counter), so three
+chains on two cores take the time of the longest pair, not of one worker running two
+(on Skogestad & Postlethwaite's p325: 0.5 + 0.9 + 0.5 s of chains in ~1.0 s). A worker
+that dies without sending its chain back (killed, out of memory) costs time, not the
+result: the chains it took are stepped again in the calling process, with a warning.
+A fork is only safe where no other thread of this process can hold a lock the child
+needs, so the default forks only when this is the process's only thread.
 
-**The cost.** Each worker imports the toolbox (python-control brings scipy.signal and
-matplotlib): ~2 s of CPU on the development machine, about as long as the whole start
-phase of Skogestad & Postlethwaite's p325 (benches/bench_hinfstruct.py part 3). So it is
-off by default (as MATLAB's ``musynOptions('UseParallel', false)``; dkpy runs its μ-steps
-on every core by default) and pays off for problems whose chains take longer than that.
+**Spawned workers** (``use_parallel=True`` where forking is not safe). A spawned
+interpreter loads OpenBLAS, numpy and libm again, and they read their CPU-dispatch
+variables (:data:`extender.reproducible.PINNED`) as they load: a worker computes like its
+parent only if it starts with the parent's values. ``spawn`` passes the parent's
+``os.environ``; each worker also receives the parent's values explicitly and refuses to
+run (``RuntimeError``) when its own differ, so a parent that changed ``os.environ`` after
+loading its libraries cannot silently get other bits. Each spawned worker imports the
+toolbox (python-control brings scipy.signal and matplotlib): ~2 s of CPU on the
+development machine, about as long as the whole start phase of p325; so ``spawn`` is
+used only when asked for.
 """
 
 from __future__ import annotations
@@ -29,6 +37,11 @@ from __future__ import annotations
 import multiprocessing
 import os
 import pickle
+import queue
+import sys
+import threading
+import traceback
+import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
@@ -36,7 +49,15 @@ from typing import Any, TypeVar
 from ..blas import single_threaded
 from ..reproducible import PINNED, SWITCH
 
-__all__ = ["check_picklable", "numerics_environment", "run_parallel", "start_phase"]
+__all__ = [
+    "ForkedChains",
+    "check_picklable",
+    "numerics_environment",
+    "parallel_mode",
+    "run_parallel",
+    "start_phase",
+    "usable_cpus",
+]
 
 C = TypeVar("C")
 
@@ -118,11 +139,77 @@ def run_parallel(
     return [chains[0], *done]
 
 
-def start_phase(chains: list[Any], probe: int, advance: Callable[..., None], bar: Any) -> list[Any]:
-    """musyn's start phase with ``use_parallel``: every chain (a ``robust.dk._Chain``) to
-    ``probe`` iterations by :func:`run_parallel`, the same chains to the bit as the serial
-    loop gives; ``bar`` (tqdm or None) ticks once per iteration as a chain comes back."""
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask where the OS has one).
+
+    Examples
+    --------
+    >>> usable_cpus() >= 1
+    True
+    """
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _fork_is_safe() -> str | None:
+    """None where forking workers is safe here, else why not (for the docs and tests)."""
+    if "fork" not in multiprocessing.get_all_start_methods() or sys.platform == "darwin":
+        # macOS: system frameworks (Accelerate, Objective-C runtime) are not fork-safe,
+        # which is why Python's own default there is spawn
+        return f"no safe fork on {sys.platform}"
+    if usable_cpus() < 2:
+        return "one usable CPU"
+    if threading.active_count() != 1:
+        # another thread may hold a lock (an allocator's, logging's, a library's) that
+        # the child, which inherits the lock but not the thread, would wait on for ever
+        return f"{threading.active_count()} threads alive in this process"
+    if multiprocessing.current_process().daemon:
+        return "a daemonic process (it may not have children)"
+    return None
+
+
+def parallel_mode(requested: bool | None, chains: Sequence[Any]) -> str | None:
+    """How musyn's start chains run: ``"fork"``, ``"spawn"`` or None (serially, here).
+
+    ``requested`` is ``MusynOptions.use_parallel``: False serial; None (the default) forked
+    workers when that is safe (fork exists, two or more usable CPUs, this process runs no
+    other thread and is not a daemon) and the chains can be sent back (picklable
+    ``accept``, ``score``), else serial; True forked where safe, else spawned, and an
+    unpicklable chain is an error. The numbers are the same in every mode.
+
+    Examples
+    --------
+    >>> parallel_mode(False, ["a", "b"]) is None
+    True
+    >>> parallel_mode(None, ["only one chain"]) is None
+    True
+    """
+    if requested is False or len(chains) < 2:
+        return None
+    why_not = _fork_is_safe()
+    if requested is None:
+        try:
+            pickle.dumps(chains[1])
+        except (pickle.PicklingError, TypeError, AttributeError):
+            return None
+        return "fork" if why_not is None else None
     check_picklable(chains[1], "accept, score or structure")
+    return "fork" if why_not is None else "spawn"
+
+
+def start_phase(
+    chains: list[Any], probe: int, advance: Callable[..., None], bar: Any,
+    forked: ForkedChains | None = None,
+) -> list[Any]:  # fmt: skip
+    """musyn's start phase in workers: every chain (a ``robust.dk._Chain``) to ``probe``
+    iterations, by ``forked`` (started before the progress bar: a bar's monitor thread
+    would make a later fork unsafe) or else by spawned workers (:func:`run_parallel`);
+    the same chains to the bit as the serial loop gives. ``bar`` (tqdm or None) ticks
+    once per iteration as a chain comes back."""
+    if forked is None:
+        check_picklable(chains[1], "accept, score or structure")
     before = {ch.start: min(len(ch.history), probe) for ch in chains}  # starts: distinct
 
     def tick(ch: Any) -> None:
@@ -130,4 +217,163 @@ def start_phase(chains: list[Any], probe: int, advance: Callable[..., None], bar
             bar.update(min(len(ch.history), probe) - before[ch.start])
             bar.set_postfix({"start": f"{ch.start:g}", "mu": f"{ch.rank(probe)[1]:.4f}"})
 
+    if forked is not None:
+        return forked.run(tick)
     return run_parallel(chains, probe, advance, tick)
+
+
+def _take(counter: Any, n: int) -> int | None:
+    """The next untaken chain index (shared between the processes), or None."""
+    with counter.get_lock():
+        i = int(counter.value)
+        if i >= n:
+            return None
+        counter.value = i + 1
+    return i
+
+
+def _error_for_parent(exc: BaseException) -> BaseException:
+    """``exc`` if it pickles (the parent raises it as the serial run would), else a
+    RuntimeError carrying its traceback."""
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return exc
+    except Exception:  # noqa: BLE001 - any failure to pickle means: send the text
+        text = "".join(traceback.format_exception(exc))
+        return RuntimeError(f"a musyn worker failed:\n{text}")
+
+
+@single_threaded
+def _forked_worker(
+    chains: Sequence[Any], upto: int, advance: Callable[..., None], counter: Any, out: Any
+) -> None:
+    """A forked worker's loop: take the next chain, step it, send it back pickled (here,
+    so that a pickling failure is reported, not lost in the queue's feeder thread)."""
+    try:
+        while (i := _take(counter, len(chains))) is not None:
+            try:
+                advance(chains[i], upto, None, False)
+                out.put((i, pickle.dumps(chains[i]), None))
+            except BaseException as exc:  # noqa: BLE001 - sent to the parent, raised there
+                out.put((i, None, _error_for_parent(exc)))
+                return
+    finally:
+        out.close()
+        out.join_thread()  # every message flushed before the process exits
+
+
+class ForkedChains:
+    """Chains stepped to ``upto`` iterations by forked workers and this process.
+
+    Made (the workers forked, at most ``usable_cpus() - 1`` and one fewer than the
+    chains) when constructed; :meth:`run` steps chain 0 here, then any chain not yet taken,
+    and collects the workers' chains. Use it only where :func:`parallel_mode` says
+    ``"fork"``.
+
+    Examples
+    --------
+    >>> def advance(ch, upto, bar, label):
+    ...     ch.extend(range(len(ch), upto))
+    >>> if parallel_mode(None, [[], []]) == "fork":
+    ...     done = ForkedChains([[], [0]], 3, advance).run()
+    ... else:
+    ...     done = [[0, 1, 2], [0, 1, 2]]
+    >>> done
+    [[0, 1, 2], [0, 1, 2]]
+    """
+
+    def __init__(self, chains: Sequence[C], upto: int, advance: Callable[..., None]) -> None:
+        self.chains, self.upto, self.advance = list(chains), upto, advance
+        ctx = multiprocessing.get_context("fork")
+        n = len(self.chains)
+        self.counter = ctx.Value("i", 1)  # chain 0 is this process's
+        self.out: Any = ctx.Queue()
+        workers = max(1, min(n - 1, usable_cpus() - 1))
+        self.procs = [
+            ctx.Process(
+                target=_forked_worker,
+                args=(self.chains, upto, advance, self.counter, self.out),
+                daemon=True,  # never outlives musyn, even if it is interrupted
+            )
+            for _ in range(workers)
+        ]
+        for pr in self.procs:
+            pr.start()
+
+    def run(self, on_done: Callable[[Any], None] | None = None) -> list[Any]:
+        """The chains, every one at ``upto`` iterations, in the given order; ``on_done``
+        is called here as each finishes."""
+        done: dict[int, Any] = {}
+        try:
+            for i in self._own_share():
+                done[i] = self.chains[i]
+                if on_done is not None:
+                    on_done(done[i])
+            self._collect(done, on_done)
+        finally:
+            for pr in self.procs:
+                if pr.is_alive():
+                    pr.terminate()
+                pr.join()
+        return [done[i] for i in range(len(self.chains))]
+
+    def _own_share(self) -> list[int]:
+        """Step chain 0, then every chain no worker has taken yet."""
+        mine = [0]
+        self.advance(self.chains[0], self.upto, None, False)
+        while (i := _take(self.counter, len(self.chains))) is not None:
+            self.advance(self.chains[i], self.upto, None, False)
+            mine.append(i)
+        return mine
+
+    def _collect(self, done: dict[int, Any], on_done: Callable[[Any], None] | None) -> None:
+        """The workers' chains, as they arrive; those of a worker that died are stepped
+        here again."""
+        n = len(self.chains)
+        while len(done) < n:
+            try:
+                i, blob, err = self.out.get(timeout=0.02)
+            except queue.Empty:
+                if any(pr.is_alive() for pr in self.procs):
+                    continue
+                self._drain(done, on_done)
+                self._redo_lost(done, on_done)
+                break
+            self._receive(done, on_done, i, blob, err)
+
+    def _receive(
+        self, done: dict[int, Any], on_done: Callable[[Any], None] | None, i: int,
+        blob: bytes | None, err: BaseException | None,
+    ) -> None:  # fmt: skip
+        if err is not None:
+            raise err
+        assert blob is not None
+        done[i] = pickle.loads(blob)
+        if on_done is not None:
+            on_done(done[i])
+
+    def _drain(self, done: dict[int, Any], on_done: Callable[[Any], None] | None) -> None:
+        """Messages flushed by workers that have ended."""
+        while True:
+            try:
+                i, blob, err = self.out.get(timeout=0.05)
+            except queue.Empty:
+                return
+            self._receive(done, on_done, i, blob, err)
+
+    def _redo_lost(self, done: dict[int, Any], on_done: Callable[[Any], None] | None) -> None:
+        lost = [i for i in range(len(self.chains)) if i not in done]
+        if not lost:
+            return
+        codes = [pr.exitcode for pr in self.procs]
+        warnings.warn(
+            f"musyn: a start-phase worker ended without its chains (exit codes {codes}); "
+            f"stepping chains {lost} again in this process (the same numbers, more time)",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+        for i in lost:
+            self.advance(self.chains[i], self.upto, None, False)
+            done[i] = self.chains[i]
+            if on_done is not None:
+                on_done(done[i])
