@@ -176,3 +176,35 @@ def test_unpicklable_accept_is_a_clear_error():
     P = _small_plant()
     with pytest.raises(ValueError, match="use_parallel=True: accept, score or structure"):
         musyn(P, BLK, 1, 1, use_parallel=True, accept=lambda K: True, **KW)
+
+
+def _waits(ch: list, upto: int, bar: object, label: bool) -> None:
+    _let_the_worker_take(ch)
+    if os.getpid() != PARENT and upto > 3 and ch and ch[0] == "fail later":
+        raise ArithmeticError("the continuation failed in the worker")
+    _grow(ch, upto, bar, label)
+
+
+@needs_fork
+def test_speculation_hands_over_the_workers_continuation():
+    """With ``then``, a worker steps its last chain on while the others finish: finish()
+    gives that copy (already at ``then``) for the worker's chain, the chain at ``upto``
+    for this process's; an error in the continuation is raised only if that chain is
+    chosen (the serial run would raise it when continuing the chain, and only then)."""
+    RUNNING.append(dk_parallel.ForkedChains([[], [0]], 3, _waits, then=5))
+    with RUNNING[-1] as fc:
+        assert fc.run() == [[0, 1, 2], [0, 1, 2]]
+        assert fc.finish(1) == [0, 1, 2, 3, 4]
+    RUNNING.append(dk_parallel.ForkedChains([[], [0]], 3, _waits, then=5))
+    with RUNNING[-1] as fc:
+        fc.run()
+        assert fc.finish(0) == [0, 1, 2]  # this process's chain: the caller steps it on
+    RUNNING.append(dk_parallel.ForkedChains([[], ["fail later"]], 3, _waits, then=5))
+    with RUNNING[-1] as fc:
+        assert fc.run()[1] == ["fail later", 1, 2]
+        with pytest.raises(ArithmeticError, match="continuation failed"):
+            fc.finish(1)
+    RUNNING.append(dk_parallel.ForkedChains([[], ["fail later"]], 3, _waits, then=5))
+    with RUNNING[-1] as fc:
+        fc.run()
+        assert fc.finish(0) == [0, 1, 2]  # the failing continuation is not needed

@@ -890,8 +890,11 @@ def _run_chains(
 
     todo = [ch for ch in chains if len(ch.history) < probe and not ch.finished]
     mode = dk_parallel.parallel_mode(parallel, chains) if len(todo) > 1 else None
-    # forked before the bar exists: its monitor thread would make the fork unsafe
-    forked = dk_parallel.ForkedChains(chains, probe, _advance) if mode == "fork" else None
+    # forked before the bar exists (its monitor thread would make the fork unsafe); each
+    # worker steps its last chain on to the end while the others finish (speculation)
+    forked = (
+        dk_parallel.ForkedChains(chains, probe, _advance, then=pb.total) if mode == "fork" else None
+    )
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -906,10 +909,18 @@ def _run_chains(
         else:
             for ch in chains:
                 _advance(ch, probe, bar, len(chains) > 1)
-        chosen = chains[_chosen_chain([ch.rank(probe) for ch in chains])]
+        pick = _chosen_chain([ch.rank(probe) for ch in chains])
         summary = [(ch.start, ch.rank(probe)[1]) for ch in chains]
+        if forked is not None:
+            at_probe = len(chains[pick].history)
+            chains[pick] = forked.finish(pick)  # a worker's copy may have gone on
+            if bar is not None:
+                bar.update(len(chains[pick].history) - at_probe)
+        chosen = chains[pick]
         _advance(chosen, pb.total, bar, len(chains) > 1)
     finally:
+        if forked is not None:
+            forked.close()
         if bar is not None:
             bar.close()
     return chosen, summary

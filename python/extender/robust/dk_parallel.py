@@ -243,20 +243,36 @@ def _error_for_parent(exc: BaseException) -> BaseException:
         return RuntimeError(f"a musyn worker failed:\n{text}")
 
 
+def _send(out: Any, i: int, final: bool, step: Callable[[], None], chain: Any) -> bool:
+    """``step()``, then chain ``i`` pickled (here, so that a pickling failure is reported,
+    not lost in the queue's feeder thread) or the error, with this process's id: whether
+    it went well."""
+    try:
+        step()
+        out.put((os.getpid(), i, final, pickle.dumps(chain), None))
+        return True
+    except BaseException as exc:  # noqa: BLE001 - sent to the parent, raised there
+        out.put((os.getpid(), i, final, None, _error_for_parent(exc)))
+        return False
+
+
 @single_threaded
 def _forked_worker(
-    chains: Sequence[Any], upto: int, advance: Callable[..., None], counter: Any, out: Any
-) -> None:
-    """A forked worker's loop: take the next chain, step it, send it back pickled (here,
-    so that a pickling failure is reported, not lost in the queue's feeder thread)."""
+    chains: Sequence[Any], upto: int, then: int | None, advance: Callable[..., None],
+    counter: Any, out: Any,
+) -> None:  # fmt: skip
+    """A forked worker's loop: take the next chain, step it to ``upto``, send it back;
+    when none is left, step its last chain on to ``then`` (speculation: should the parent
+    choose that chain, its continuation is done or under way) and send it again."""
+    last = None
     try:
         while (i := _take(counter, len(chains))) is not None:
-            try:
-                advance(chains[i], upto, None, False)
-                out.put((i, pickle.dumps(chains[i]), None))
-            except BaseException as exc:  # noqa: BLE001 - sent to the parent, raised there
-                out.put((i, None, _error_for_parent(exc)))
+            if not _send(out, i, False, lambda: advance(chains[i], upto, None, False), chains[i]):
                 return
+            last = i
+        if then is not None and last is not None:
+            ch = chains[last]
+            _send(out, last, True, lambda: advance(ch, then, None, False), ch)
     finally:
         out.close()
         out.join_thread()  # every message flushed before the process exits
@@ -267,32 +283,41 @@ class ForkedChains:
 
     Made (the workers forked, at most ``usable_cpus() - 1`` and one fewer than the
     chains) when constructed; :meth:`run` steps chain 0 here, then any chain not yet taken,
-    and collects the workers' chains. Use it only where :func:`parallel_mode` says
-    ``"fork"``.
+    and collects the workers' chains. With ``then``, each worker, once no chain is left
+    to take, steps its last chain on to ``then`` iterations, and :meth:`finish` hands that
+    copy over if the caller chooses that chain. :meth:`close` (or leaving a ``with``
+    block) ends the workers. Use it only where :func:`parallel_mode` says ``"fork"``.
 
     Examples
     --------
     >>> def advance(ch, upto, bar, label):
     ...     ch.extend(range(len(ch), upto))
     >>> if parallel_mode(None, [[], []]) == "fork":
-    ...     done = ForkedChains([[], [0]], 3, advance).run()
+    ...     with ForkedChains([[], [0]], 3, advance) as fc:
+    ...         done = fc.run()
     ... else:
     ...     done = [[0, 1, 2], [0, 1, 2]]
     >>> done
     [[0, 1, 2], [0, 1, 2]]
     """
 
-    def __init__(self, chains: Sequence[C], upto: int, advance: Callable[..., None]) -> None:
+    def __init__(
+        self, chains: Sequence[C], upto: int, advance: Callable[..., None],
+        then: int | None = None,
+    ) -> None:  # fmt: skip
         self.chains, self.upto, self.advance = list(chains), upto, advance
         ctx = multiprocessing.get_context("fork")
         n = len(self.chains)
         self.counter = ctx.Value("i", 1)  # chain 0 is this process's
         self.out: Any = ctx.Queue()
+        self.done: dict[int, Any] = {}  # chains at upto, by index
+        self.by_worker: dict[int, int] = {}  # a worker's pid -> the last chain it sent
+        self.finals: dict[int, tuple[bytes | None, BaseException | None]] = {}
         workers = max(1, min(n - 1, usable_cpus() - 1))
         self.procs = [
             ctx.Process(
                 target=_forked_worker,
-                args=(self.chains, upto, advance, self.counter, self.out),
+                args=(self.chains, upto, then, advance, self.counter, self.out),
                 daemon=True,  # never outlives musyn, even if it is interrupted
             )
             for _ in range(workers)
@@ -300,22 +325,54 @@ class ForkedChains:
         for pr in self.procs:
             pr.start()
 
+    def __enter__(self) -> ForkedChains:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """End the workers (a speculating one is not waited for)."""
+        for pr in self.procs:
+            if pr.is_alive():
+                pr.terminate()
+            pr.join()
+
     def run(self, on_done: Callable[[Any], None] | None = None) -> list[Any]:
         """The chains, every one at ``upto`` iterations, in the given order; ``on_done``
         is called here as each finishes."""
-        done: dict[int, Any] = {}
         try:
             for i in self._own_share():
-                done[i] = self.chains[i]
+                self.done[i] = self.chains[i]
                 if on_done is not None:
-                    on_done(done[i])
-            self._collect(done, on_done)
-        finally:
-            for pr in self.procs:
-                if pr.is_alive():
-                    pr.terminate()
-                pr.join()
-        return [done[i] for i in range(len(self.chains))]
+                    on_done(self.done[i])
+            self._collect(on_done)
+        except BaseException:
+            self.close()
+            raise
+        return [self.done[i] for i in range(len(self.chains))]
+
+    def finish(self, i: int) -> Any:
+        """Chain ``i`` as far as it has got: a worker's copy stepped on to ``then`` when
+        that worker speculated on it (waited for; its error raised, as the serial run
+        would raise it when continuing the chain), else the chain at ``upto``. Every
+        worker is ended."""
+        owner = next((pid for pid, j in self.by_worker.items() if j == i), None)
+        # the others are ended only after the wait (in close): a process ended while it
+        # writes to the shared queue would leave a part of a message there, which the
+        # next read would wait on for ever
+        while owner is not None and i not in self.finals:
+            alive = any(pr.pid == owner and pr.is_alive() for pr in self.procs)
+            if not self._next(on_done=None, block=alive) and not alive:
+                break  # it ended without the copy: the chain at upto, stepped on here
+        self.close()
+        if i in self.finals:
+            blob, err = self.finals[i]
+            if err is not None:
+                raise err
+            assert blob is not None
+            return pickle.loads(blob)
+        return self.done[i]
 
     def _own_share(self) -> list[int]:
         """Step chain 0, then every chain no worker has taken yet."""
@@ -326,54 +383,45 @@ class ForkedChains:
             mine.append(i)
         return mine
 
-    def _collect(self, done: dict[int, Any], on_done: Callable[[Any], None] | None) -> None:
-        """The workers' chains, as they arrive; those of a worker that died are stepped
-        here again."""
-        n = len(self.chains)
-        while len(done) < n:
-            try:
-                i, blob, err = self.out.get(timeout=0.02)
-            except queue.Empty:
-                if any(pr.is_alive() for pr in self.procs):
-                    continue
-                self._drain(done, on_done)
-                self._redo_lost(done, on_done)
-                break
-            self._receive(done, on_done, i, blob, err)
-
-    def _receive(
-        self, done: dict[int, Any], on_done: Callable[[Any], None] | None, i: int,
-        blob: bytes | None, err: BaseException | None,
-    ) -> None:  # fmt: skip
+    def _next(self, on_done: Callable[[Any], None] | None, block: bool) -> bool:
+        """Receive one message (waiting while ``block``, else only what is flushed
+        already): whether there was one. A worker's error at ``upto`` is raised."""
+        try:
+            pid, i, final, blob, err = self.out.get(timeout=0.02 if block else 0.05)
+        except queue.Empty:
+            return False
+        if final:
+            self.finals[i] = (blob, err)
+            return True
         if err is not None:
             raise err
         assert blob is not None
-        done[i] = pickle.loads(blob)
+        self.done[i] = pickle.loads(blob)
+        self.by_worker[pid] = i
         if on_done is not None:
-            on_done(done[i])
+            on_done(self.done[i])
+        return True
 
-    def _drain(self, done: dict[int, Any], on_done: Callable[[Any], None] | None) -> None:
-        """Messages flushed by workers that have ended."""
-        while True:
-            try:
-                i, blob, err = self.out.get(timeout=0.05)
-            except queue.Empty:
-                return
-            self._receive(done, on_done, i, blob, err)
+    def _collect(self, on_done: Callable[[Any], None] | None) -> None:
+        """The workers' chains, as they arrive; those of a worker that died are stepped
+        here again."""
+        n = len(self.chains)
+        while len(self.done) < n:
+            alive = any(pr.is_alive() for pr in self.procs)
+            if not self._next(on_done, block=alive) and not alive:
+                self._redo_lost(on_done)
 
-    def _redo_lost(self, done: dict[int, Any], on_done: Callable[[Any], None] | None) -> None:
-        lost = [i for i in range(len(self.chains)) if i not in done]
-        if not lost:
-            return
+    def _redo_lost(self, on_done: Callable[[Any], None] | None) -> None:
+        lost = [i for i in range(len(self.chains)) if i not in self.done]
         codes = [pr.exitcode for pr in self.procs]
         warnings.warn(
             f"musyn: a start-phase worker ended without its chains (exit codes {codes}); "
             f"stepping chains {lost} again in this process (the same numbers, more time)",
             RuntimeWarning,
-            stacklevel=4,
+            stacklevel=5,
         )
         for i in lost:
             self.advance(self.chains[i], self.upto, None, False)
-            done[i] = self.chains[i]
+            self.done[i] = self.chains[i]
             if on_done is not None:
-                on_done(done[i])
+                on_done(self.done[i])
