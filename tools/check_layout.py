@@ -73,6 +73,7 @@ LAYERS: dict[str, int] = {
     "sweeps": 3,
     "arm.design": 3,
     "arm.schedule": 3,
+    "arm.switching": 3,
     "arm_experiments": 3,
     # 4: the paper, built from all of the above
     "paper": 4,

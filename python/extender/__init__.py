@@ -25,6 +25,14 @@ from ._core import (
 from ._version import __version__
 from .arm.design import ArmDesign, PoseDesign, design_arm
 from .arm.schedule import CellCheck, ScheduleCheck, verify_schedule
+from .arm.switching import (
+    DwellCertificate,
+    PairSwitching,
+    SwitchingCheck,
+    dwell_certificate,
+    hysteresis_dwell,
+    verify_switching,
+)
 from .arm_experiments import arm_experiments, run_arm
 from .export import (
     ControllerPoleWarning,
@@ -72,6 +80,12 @@ __all__ = [
     "sweep",
     "uncertain",
     "verify_schedule",
+    "verify_switching",
+    "dwell_certificate",
+    "hysteresis_dwell",
+    "DwellCertificate",
+    "PairSwitching",
+    "SwitchingCheck",
 ]
 
 

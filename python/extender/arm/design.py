@@ -13,10 +13,12 @@ its own pose and then, where the config declares a ``[workspace]``, each control
 the region where the rule makes it active (its Voronoi cell widened by the runtime's
 hysteresis; :mod:`.schedule`): where a cell fails, its worst sampled pose is added to the
 schedule and designed (``refine`` rounds), and what still fails is reported. The switch
-itself (a controller's state handed over) is not verified.
+itself (a controller's state handed over) is checked apart, by
+:func:`~extender.arm.switching.verify_switching`.
 
 Each pose's design is checkpointed (``checkpoint_pose{i}.npz`` in the output directory):
-``resume=True`` loads a checkpoint whose pose and problem match instead of designing again.
+``resume=True`` loads a checkpoint whose pose, problem and numerics mode (pinned or native,
+:mod:`extender.reproducible`) match instead of designing again.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ import control as ct
 import numpy as np
 from slycot.exceptions import SlycotResultWarning
 
-from .. import analysis, export, fileio
+from .. import analysis, export, fileio, reproducible
 from .. import uncertain as U
 from ..blas import single_threaded
 from ..robust import balred, mu_sweep, musyn, robstab
@@ -383,8 +385,12 @@ def _design_pose(
 def _checkpoint_key(
     prob: ArmProblem, i: int, om: np.ndarray, om_v: np.ndarray, iterations: int, order: int
 ) -> str:
-    """A digest of what a pose's design depends on: the pose, the problem, the settings."""
+    """A digest of what a pose's design depends on: the pose, the problem, the settings,
+    and the numerics' mode (pinned or native: D-K's decisions follow the last bits, so a
+    native checkpoint resumed into a pinned design mixed controllers the pinned command
+    does not give; the published 7-pose example was made so)."""
     doc = {
+        "numerics": str(reproducible.status()["mode"]),
         "pose": [float(v) for v in prob.poses[i]],
         "urdf": Path(prob.arm.path).read_text(),
         "human": [np.diag(m).tolist() for m in (prob.human.M, prob.human.D, prob.human.K)],

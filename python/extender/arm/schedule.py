@@ -158,12 +158,22 @@ def _cell_points(
     prob: ArmProblem, ws: Workspace, qs: Array, i: int, h: float, n_in: int, n_bd: int, seed: int
 ) -> tuple[Array, int]:
     """Cell i's boundary points (per neighbour) and interior points; (points, boundary count)."""
+    pts, neighbours = _tagged_cell_points(prob, ws, qs, i, h, n_in, n_bd, seed)
+    return pts, len(neighbours)
+
+
+def _tagged_cell_points(
+    prob: ArmProblem, ws: Workspace, qs: Array, i: int, h: float, n_in: int, n_bd: int, seed: int
+) -> tuple[Array, list[int]]:
+    """:func:`_cell_points` with the neighbour j of each boundary point (the points where
+    the runtime switches i → j): (points, neighbours of the first len(neighbours))."""
     poses = prob.poses
     d = np.linalg.norm(qs[:, None, :] - poses[None, :, :], axis=2)
     order = np.argsort(d, axis=1)
     mine = np.flatnonzero(order[:, 0] == i)
     rng = np.random.default_rng(seed + i)
     bd: list[Array] = []
+    tags: list[int] = []
     for j in range(len(poses)):
         near = mine[order[mine, 1] == j] if j != i else mine[:0]
         got = 0
@@ -174,13 +184,14 @@ def _cell_points(
             dp = np.linalg.norm(poses - p, axis=1)
             if dp[i] <= dp.min() + h + 1e-9 and ws.contains(prob.arm.tool_pose(p)):
                 bd.append(p)
+                tags.append(j)
                 got += 1
     far = mine[np.argmax(d[mine, i])] if mine.size else None
     inner = [qs[far]] if far is not None else []
     rest = rng.permutation(mine[mine != far])[: max(n_in - 1, 0)]
     inner += [qs[k] for k in rest]
     pts = np.array(bd + inner).reshape(-1, N)
-    return pts, len(bd)
+    return pts, tags
 
 
 def _margin(prob: ArmProblem, q: Array, K: ct.StateSpace, om: Array) -> tuple[float, float]:
