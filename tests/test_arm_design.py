@@ -244,3 +244,20 @@ def test_design_arm_refines_a_failing_cell(tmp_path: Path) -> None:
     assert [c.worst_robstab for c in again.schedule.cells] == [
         c.worst_robstab for c in res.schedule.cells
     ]
+
+
+def test_checkpoint_key_records_the_numerics_mode(prob: ArmProblem, monkeypatch) -> None:
+    """A checkpoint designed native must not be resumed into a pinned design (D-K follows
+    the last bits: the published example's poses 2-4 were such a mix): the key differs."""
+    from extender import reproducible
+    from extender.arm import design
+
+    om = np.logspace(-2, 3, 5)
+    args = (prob, 0, om, om, 4, 12)
+    keys = {}
+    for mode in ("pinned", "native (started without the pins)"):
+        monkeypatch.setattr(reproducible, "status", lambda m=mode: {"mode": m})
+        keys[mode] = design._checkpoint_key(*args)
+    assert len(set(keys.values())) == 2
+    monkeypatch.setattr(reproducible, "status", lambda: {"mode": "pinned"})
+    assert design._checkpoint_key(*args) == keys["pinned"]  # and it is stable

@@ -114,8 +114,10 @@ def test_dwell_bound_against_generalized_eigenvalues_and_random_dwells() -> None
 
 
 def _random_loop(rng: np.random.Generator, ng: int, nk: int) -> tuple:
-    G = ct.drss(ng, 3, 3)
-    G = (np.asarray(G.A) * 0.9, np.asarray(G.B), np.asarray(G.C), 0.1 * rng.standard_normal((3, 3)))
+    A = rng.standard_normal((ng, ng))
+    A *= 0.9 / np.max(np.abs(np.linalg.eigvals(A)))  # Schur stable, radius 0.9
+    G = (A, rng.standard_normal((ng, 3)), rng.standard_normal((3, ng)),
+         0.1 * rng.standard_normal((3, 3)))  # fmt: skip
     K = (0.5 * np.eye(nk), rng.standard_normal((nk, 3)), rng.standard_normal((3, nk)),
          0.1 * rng.standard_normal((3, 3)))  # fmt: skip
     return G, K
@@ -124,7 +126,6 @@ def _random_loop(rng: np.random.Generator, ng: int, nk: int) -> tuple:
 def test_closed_loop_and_bumpless_reset() -> None:
     """A_cl's poles are python-control's positive feedback's (1e-9); after R_ij the
     incoming controller's u equals the outgoing one's (C_j of full row rank: 1e-9)."""
-    np.random.seed(3)  # ct.drss draws from numpy's global generator
     rng = np.random.default_rng(3)
     G, Ki = _random_loop(rng, 4, 5)
     Kj = (0.3 * np.eye(6), rng.standard_normal((6, 3)), rng.standard_normal((3, 6)),

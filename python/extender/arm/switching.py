@@ -82,9 +82,7 @@ Array = npt.NDArray[np.float64]
 Matrices = tuple[Array, Array, Array, Array]
 
 
-def hysteresis_dwell(
-    velocity: npt.ArrayLike, hysteresis: float = 0.02, dt: float = DT
-) -> int:
+def hysteresis_dwell(velocity: npt.ArrayLike, hysteresis: float = 0.02, dt: float = DT) -> int:
     """The least samples between a switch i → j and the switch back (module doc, (a)).
 
     Parameters
