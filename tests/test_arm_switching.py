@@ -28,7 +28,7 @@ def test_exported_and_doctests_run() -> None:
     assert extender.verify_switching is switching.verify_switching
     assert extender.dwell_certificate is dwell_certificate
     assert extender.hysteresis_dwell is hysteresis_dwell
-    # the module's examples except verify_switching's (it needs pinocchio and takes ~5 s;
+    # the module's examples except verify_switching's (it needs pinocchio, ~2 s;
     # the suite's --doctest-modules runs it)
     finder = doctest.DocTestFinder()
     runner = doctest.DocTestRunner()
@@ -180,3 +180,24 @@ def test_verify_switching_bad_input() -> None:
         extender.verify_switching("/nonexistent/design")
     with pytest.raises(TypeError, match="a controller is list; expected control.StateSpace"):
         switching._as_discrete([1.0])
+
+
+def test_the_readme_quotes_the_switching_results() -> None:
+    """docs/results/arm3_switching.txt (examples/arm3_verify.py --switching on the
+    published design, its first section): the figures the README states are its."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    first = (root / "docs" / "results" / "arm3_switching.txt").read_text().split("\n\n")[0]
+    rows = re.findall(r"^(\d+)-(\d+)\s+\d+\s+(\d+)\s+(\d+)\s+(\S+)\s+(\S+) \(", first, re.M)
+    assert rows
+    readme = " ".join((root / "README.md").read_text().split())
+    n_d = [int(r[3]) for r in rows]
+    radius = max(float(r[5]) for r in rows)
+    assert f"On all {len(rows)} pairs" in readme
+    assert f"N_min = {rows[0][2]} samples" in readme
+    assert f"N_d = {min(n_d)}-{max(n_d)} samples" in readme
+    assert f"spectral radius ≤ {math.ceil(radius * 1000) / 1000:.3f}" in readme
+    switches = re.search(r"trip None, (\d+) switches", first)
+    assert switches and f"switches {switches.group(1)} times in 10 s without a trip" in readme

@@ -242,8 +242,8 @@ def design_arm(
     (:func:`~extender.arm.schedule.verify_schedule`) and, for ``refine`` rounds (the
     config's ``[design] refine``), a failing cell's worst pose is added and designed
     (``controller_pose{i}.json`` numbered after the config's poses). ``resume`` reuses
-    the output directory's checkpoints. The example (five poses, two added) took ~25 min
-    of one core at load 11-15: ~5 min per pose, ~3 min per verification of the schedule.
+    the output directory's checkpoints. The example (five poses, none added) took 12 min
+    of one core at load 5-7: 1-4.5 min per pose, 1.5 min for the verification of the schedule.
 
     Examples
     --------
@@ -388,7 +388,7 @@ def _checkpoint_key(
     """A digest of what a pose's design depends on: the pose, the problem, the settings,
     and the numerics' mode (pinned or native: D-K's decisions follow the last bits, so a
     native checkpoint resumed into a pinned design mixed controllers the pinned command
-    does not give; the published 7-pose example was made so)."""
+    does not give; the 7-pose example published before was made so)."""
     doc = {
         "numerics": str(reproducible.status()["mode"]),
         "pose": [float(v) for v in prob.poses[i]],
