@@ -15,10 +15,11 @@ References and tolerances:
 - worst case: a dense grid over the parameter box, the nominal margin at each point:
   lower ≤ sampled minimum ≤ upper · 1.02; with dynamic uncertainty (ultidyn), the exact
   worst case by a boundary search over (ω, parameters, the phase of Δ(jω)) (upper within
-  1e-4, the grid's error; lower within 1 %), and ``usample``'s dynamic samples: none
-  below the lower bound, the worst case pinned within 2 % by min(samples, upper) and the
-  lower bound; the worst perturbation substituted by ``usubs`` gives the upper bound to
-  1e-9 (its margin is computed again from scratch).
+  1e-4, the grid's error; lower within 1 %), and ``usample``'s samples on the boundary of
+  the uncertainty set (``method="boundary"``, 200 of them): lower ≤ sampled minimum ≤
+  1.02 × upper (issue 24's criterion), and over a seed sweep never below the lower bound;
+  the worst perturbation substituted by ``usubs`` gives the upper bound to 1e-9 (its
+  margin is computed again from scratch).
 """
 
 from __future__ import annotations
@@ -413,12 +414,12 @@ def test_wcdiskmargin_mixed_ureal_ultidyn_against_boundary_search_and_usample():
     Lw = usubs(L, worst)
     assert diskmargin(Lw).disk_margin == pytest.approx(wc.upper_bound, rel=1e-9)
     assert diskmargin(Lw).disk_margin == pytest.approx(wc.lower_bound, rel=1e-2)
-    # sampling (usample, dynamic samples): nothing below the certified lower bound, and
-    # the true worst case, between lower and min(samples, upper), pinned within 2 %
-    samples, _ = usample(L, 200, seed=3, state_dimension=1, wmax=10.0)
+    # sampling (usample on the ball's boundary, issue 24's criterion as stated): nothing
+    # below the certified lower bound, and the best of 200 samples within 2 % of the upper
+    # (measured: 1.0002 × upper; the default random draws reach only 1.2955 ×)
+    samples, _ = usample(L, 200, seed=3, method="boundary", wmin=0.1, wmax=10.0)
     sampled = min(diskmargin(s, omega=om).disk_margin for s in samples)
-    assert wc.lower_bound <= sampled
-    assert min(sampled, wc.upper_bound) <= 1.02 * wc.lower_bound
+    assert wc.lower_bound <= sampled <= 1.02 * wc.upper_bound
 
 
 def test_wcdiskmargin_ultidyn_loop_at_a_time_and_multiloop():
@@ -443,6 +444,26 @@ def test_wcdiskmargin_ultidyn_loop_at_a_time_and_multiloop():
     mm = wcdiskmargin(L, omega=om)
     assert mm.lower_bound <= ch0 <= mm.upper_bound * (1 + 1e-4)
     assert mm.lower_bound >= 0.99 * ch0
+    # sampling on the boundary: lower ≤ sampled minimum ≤ 1.02 × upper, loop 0 and the
+    # multiloop. The channels do not interact, so each sample's loop 0 margin is the SISO
+    # margin of its (0, 0) entry and its multiloop margin the smaller of its two entries'
+    # (μ of a diagonal M with diagonal Δ is max |M_ii|): checked against diskmargin of
+    # the whole 2×2 loop on the best sample (1e-6: the refined peaks' accuracy)
+    from extender.uncertain_ops import usample
+
+    def entry(s: control.StateSpace, i: int) -> control.StateSpace:
+        # the (i, i) entry without the other channel's (uncontrollable, unobservable) modes
+        return control.minreal(s[i, i], verbose=False)
+
+    samples, _ = usample(L, 200, seed=3, method="boundary", wmin=0.1, wmax=10.0)
+    dm0 = [diskmargin(entry(s, 0), omega=om).disk_margin for s in samples]
+    dm1 = [diskmargin(entry(s, 1), omega=om).disk_margin for s in samples]
+    multi = np.minimum(dm0, dm1)
+    assert loops[0].lower_bound <= min(dm0) <= 1.02 * loops[0].upper_bound
+    assert mm.lower_bound <= multi.min() <= 1.02 * mm.upper_bound
+    best = diskmargin(samples[int(np.argmin(dm0))], omega=om)
+    assert best.loops[0].disk_margin == pytest.approx(min(dm0), rel=1e-6)
+    assert best.upper_bound == pytest.approx(multi.min(), rel=1e-6)
 
 
 def test_wcdiskmargin_full_dynamic_block_mimo():
@@ -468,6 +489,26 @@ def test_wcdiskmargin_full_dynamic_block_mimo():
     assert diskmargin(Lw, omega=om).upper_bound == pytest.approx(wc.upper_bound, rel=1e-9)
     samples, _ = usample(L, 6, seed=5, state_dimension=1, wmax=10.0)
     assert wc.lower_bound <= min(diskmargin(s, omega=om).upper_bound for s in samples)
+
+
+@pytest.mark.parametrize("method", ["random", "boundary"])
+def test_usample_never_below_the_certified_lower_bound_over_seeds(method):
+    # a seed sweep: 8 seeds × 25 samples of L = 2 (1 + 0.2 Δ)/(s(s + 1)) (‖Δ‖∞ ≤ 1, a
+    # unit ultidyn scaled by 0.2), each sample's margin at least wcdiskmargin's certified
+    # lower bound (no tolerance: the bound is a guarantee over the whole set, and every
+    # sample is in it)
+    from extender.uncertain_ops import usample
+
+    d = U.ultidyn("d", (1, 1), bound=0.2)
+    G = control.tf([2.0], [1.0, 1.0, 0.0], inputs="v", outputs="y")
+    L = U.assemble([G, d.block("u", "du"), U.combine("v", {"u": 1.0, "du": 1.0})],
+                   inputs=["u"], outputs=["y"])  # fmt: skip
+    om = np.logspace(-1, 1, 41)
+    lower = wcdiskmargin(L, omega=om).lower_bound
+    kw = {"state_dimension": 1} if method == "random" else {"method": "boundary", "wmin": 0.1}
+    for seed in range(8):
+        samples, _ = usample(L, 25, seed=seed, wmax=10.0, **kw)
+        assert min(diskmargin(s, omega=om).disk_margin for s in samples) >= lower
 
 
 def test_wcdiskmargin_nominally_unstable_is_zero():

@@ -195,6 +195,74 @@ def test_usample_dynamic_samples_are_in_the_set() -> None:
         U.usample(sys, 1, state_dimension=1, wmax=-1.0)
 
 
+def test_usample_boundary_samples_are_on_the_boundary() -> None:
+    # method="boundary": each ultidyn sample stable with H∞ norm at most the bound (SLICOT
+    # AB13DD through control.linfnorm, tol 1e-10: an independent computation), and on the
+    # ball's boundary: ‖Δ(jω)‖₂ = bound at every ω to 1e-12 relative (a few roundings of
+    # a first-order all-pass), rank one (σ₂ ≤ 1e-12 · σ₁: bound · α(jω) β(jω)ᵀ); seeded;
+    # one state for a 1×1 block and at most r + c − 1 for r×c; the samples agree with
+    # usubs of their values (1e-10, as above)
+    d = U.ultidyn("d", (2, 3), bound=0.4)
+    e = U.ultidyn("e", (1, 1), bound=1.0)
+    k = U.ureal("k", 2.0, percent=50)
+    G = control.ss(control.tf([1.0], [1.0, 1.0]))
+    sys = U.append(d, e * G * k)
+    kw = {"method": "boundary", "wmin": 0.1, "wmax": 10.0}
+    s1, v1 = U.usample(sys, 30, seed=4, **kw)
+    s2, v2 = U.usample(sys, 30, seed=4, **kw)
+    for a, b, va, vb in zip(s1, s2, v1, v2, strict=True):
+        np.testing.assert_array_equal(a.D, b.D)
+        np.testing.assert_array_equal(va["d"].A, vb["d"].A)
+        assert va["e"].nstates == 1 and va["d"].nstates <= 4
+        for name, bound in (("d", 0.4), ("e", 1.0)):
+            D = va[name]
+            assert np.all(np.linalg.eigvals(D.A).real < 0)
+            assert control.linfnorm(D, tol=1e-10)[0] <= bound * (1 + 1e-9)
+            sv = np.linalg.svd(_fr(D), compute_uv=False)  # (N, min(r, c))
+            np.testing.assert_allclose(sv[:, 0], bound, rtol=1e-12)
+            assert np.all(sv[:, 1:] <= 1e-12 * bound)
+        _close(_fr(a), _fr(U.usubs(sys, va)))
+    # the real parameter: half of the draws at an end of its range, the rest inside
+    ks = np.array([v["k"] for v in U.usample(k, 400, seed=2, method="boundary")[1]])
+    ends = np.isin(ks, [1.0, 3.0])
+    assert 160 <= ends.sum() <= 240 and np.all((ks >= 1.0) & (ks <= 3.0))
+    assert {1.0, 3.0} <= set(ks[ends].tolist())
+
+
+def test_usample_boundary_interpolates_uniform_phases_at_w0() -> None:
+    # wmin = wmax pins the interpolation frequency ω0: every 1×1 sample's value at jω0 has
+    # modulus bound (1e-12) and its phase is uniform on (−π, π]: 400 draws in 8 equal
+    # sectors, each holding 50 ± 25 (a binomial's standard deviation is 6.6: ±3.8σ, so a
+    # genuine uniform draw fails with probability below 1e-3; the seed makes it fixed).
+    # On a sampled plant (dt = 0.1 s, Nyquist 31.4 rad/s) ω0 = 2 rad/s is kept, the
+    # sample shares the period, and its value at e^{jω0 dt} (Tustin prewarped at ω0)
+    # has the same modulus
+    e = U.ultidyn("e", (1, 1), bound=0.3)
+    _, vals = U.usample(e, 400, seed=9, method="boundary", wmin=2.0, wmax=2.0)
+    z = np.array([complex(v["e"](2.0j)) for v in vals])
+    np.testing.assert_allclose(np.abs(z), 0.3, rtol=1e-12)
+    counts = np.histogram(np.angle(z), bins=8, range=(-math.pi, math.pi))[0]
+    assert counts.min() >= 25 and counts.max() <= 75
+    Gd = control.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 0.1)
+    sd, vd = U.usample(e * Gd, 5, seed=1, method="boundary", wmin=2.0, wmax=2.0)
+    assert all(s.dt == 0.1 and v["e"].dt == 0.1 for s, v in zip(sd, vd, strict=True))
+    zd = np.array([complex(v["e"](np.exp(2.0j * 0.1))) for v in vd])
+    np.testing.assert_allclose(np.abs(zd), 0.3, rtol=1e-12)
+    assert all(np.all(np.abs(np.linalg.eigvals(v["e"].A)) < 1) for v in vd)
+
+
+def test_usample_boundary_bad_options() -> None:
+    e = U.ultidyn("e", (1, 1), bound=0.3)
+    with pytest.raises(ValueError, match="method = 'edge'; expected 'random' or 'boundary'"):
+        U.usample(e, 1, method="edge")
+    with pytest.raises(ValueError, match="state_dimension = 1; expected None with"):
+        U.usample(e, 1, method="boundary", state_dimension=1)
+    with pytest.raises(ValueError, match=r"wmin = 20.0; expected a frequency in \(0, wmax"):
+        U.usample(e, 1, method="boundary", wmin=20.0, wmax=10.0)
+    with pytest.raises(ValueError, match="wmin = 0"):
+        U.usample(e, 1, wmin=0)
+
+
 def test_nominal_and_results_pickle() -> None:
     k = U.ureal("k", 2.0, percent=20)
     up = k * control.tf([1.0], [1.0, 1.0]) + k

@@ -536,14 +536,19 @@ def usubs(
     return UncertainPlant(P, blk, elements, sizes, dict(up.units))
 
 
-def _dynamic_sample(rng: np.random.Generator, el: ULTIDyn, wmax: float, dt: Any) -> Any:
+def _dynamic_sample(
+    rng: np.random.Generator, el: ULTIDyn, band: tuple[float, float, bool], dt: Any
+) -> Any:
     """g · x q(s) yᵀ (see :func:`usample`): one state, ‖·‖∞ = g ≤ bound."""
     x, y = rng.standard_normal(el.shape[0]), rng.standard_normal(el.shape[1])
     x, y = x / np.linalg.norm(x), y / np.linalg.norm(y)
     g = el.bound * rng.uniform()
-    a = wmax * 10.0 ** rng.uniform(-4.0, 0.0)
+    wmin, wmax, default_band = band
+    # the default band [wmax/1e4, wmax] as the draw always was (bit-equal samples)
+    span = 4.0 if default_band else float(np.log10(wmax / wmin))
+    a = wmax * 10.0 ** rng.uniform(-span, 0.0)
     sign = 1.0 if rng.uniform() < 0.5 else -1.0
-    discrete = bool(dt) and not isinstance(dt, bool) and dt > 0
+    discrete = _is_discrete(dt)
     if discrete:
         a = min(a, 0.9 * np.pi / float(dt))  # below Nyquist, where Tustin can place it
     # q(s) = sign·(a − s)/(a + s) = sign·(−1 + 2a/(s + a)); Δ = g x q yᵀ
@@ -555,26 +560,157 @@ def _dynamic_sample(rng: np.random.Generator, el: ULTIDyn, wmax: float, dt: Any)
     return sys
 
 
+def _is_discrete(dt: Any) -> bool:
+    return bool(dt) and not isinstance(dt, bool) and dt > 0
+
+
+def _allpass_column(phases: np.ndarray, mags: np.ndarray, w0: float) -> tuple[np.ndarray, ...]:
+    """(A, B, C, D) of the column q(s) with q_i(s) = m_i · s_i (a_i − s)/(a_i + s), one
+    state per entry, and q_i(jω0) = m_i e^{jφ_i}: |q_i(jω)| = m_i at every ω.
+
+    The phase of (a − jω)/(a + jω) is −2 atan(ω/a), onto (−π, 0) as a runs over (0, ∞);
+    the sign s_i = −1 adds π: φ ∈ (−π, 0) takes s = +1, a = ω0 / tan(−φ/2); φ ∈ [0, π]
+    takes s = −1, a = ω0 / tan((π − φ)/2). A phase within 1e-9 of 0 or π gives the
+    static gain ±m_i (no state: its pole would leave every sensible scale).
+    """
+    n = phases.size
+    poles, signs, dyn = np.zeros(n), np.ones(n), np.zeros(n, dtype=bool)
+    for i, phi in enumerate(np.angle(np.exp(1j * phases))):  # wrapped into (−π, π]
+        if abs(phi) < 1e-9 or abs(abs(phi) - np.pi) < 1e-9:
+            signs[i] = 1.0 if abs(phi) < 1e-9 else -1.0
+            continue
+        signs[i], half = (1.0, -phi / 2.0) if phi < 0 else (-1.0, (np.pi - phi) / 2.0)
+        poles[i], dyn[i] = w0 / np.tan(half), True
+    k = int(dyn.sum())
+    # s (a − s)/(a + s) = s (−1 + 2a/(s + a)): a diagonal of first-order states
+    A = np.diag(-poles[dyn])
+    B = np.eye(n)[dyn].reshape(k, n)
+    C = (np.eye(n)[:, dyn] * (2.0 * poles[dyn] * signs[dyn] * mags[dyn])).reshape(n, k)
+    D = np.diag(np.where(dyn, -1.0, 1.0) * signs * mags)
+    return A, B, C, D
+
+
+def _unit_complex(rng: np.random.Generator, n: int) -> np.ndarray:
+    """A complex unit vector uniform on the sphere of C^n (a normalised complex Gaussian)."""
+    v = rng.standard_normal(n) + 1j * rng.standard_normal(n)
+    return v / np.linalg.norm(v)
+
+
+def _boundary_sample(
+    rng: np.random.Generator, el: ULTIDyn, band: tuple[float, float, bool], dt: Any
+) -> control.StateSpace:
+    """A Δ on the ball's boundary: ‖Δ(jω)‖ = bound at every ω, Δ(jω0) = bound · u vᴴ.
+
+    ω0 log-uniform in [wmin, wmax] (clipped below 0.9 of Nyquist on a sampled plant),
+    u, v uniform complex unit vectors (a uniform phase for a 1×1 block). The worst Δ of
+    a full complex block at one frequency is rank one, bound · u vᴴ (the μ lower bound's
+    maximiser), and by the maximum modulus principle a worst case over ‖Δ‖∞ ≤ bound lies
+    on |Δ(jω)| = bound; a real stable Δ(s) = bound · α(s) β(s)ᵀ interpolates it, α and β
+    columns of first-order all-passes scaled by |u_i|, |v_j| (the construction of the
+    μ lower bound's Δ in Packard & Doyle, 1993, and of MATLAB's ``wcgain`` worst case).
+    u vᴴ is unchanged by u → u c, v → v c (|c| = 1): v_0 made real and ≥ 0 saves a state,
+    so a 1×1 sample has one state and an r×c one at most r + c − 1.
+    """
+    wmin, wmax, _ = band
+    discrete = _is_discrete(dt)
+    if discrete:
+        wmax = min(wmax, 0.9 * np.pi / float(dt))
+        wmin = min(wmin, wmax)
+    w0 = float(np.exp(rng.uniform(np.log(wmin), np.log(wmax))))
+    u, v = _unit_complex(rng, el.shape[0]), _unit_complex(rng, el.shape[1])
+    c = np.exp(-1j * np.angle(v[0]))
+    u, v = u * c, v * c
+    # Δ(jω0) = bound · u vᴴ: α_i(jω0) = u_i, β_j(jω0) = conj(v_j)
+    Aa, Ba, Ca, Da = _allpass_column(np.angle(u), el.bound * np.abs(u), w0)
+    Ab, Bb, Cb, Db = _allpass_column(-np.angle(v), np.abs(v), w0)
+    # Δ = α(s) β(s)ᵀ: the row β (c inputs to one scalar m = Σ β_j u_j), then the column α
+    # (m to r outputs), in series: x = [x_α; x_β]
+    Ca_r, Da_r = Ca, Da @ np.ones((el.shape[0], 1))  # column α: r×1
+    Ba_r = Ba @ np.ones((el.shape[0], 1))
+    Cb_r, Db_r = np.ones((1, el.shape[1])) @ Cb, np.ones((1, el.shape[1])) @ Db  # row β: 1×c
+    A = np.block([[Aa, Ba_r @ Cb_r], [np.zeros((Ab.shape[0], Aa.shape[0])), Ab]])
+    B = np.vstack([Ba_r @ Db_r, Bb])
+    C = np.hstack([Ca_r, Da_r @ Cb_r])
+    sys = control.ss(A, B, C, Da_r @ Db_r)
+    if discrete:
+        # Tustin prewarped at ω0 keeps the value at ω0 and maps jR onto the unit circle:
+        # |Δ(e^{jωT})| is still bound at every ω, the poles inside the unit circle
+        sys = control.c2d(sys, float(dt), method="tustin", prewarp_frequency=w0)
+    return sys
+
+
+def _check_in_ball(sys: control.StateSpace, el: ULTIDyn) -> None:
+    """Every dynamic sample verified stable with ‖Δ‖∞ ≤ bound (1 + 1e-9) (SLICOT AB13DD
+    through ``control.linfnorm``, tol 1e-10), so that no sample leaves the set."""
+    if sys.nstates:
+        eig = np.linalg.eigvals(sys.A)
+        stable = np.all(np.abs(eig) < 1.0) if _is_discrete(sys.dt) else np.all(eig.real < 0)
+        norm = float(control.linfnorm(sys, tol=1e-10)[0]) if stable else np.inf
+    else:
+        norm = float(np.linalg.norm(sys.D, 2))
+    if not norm <= el.bound * (1 + 1e-9):
+        raise RuntimeError(
+            f"usample: the sample of {el.name!r} has H-infinity norm {norm!r} (unstable: inf);"
+            f" expected at most its bound {el.bound!r}: a defect of the sampler, please report"
+        )
+
+
+def _real_draw(rng: np.random.Generator, method: str, lo: float, hi: float) -> float:
+    """A real parameter's value: uniform in [lo, hi]; with ``"boundary"``, half of the
+    draws at an end (either, equally likely), where a worst case monotone in the
+    parameter lies, the other half uniform so that an interior worst case is reached."""
+    if method == "boundary" and rng.uniform() < 0.5:
+        return float(lo if rng.uniform() < 0.5 else hi)
+    return float(rng.uniform(lo, hi))
+
+
+def _sample_band(wmin: object, wmax: object) -> tuple[float, float, bool]:
+    """(wmin, wmax, default?) checked: 0 < wmin <= wmax < inf (rad/s)."""
+    if isinstance(wmax, bool) or not isinstance(wmax, _NUMBER) or not 0 < wmax < np.inf:
+        raise ValueError(f"usample: wmax = {wmax!r}; expected a finite frequency > 0 (rad/s)")
+    if wmin is None:
+        return float(wmax) / 1e4, float(wmax), True
+    if isinstance(wmin, bool) or not isinstance(wmin, _NUMBER) or not 0 < wmin <= wmax:
+        raise ValueError(
+            f"usample: wmin = {wmin!r}; expected a frequency in (0, wmax = {wmax!r}] (rad/s)"
+        )
+    return float(wmin), float(wmax), False
+
+
 def usample(
     usys: object,
     n: int = 1,
     *,
     seed: int = 0,
-    state_dimension: int = 0,
+    state_dimension: int | None = None,
     wmax: float = 100.0,
+    wmin: float | None = None,
+    method: str = "random",
 ) -> tuple[list[control.StateSpace], list[dict[str, Any]]]:
     """Random samples of an uncertain system (MATLAB ``usample``), reproducible by ``seed``.
 
     Each ``ureal`` is drawn uniformly in [lo, hi]; each ``ucomplex`` uniformly on its
     disk's real diameter (a python-control StateSpace is real; MATLAB's complex samples
-    are not representable); each ``ultidyn`` Δ, with ``state_dimension=0``, as a real
-    static matrix of random direction and gain uniform in [0, bound]; with
-    ``state_dimension=1`` (MATLAB's default ``SampleStateDimension``), as the one-state
-    system g · q(s) · x yᵀ: x, y random real unit vectors, g uniform in [0, bound], q a
-    first-order all-pass ±(a − s)/(a + s) of random sign with its pole a log-uniform in
-    [wmax/1e4, wmax] rad/s (``‖Δ‖∞ = g``: a member of the set whose phase at a given
-    frequency covers (−π, π]; on a sampled plant the Tustin map of it, prewarped so that
-    the pole stays a rad/s).
+    are not representable). Each ``ultidyn`` Δ (shape r×c, ‖Δ‖∞ ≤ bound):
+
+    - ``method="random"`` (default, MATLAB's kind of draw: random systems scaled into the
+      ball), with ``state_dimension=0`` (or None), a real static matrix of random
+      direction and gain uniform in [0, bound]; with ``state_dimension=1`` (MATLAB's
+      default ``SampleStateDimension``), the one-state system g · q(s) · x yᵀ: x, y random
+      real unit vectors, g uniform in [0, bound], q a first-order all-pass
+      ±(a − s)/(a + s) of random sign with its pole a log-uniform in [wmin, wmax] rad/s
+      (``‖Δ‖∞ = g``; on a sampled plant the Tustin map of it, prewarped so that the pole
+      stays a rad/s). Most of these lie inside the ball, away from the worst cases.
+    - ``method="boundary"``: samples on the ball's boundary, where the worst cases are
+      (maximum modulus principle): ‖Δ(jω)‖ = bound at every ω and Δ(jω0) = bound · u vᴴ
+      at an interpolation frequency ω0 log-uniform in [wmin, wmax], u and v uniform
+      complex unit vectors (for a 1×1 block a uniform phase e^{jθ}). Realised as
+      bound · α(s) β(s)ᵀ, α and β columns of first-order all-passes: one state for a
+      1×1 block, at most r + c − 1 for r×c (``state_dimension`` must be left None). On a
+      sampled plant ω0 stays below 0.9 of Nyquist and the sample is the Tustin map
+      prewarped at ω0 (still on the boundary).
+
+    Every dynamic sample is verified stable with H∞ norm ≤ bound · (1 + 1e-9).
 
     Parameters
     ----------
@@ -583,10 +719,16 @@ def usample(
         Number of samples, >= 1.
     seed : int
         Seed of ``numpy.random.default_rng``: the same seed gives the same samples.
-    state_dimension : {0, 1}
-        States of each ``ultidyn`` sample (0: a static matrix).
+    state_dimension : {None, 0, 1}
+        States of each ``ultidyn`` sample with ``method="random"`` (None or 0: a static
+        matrix).
     wmax : float
-        Largest pole (rad/s) of a dynamic sample (MATLAB's ``usample(..., wmax)``).
+        Largest pole (``"random"``) or interpolation frequency (``"boundary"``) of a
+        dynamic sample, rad/s (MATLAB's ``usample(..., wmax)``).
+    wmin : float, optional
+        Smallest one, rad/s, in (0, wmax]; default wmax / 1e4.
+    method : {"random", "boundary"}
+        How ``ultidyn`` blocks are drawn (above); ``ureal`` and ``ucomplex`` alike.
 
     Returns
     -------
@@ -595,20 +737,36 @@ def usample(
     values : list of dict
         The element values of each sample, in the elements' units.
 
+    Raises
+    ------
+    ValueError
+        A bad ``n``, ``state_dimension``, ``wmin``, ``wmax`` or ``method``.
+
     Examples
     --------
-    >>> from extender.uncertain import ureal
+    >>> from extender.uncertain import ureal, ultidyn
     >>> k = ureal("k", 2.0, percent=20)
     >>> sys, vals = usample(1 / k, 3, seed=1)
     >>> all(abs(float(s.D[0, 0]) - 1 / v["k"]) < 1e-12 for s, v in zip(sys, vals))
     True
+    >>> d = ultidyn("d", (2, 2), bound=0.5)
+    >>> _, vals = usample(d, 2, seed=0, method="boundary", wmin=0.1, wmax=10.0)
+    >>> D = vals[0]["d"]                    # a stable system on the boundary of the ball
+    >>> [round(float(np.linalg.norm(D(1j * w), 2)), 12) for w in (0.0, 1.0, 1e3)]
+    [0.5, 0.5, 0.5]
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"usample: n = {n!r}; expected an integer >= 1")
-    if isinstance(state_dimension, bool) or state_dimension not in (0, 1):
-        raise ValueError(f"usample: state_dimension = {state_dimension!r}; expected 0 or 1")
-    if isinstance(wmax, bool) or not isinstance(wmax, _NUMBER) or not 0 < wmax < np.inf:
-        raise ValueError(f"usample: wmax = {wmax!r}; expected a finite frequency > 0 (rad/s)")
+    if method not in ("random", "boundary"):
+        raise ValueError(f"usample: method = {method!r}; expected 'random' or 'boundary'")
+    allowed = (None, 0, 1) if method == "random" else (None,)
+    if isinstance(state_dimension, bool) or state_dimension not in allowed:
+        raise ValueError(
+            f"usample: state_dimension = {state_dimension!r}; expected "
+            + ("None, 0 or 1" if method == "random" else "None with method='boundary' "
+               "(a boundary sample has one state per all-pass entry)")
+        )  # fmt: skip
+    band = _sample_band(wmin, wmax)
     up = uss(usys)
     dt = up.P.dt
     rng = np.random.default_rng(seed)
@@ -617,14 +775,18 @@ def usample(
         vals: dict[str, Any] = {}
         for el in up.elements:
             if isinstance(el, UReal):
-                vals[el.name] = float(rng.uniform(el.lo, el.hi))
+                vals[el.name] = _real_draw(rng, method, el.lo, el.hi)
             elif isinstance(el, UComplex):
-                vals[el.name] = float(el.nominal + el.radius * rng.uniform(-1.0, 1.0))
-            elif state_dimension == 0:
+                vals[el.name] = float(el.nominal + el.radius * _real_draw(rng, method, -1, 1))
+            elif method == "boundary":
+                vals[el.name] = _boundary_sample(rng, el, band, dt)
+                _check_in_ball(vals[el.name], el)
+            elif not state_dimension:
                 M = rng.standard_normal(el.shape)
                 vals[el.name] = M / np.linalg.norm(M, 2) * el.bound * rng.uniform()
             else:
-                vals[el.name] = _dynamic_sample(rng, el, float(wmax), dt)
+                vals[el.name] = _dynamic_sample(rng, el, band, dt)
+                _check_in_ball(vals[el.name], el)
         samples.append(usubs(up, vals))
         values.append(vals)
     return samples, values  # type: ignore[return-value]
