@@ -606,8 +606,9 @@ def _boundary_sample(
     a full complex block at one frequency is rank one, bound · u vᴴ (the μ lower bound's
     maximiser), and by the maximum modulus principle a worst case over ‖Δ‖∞ ≤ bound lies
     on |Δ(jω)| = bound; a real stable Δ(s) = bound · α(s) β(s)ᵀ interpolates it, α and β
-    columns of first-order all-passes scaled by |u_i|, |v_j| (the construction of the
-    μ lower bound's Δ in Packard & Doyle, 1993, and of MATLAB's ``wcgain`` worst case).
+    columns of first-order all-passes scaled by |u_i|, |v_j| (the construction in the
+    necessity proof of the small-gain theorem, Zhou, Doyle & Glover, *Robust and Optimal
+    Control*, 1996; hand-written: python-control has no such interpolant).
     u vᴴ is unchanged by u → u c, v → v c (|c| = 1): v_0 made real and ≥ 0 saves a state,
     so a 1×1 sample has one state and an r×c one at most r + c − 1.
     """
