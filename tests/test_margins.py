@@ -516,12 +516,12 @@ def test_usample_never_below_the_certified_lower_bound_over_seeds(method):
         assert min(diskmargin(s, omega=om).disk_margin for s in samples) >= lower
 
 
-@pytest.mark.slow  # 200 multiloop (μ) disk margins of 2×2 loops: 2-6 min on the shared machine
+@pytest.mark.slow  # 200 multiloop (μ) disk margins of 2×2 loops: 231 s CPU (10.5 min wall, loaded)
 def test_wcdiskmargin_full_dynamic_block_mimo_brackets_boundary_samples():
     # issue 24's criterion on the full-block case: lower ≤ min over 200 boundary samples
     # of each sample's multiloop margin (its attained upper bound, ≥ its true margin) ≤
-    # 1.02 × upper (measured: 1.0177 × upper with seed 5; the default random draws:
-    # 1.0652 ×)
+    # 1.02 × upper (measured: 1.0177 × upper with seed 5, 1.0181 × with seed 6; the
+    # default random draws: 1.0652 ×; 100 boundary samples reach only 1.029-1.030 ×)
     from extender.uncertain_ops import usample
 
     L = _full_block_loop()
