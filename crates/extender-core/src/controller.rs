@@ -260,6 +260,14 @@ impl Controller {
         self.conditionable = false;
     }
 
+    /// Reads every matrix and vector a [`step`](Self::step) reads and returns their
+    /// sum (meaningless: it is for `std::hint::black_box`), so that a real-time loop
+    /// can bring them into cache before its deadline (`arm_loop`'s warm-up).
+    pub fn touch(&self) -> f64 {
+        let mats = self.ab_blocks.iter().chain(&self.cd).chain(&self.z);
+        mats.chain(&self.u_min).chain(&self.u_max).sum()
+    }
+
     /// One sample: returns u[k] and advances the state.
     ///
     /// A non-finite entry in `y`, or a step whose output would be non-finite

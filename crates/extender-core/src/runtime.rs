@@ -523,7 +523,25 @@ pub struct RunStats {
     pub stopped: bool,
     /// Wall-clock duration, s.
     pub wall_s: f64,
+    /// The overruns one by one (realtime only): the first [`OVERRUN_LOG`] of them, for
+    /// matching against a stall probe ([`crate::stall_probe`]); later ones are counted
+    /// in `overruns` only.
+    pub overrun_events: Vec<OverrunEvent>,
 }
+
+/// One overrun: the deadline missed and when the loop woke, CLOCK_MONOTONIC ns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OverrunEvent {
+    /// The deadline the loop should have woken at, ns.
+    pub deadline_ns: u64,
+    /// When it woke, ns (more than one period after `deadline_ns`).
+    pub wake_ns: u64,
+    /// Deadlines skipped at this wake-up.
+    pub missed: u64,
+}
+
+/// How many overruns a run keeps one by one (preallocated: 4096 × 24 bytes).
+pub const OVERRUN_LOG: usize = 4096;
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
@@ -585,6 +603,9 @@ pub(crate) trait LoopBody {
     fn done(&self) -> bool {
         false
     }
+    /// Real time only, in the spin before a deadline: touch what the next sample will
+    /// read (code and data) without changing any state the sample's result depends on.
+    fn warm(&mut self) {}
 }
 
 /// The loop both runs share: the stop check, the deadline wait in real time,
@@ -593,6 +614,10 @@ pub(crate) fn drive<B: LoopBody>(body: &mut B, cfg: &LoopConfig, stop: &AtomicBo
     let mut jitter = Histogram::new(20_000);
     let mut compute = Histogram::new(20_000);
     let stop_fn = || stop.load(Ordering::Relaxed);
+    let mut events = Vec::with_capacity(if cfg.realtime { OVERRUN_LOG } else { 0 });
+    if cfg.realtime {
+        crate::timing::prefault_stack();
+    }
     let mut timer = PeriodicTimer::new(cfg.period_ns, cfg.spin_ns);
     let wall0 = now_ns();
     let mut stopped = false;
@@ -604,8 +629,15 @@ pub(crate) fn drive<B: LoopBody>(body: &mut B, cfg: &LoopConfig, stop: &AtomicBo
             break;
         }
         let (t0, missed) = if cfg.realtime {
-            let w = timer.wait(&stop_fn);
+            let w = timer.wait_warm(&stop_fn, &mut || body.warm());
             jitter.record_ns(w.late_ns);
+            if w.missed > 0 && events.len() < events.capacity() {
+                events.push(OverrunEvent {
+                    deadline_ns: w.now_ns - w.late_ns,
+                    wake_ns: w.now_ns,
+                    missed: w.missed,
+                });
+            }
             (w.now_ns, w.missed)
         } else {
             (now_ns(), 0)
@@ -629,6 +661,7 @@ pub(crate) fn drive<B: LoopBody>(body: &mut B, cfg: &LoopConfig, stop: &AtomicBo
         latched,
         stopped,
         wall_s: (now_ns() - wall0) as f64 * 1e-9,
+        overrun_events: events,
     }
 }
 

@@ -62,6 +62,28 @@ pub struct Wake {
     pub missed: u64,
 }
 
+/// The least time left before a deadline for [`PeriodicTimer::wait_warm`] to warm the
+/// loop, ns: a warm-up costs a few µs (one sample's reads without its writes), so with
+/// 50 µs left it cannot push the wake-up past the deadline.
+pub const WARM_MARGIN_NS: u64 = 50_000;
+
+/// Touches `bytes` of the calling thread's stack once (before a real-time loop), so
+/// that its pages are mapped (and locked, after `mlockall(MCL_FUTURE)`) before the
+/// first deadline instead of faulting inside a timed sample.
+#[inline(never)]
+pub fn prefault_stack() {
+    let mut buf = [0u8; PREFAULT_STACK_BYTES];
+    // one write per 4 KiB page; black_box keeps the writes
+    for i in (0..buf.len()).step_by(4096) {
+        buf[i] = 1;
+    }
+    std::hint::black_box(&mut buf);
+}
+
+/// How much stack [`prefault_stack`] touches: 256 KiB, far more than a sample uses
+/// (its records are a few KiB) and far less than the 8 MiB main-thread stack.
+pub const PREFAULT_STACK_BYTES: usize = 256 * 1024;
+
 /// A periodic timer on absolute deadlines with an optional final spin.
 #[derive(Debug, Clone)]
 pub struct PeriodicTimer {
@@ -102,12 +124,25 @@ impl PeriodicTimer {
     /// deadline, then advances the deadline by one period, or skips ahead to the
     /// first deadline in the future if this one was missed by more than a period.
     pub fn wait(&mut self, stop: &dyn Fn() -> bool) -> Wake {
+        self.wait_warm(stop, &mut || {})
+    }
+
+    /// [`wait`](Self::wait), calling `warm` once after the sleep, before the spin, when
+    /// at least [`WARM_MARGIN_NS`] are left to the deadline: the loop's own code and data
+    /// are cache-cold after a sleep in which other processes ran on the CPU, and the
+    /// first touch of them costs inside the timed window (the 3-joint loop's compute
+    /// p50 was 13 µs in real time against 9 µs free-running, docs/realtime.md).
+    pub fn wait_warm(&mut self, stop: &dyn Fn() -> bool, warm: &mut dyn FnMut()) -> Wake {
         let deadline = self.next_ns;
         let before = now_ns();
         if before + self.spin_ns < deadline {
             sleep_until_ns(deadline - self.spin_ns, stop);
         }
         let mut now = now_ns();
+        if now + WARM_MARGIN_NS < deadline {
+            warm();
+            now = now_ns();
+        }
         // Spin on the clock itself, without `spin_loop()` (x86 PAUSE): in a KVM guest
         // a tight PAUSE loop triggers pause-loop exiting and the host may deschedule
         // the vCPU, the opposite of what the spin is for.

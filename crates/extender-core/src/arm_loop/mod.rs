@@ -75,4 +75,7 @@ pub trait ArmIo {
     fn truth(&self) -> Option<ArmTruth> {
         None
     }
+    /// Real time only, before a deadline: touch what the next read and write use,
+    /// changing nothing they return (a simulated plant evaluates its dynamics once).
+    fn warm(&mut self) {}
 }

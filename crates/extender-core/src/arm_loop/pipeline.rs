@@ -398,6 +398,23 @@ impl ArmPipeline {
         }
     }
 
+    /// Real time only, before a deadline: reads what the next [`step`](Self::step)
+    /// reads (the kinematics and gravity at the last pose, the nearest-pose search, the
+    /// active controller's matrices) into scratch the step overwrites first, so that
+    /// they are in cache at the deadline; the step's results are the same to the bit.
+    pub fn warm(&mut self) {
+        let n = self.n;
+        let zero = [0.0; MAX_JOINTS];
+        self.kin.eval(&self.q[..n], &zero[..n], &mut self.task);
+        let mut g = [0.0; MAX_JOINTS];
+        let _ = self.model.gravity(&self.q[..n], &mut g[..n]);
+        std::hint::black_box(&g);
+        self.bank.warm(&self.q[..n]);
+        for e in &self.est {
+            std::hint::black_box(e.filtered_acceleration());
+        }
+    }
+
     /// One sample: `frame` what the I/O returned (None: nothing new).
     pub fn step(&mut self, frame: Option<ArmFrame>) -> ArmSample {
         let mut s = ArmSample {

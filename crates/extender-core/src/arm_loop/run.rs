@@ -83,6 +83,11 @@ impl<P: ArmIo> LoopBody for ArmLoop<'_, '_, P> {
     fn done(&self) -> bool {
         self.pipeline.safety().latched().is_some()
     }
+
+    fn warm(&mut self) {
+        self.io.warm();
+        self.pipeline.warm();
+    }
 }
 
 /// Runs the arm's pipeline against `io` for `cfg.samples` samples, to a trip or to a

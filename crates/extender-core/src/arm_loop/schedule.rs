@@ -354,6 +354,12 @@ impl ControllerBank {
         let _ = self.members[to].controller.set_state(&self.x_new[..n2]);
     }
 
+    /// Reads the pose search and the active controller's matrices (pipeline's `warm`).
+    pub(super) fn warm(&self, q: &[f64]) {
+        std::hint::black_box(self.nearest(q));
+        std::hint::black_box(self.members[self.active].controller.touch());
+    }
+
     /// Faults of all members (a change trips the loop).
     pub(super) fn faults(&self) -> u64 {
         self.members.iter().map(|m| m.controller.faults()).sum()

@@ -417,6 +417,15 @@ impl ArmWorld {
         Ok(())
     }
 
+    /// Evaluates the dynamics once at the current state into the first RK4 stage's
+    /// scratch (which the next [`step`](Self::step) overwrites before reading), so
+    /// that the model's code and data are in cache when a real-time sample steps the
+    /// world: the results of every later call are the same to the bit (a test).
+    pub fn warm(&mut self) {
+        let zero = [0.0; MAX_JOINTS];
+        let _ = self.derivative(0, 0, self.t, &zero[..self.n]);
+    }
+
     /// One sample of `dt` s with the joint torques `tau` (N m) held: `substeps` RK4
     /// steps. Fails on a wrong length, a non-finite torque or a pose where M(q) is
     /// not positive definite.
@@ -509,6 +518,10 @@ impl ArmIo for ArmSimIo {
         self.world.tau_e(&mut t[..n]);
         self.tau_e = t;
         Ok(())
+    }
+
+    fn warm(&mut self) {
+        self.world.warm();
     }
 
     fn truth(&self) -> Option<ArmTruth> {
