@@ -53,6 +53,7 @@ pub mod rls;
 pub mod runtime;
 pub mod safety;
 pub mod sim;
+pub mod stall_probe;
 pub mod strict_json;
 #[cfg(any(test, feature = "testing"))]
 pub mod testing;

@@ -149,6 +149,12 @@ pub(super) struct RunArgs {
     /// Print one JSON object instead of the text summary.
     #[arg(long)]
     pub(super) json: bool,
+    /// With --realtime: run a stall probe on another CPU at nice NICE (default 19, the
+    /// lowest priority) that records clock gaps > 200 µs, and classify each overrun as a
+    /// guest-wide stall (the probe's CPU stalled too), not explained, or unobserved.
+    #[arg(long, value_name = "NICE", num_args = 0..=1, default_missing_value = "19",
+          allow_negative_numbers = true, value_parser = clap::value_parser!(i32).range(-20..=19))]
+    pub(super) stall_probe: Option<i32>,
     /// Also measure a naive thread::sleep(1 ms) loop for the same duration.
     #[arg(long)]
     pub(super) baseline_sleep: bool,

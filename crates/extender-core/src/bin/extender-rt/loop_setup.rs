@@ -4,6 +4,7 @@
 use super::args::{safety_flag, RunArgs};
 use extender_core::runtime::install_stop_handler;
 use extender_core::safety::SafetyConfig;
+use extender_core::stall_probe::{self, ProbeConfig, StallProbe};
 use extender_core::timing::{self, BaselineStats, RealtimeRequest, Setup};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -76,6 +77,30 @@ pub(super) fn start(a: &RunArgs) -> (u64, Vec<(&'static str, Setup)>, &'static A
         }
     }
     (spin_us, setup, stop)
+}
+
+/// `--stall-probe`: the probe on a CPU other than the loop's, started just before the
+/// loop (`None` without the flag). Refused without `--realtime` or without a second CPU.
+pub(super) fn start_probe(a: &RunArgs) -> Result<Option<StallProbe>, String> {
+    let Some(nice) = a.stall_probe else {
+        return Ok(None);
+    };
+    if !a.realtime {
+        return Err(format!("--stall-probe {nice} applies to a --realtime run (it explains overruns); expected --realtime with it"));
+    }
+    let loop_cpu = a.cpu.or_else(timing::default_rt_cpu);
+    let cpu = stall_probe::other_cpu(loop_cpu).ok_or_else(|| {
+        format!("--stall-probe: no CPU other than the loop's ({loop_cpu:?}) in this process's affinity mask; expected at least two CPUs")
+    })?;
+    let cfg = ProbeConfig {
+        cpu,
+        nice,
+        threshold_ns: stall_probe::DEFAULT_THRESHOLD_NS,
+        capacity: stall_probe::DEFAULT_CAPACITY,
+        loop_cpu,
+    };
+    let probe = StallProbe::start(cfg).map_err(|e| format!("--stall-probe: {e}"))?;
+    Ok(Some(probe))
 }
 
 /// `--baseline-sleep`: a plain sleep loop of the same period and length after

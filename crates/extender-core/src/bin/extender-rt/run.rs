@@ -3,7 +3,7 @@
 //! simulator or a plant over UDP.
 
 use super::args::{auth_from, resolve, run_samples, RunArgs, AMPLIFIER_RANGE_V};
-use super::loop_setup::{baseline, open_log, safety_from_flags, start};
+use super::loop_setup::{baseline, open_log, safety_from_flags, start, start_probe};
 use super::summary::{json_summary, print_summary, Finished, UdpReport};
 use extender_core::estimator::{DeadZone, EstimatorConfig};
 use extender_core::runtime::{
@@ -74,7 +74,9 @@ pub(super) fn cmd_run_extender(a: &RunArgs, file: &ControllerFile) -> Result<(),
     let mut log = log_file.map(CsvLog::new).transpose().map_err(log_err)?;
     let logref = log.as_mut().map(|l| l as &mut dyn RecordSink<LogRecord>);
     let plant = Plant { sim_cfg, auth };
+    let probe = start_probe(a)?;
     let (stats, udp) = plant.run(a, &mut pipeline, &lcfg, logref, stop)?;
+    let probe = probe.and_then(|p| p.stop());
     // Flush the log even after a stop request or a trip.
     if let Some(l) = log {
         l.finish().map_err(log_err)?;
@@ -87,6 +89,7 @@ pub(super) fn cmd_run_extender(a: &RunArgs, file: &ControllerFile) -> Result<(),
         setup,
         realtime: a.realtime,
         udp,
+        probe,
     };
     if a.json {
         let mut v = json_summary(&run);

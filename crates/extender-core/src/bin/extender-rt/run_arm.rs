@@ -3,7 +3,7 @@
 //! estimators and safety (`extender_core::arm_loop`).
 
 use super::args::{auth_from, resolve, run_samples, RunArgs, SimArgs};
-use super::loop_setup::{baseline, open_log, start};
+use super::loop_setup::{baseline, open_log, start, start_probe};
 use super::run::udp_config;
 use super::summary::{json_summary, print_summary, Finished};
 use extender_core::arm::kinematics::PlanarKinematics;
@@ -94,8 +94,9 @@ pub(super) fn cmd_run_arm(a: &RunArgs, path: &Path) -> Result<(), String> {
     };
     let names: Vec<String> = joints.iter().map(|j| j.name.clone()).collect();
     // the tally (and its borrow of the CSV log) ends here, before the log is flushed
-    let (st, per_joint, cart, udp) = {
+    let ((st, probe), per_joint, cart, udp) = {
         let mut tally = ArmTally::new(csv.as_mut().map(|l| l as &mut dyn RecordSink<ArmRecord>));
+        let probe = start_probe(a)?;
         let (st, udp) = match a.io.as_deref() {
             None => {
                 let world = arm_world(&a.sim, &a.push, a.person.as_deref(), &mf, &kin)?;
@@ -111,9 +112,10 @@ pub(super) fn cmd_run_arm(a: &RunArgs, path: &Path) -> Result<(), String> {
                 (st, Some((*io.stats(), io.failure().map(|f| f.to_string()))))
             }
         };
+        let probe = probe.and_then(|p| p.stop());
         let per_joint = joint_report(&tally, &names, &st.saturated);
         (
-            st,
+            (st, probe),
             per_joint,
             (tally.cartesian_rms_error(), tally.f_e_abs_max),
             udp,
@@ -134,6 +136,7 @@ pub(super) fn cmd_run_arm(a: &RunArgs, path: &Path) -> Result<(), String> {
         setup,
         realtime: a.realtime,
         udp,
+        probe,
     };
     let trip_text = trip.map(|t| {
         let joint = t.joint.map_or("-".to_string(), |j| joints[j].name.clone());

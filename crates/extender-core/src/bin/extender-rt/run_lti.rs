@@ -1,7 +1,7 @@
 //! `run --plant lti:FILE`: the controller against the user's discrete LTI plant.
 
 use super::args::{run_samples, RunArgs};
-use super::loop_setup::{baseline, open_log, safety_from_flags, start};
+use super::loop_setup::{baseline, open_log, safety_from_flags, start, start_probe};
 use super::summary::{json_summary, print_summary, Finished};
 use extender_core::lti_loop::{
     lti_csv_columns, run_lti_loop, LtiCsvLog, LtiLoop, LtiOptions, LtiSink, Signal,
@@ -65,7 +65,9 @@ pub(super) fn cmd_run_lti(a: &RunArgs, file: &ControllerFile, path: &Path) -> Re
         None => None,
     };
     let logref = log.as_mut().map(|l| l as &mut dyn LtiSink);
+    let probe = start_probe(a)?;
     let stats = run_lti_loop(&mut lp, &lcfg, logref, stop);
+    let probe = probe.and_then(|p| p.stop());
     if let Some(l) = log {
         l.finish().map_err(|e| log_err(e.to_string()))?;
     }
@@ -76,6 +78,7 @@ pub(super) fn cmd_run_lti(a: &RunArgs, file: &ControllerFile, path: &Path) -> Re
         setup,
         realtime: a.realtime,
         udp: None,
+        probe,
     };
     report(a, path, dt, &plant, &lp, &run);
     Ok(())

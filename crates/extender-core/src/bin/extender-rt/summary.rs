@@ -1,6 +1,7 @@
 //! The run report: one JSON object (`--json`) or the text summary.
 
 use extender_core::runtime::RunStats;
+use extender_core::stall_probe::{attribute, classify, OverrunCause, ProbeReport};
 use extender_core::timing::{BaselineStats, Percentiles, Setup};
 use extender_core::udp::UdpStats;
 use std::io::Write as _;
@@ -26,6 +27,8 @@ pub(super) struct Finished {
     pub(super) realtime: bool,
     /// The UDP client's report (`--plant udp:` only).
     pub(super) udp: Option<UdpReport>,
+    /// The `--stall-probe` report, if any.
+    pub(super) probe: Option<ProbeReport>,
 }
 
 impl Finished {
@@ -88,6 +91,9 @@ pub(super) fn json_summary(run: &Finished) -> serde_json::Value {
             "plant_fault_frames": u.plant_fault_frames,
             "plant_failure": failure,
         });
+    }
+    if let Some(p) = &run.probe {
+        v["stall_probe"] = probe_json(p, s);
     }
     if let Some(b) = b {
         v["baseline_sleep"] = serde_json::json!({
@@ -161,6 +167,13 @@ pub(super) fn print_summary(run: &Finished, dt: f64) {
             let _ = writeln!(o, "plant failure  {why}");
         }
     }
+    if let Some(p) = &run.probe {
+        let _ = writeln!(
+            o,
+            "stall probe    {}",
+            probe_json(p, s)["summary"].as_str().unwrap_or("")
+        );
+    }
     if let Some(b) = b {
         let p = b.period_error_us;
         let _ = writeln!(
@@ -169,4 +182,98 @@ pub(super) fn print_summary(run: &Finished, dt: f64) {
             b.cycles, p.p50, p.p99, p.p999, p.max, b.drift_ms, b.missed
         );
     }
+}
+
+/// How many not-explained overruns the report lists one by one.
+const NOT_EXPLAINED_LISTED: usize = 20;
+
+/// The `--stall-probe` report: what the probe saw and each overrun's class.
+fn probe_json(p: &ProbeReport, s: &RunStats) -> serde_json::Value {
+    let clean = || p.gaps.iter().filter(|g| !g.switched);
+    let stall_max = clean().map(|g| g.len_ns()).max().unwrap_or(0);
+    let stall_total: u64 = clean().map(|g| g.len_ns()).sum();
+    let switched: u64 = p
+        .gaps
+        .iter()
+        .filter(|g| g.switched)
+        .map(|g| g.len_ns())
+        .sum();
+    let span = (p.span_ns.1 - p.span_ns.0).max(1);
+    let a = attribute(&s.overrun_events, p);
+    let not_logged = s.overruns - a.missed;
+    let listed: Vec<serde_json::Value> = s
+        .overrun_events
+        .iter()
+        .filter(|e| classify(e, p) == OverrunCause::NotExplained)
+        .take(NOT_EXPLAINED_LISTED)
+        .map(|e| {
+            serde_json::json!({
+                "t_s": e.deadline_ns.saturating_sub(p.span_ns.0) as f64 * 1e-9,
+                "late_us": (e.wake_ns - e.deadline_ns) as f64 * 1e-3,
+                "missed": e.missed,
+            })
+        })
+        .collect();
+    let summary = format!(
+        "CPU {} nice {}: {} stalls > {} µs (max {:.2} ms, total {:.1} ms), switched out {:.1} % of the run; overruns {}: guest stall {}, vCPU steal {}, not explained {}, unobserved {}{}",
+        p.config.cpu,
+        p.config.nice,
+        clean().count(),
+        p.config.threshold_ns / 1000,
+        stall_max as f64 * 1e-6,
+        stall_total as f64 * 1e-6,
+        100.0 * switched as f64 / span as f64,
+        s.overruns,
+        a.guest_stall,
+        a.vcpu_steal,
+        a.not_explained,
+        a.unobserved,
+        if not_logged > 0 { format!(", not logged {not_logged}") } else { String::new() },
+    );
+    serde_json::json!({
+        "cpu": p.config.cpu,
+        "nice": p.config.nice,
+        "threshold_us": p.config.threshold_ns as f64 * 1e-3,
+        "setup": p.setup.iter().map(|(_, x)| x.to_string()).collect::<Vec<_>>(),
+        "gaps": p.gaps.len(),
+        "gaps_dropped": p.dropped,
+        "stalls": clean().count(),
+        "stall_max_us": stall_max as f64 * 1e-3,
+        "stall_total_ms": stall_total as f64 * 1e-6,
+        "switched_out_ms": switched as f64 * 1e-6,
+        "watched_fraction": 1.0 - switched as f64 / span as f64,
+        "steal_samples": p.steal.len(),
+        "loop_cpu_steal_ms": p.steal.last().zip(p.steal.first()).map(|(l, f)| (l.steal_ns - f.steal_ns) as f64 * 1e-6),
+        "steal_tick_ms": p.tick_ns as f64 * 1e-6,
+        "overruns": {
+            "total": s.overruns,
+            "events": a.events,
+            "guest_stall": a.guest_stall,
+            "vcpu_steal": a.vcpu_steal,
+            "not_explained": a.not_explained,
+            "unobserved": a.unobserved,
+            "not_logged": not_logged,
+        },
+        "not_explained_events": listed,
+        "longest_stalls": longest_stalls(p),
+        "summary": summary,
+    })
+}
+
+/// The probe's longest stalls (not switched out), in time order: t_s from the probe's
+/// start, len_us.
+fn longest_stalls(p: &ProbeReport) -> Vec<serde_json::Value> {
+    let mut clean: Vec<_> = p.gaps.iter().filter(|g| !g.switched).collect();
+    clean.sort_by_key(|g| std::cmp::Reverse(g.len_ns()));
+    clean.truncate(NOT_EXPLAINED_LISTED);
+    clean.sort_by_key(|g| g.start_ns);
+    clean
+        .iter()
+        .map(|g| {
+            serde_json::json!({
+                "t_s": (g.start_ns - p.span_ns.0) as f64 * 1e-9,
+                "len_us": g.len_ns() as f64 * 1e-3,
+            })
+        })
+        .collect()
 }
