@@ -1,7 +1,7 @@
 //! The arm's hot path allocates nothing: a counting global allocator around 1 000
 //! simulator steps and the model's calls (on the planar path arm3 loads with and on the
 //! general 3-D path), and 1 000 steps of the loop's world (arm, person, spring, 4 RK4
-//! substeps), after construction.
+//! substeps, each warmed up as the real-time loop does), after construction.
 
 use extender_core::arm::kinematics::PlanarKinematics;
 use extender_core::arm::{ArmModel, ArmSim};
@@ -75,6 +75,7 @@ fn arm_steps_allocate_nothing() {
             m.mass_matrix(sim.q(), &mut out9).unwrap();
             m.bias(sim.q(), sim.dq(), &mut out3).unwrap();
         }
+        world.warm(); // the real-time loop's warm-up before each deadline
         world.step(&[0.1 * t.sin(), 0.0, 0.0], 1e-3).unwrap();
     }
     let after = ALLOCS.load(Ordering::SeqCst);

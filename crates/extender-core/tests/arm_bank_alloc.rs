@@ -96,6 +96,7 @@ fn a_switching_bank_allocates_nothing_per_sample() {
         let up = if k <= 200 { k } else { 400 - k };
         let mut q = [0.0; MAX_JOINTS];
         q[..3].copy_from_slice(&[0.3005 + 0.001 * up as f64, -0.6, 0.3]);
+        p.warm(); // the real-time loop's warm-up before each deadline
         let s = p.step(Some(ArmFrame {
             seq: k,
             q,

@@ -790,3 +790,65 @@ fn the_arm_over_udp_reproduces_the_in_process_run_and_refuses_one_joint() {
     let stats = server.join().unwrap();
     assert_eq!((stats.sessions, stats.shape_refused), (0, 1));
 }
+
+/// The simulated arm, counting the real-time warm-ups it gets.
+struct Warmed {
+    io: ArmSimIo,
+    warms: u64,
+}
+
+impl ArmIo for Warmed {
+    fn read(&mut self) -> Result<Option<ArmFrame>, crate::io::IoError> {
+        self.io.read()
+    }
+    fn write(&mut self, tau: &[f64], seq: u64) -> Result<(), crate::io::IoError> {
+        self.io.write(tau, seq)
+    }
+    fn truth(&self) -> Option<ArmTruth> {
+        self.io.truth()
+    }
+    fn warm(&mut self) {
+        self.warms += 1;
+        self.io.warm();
+    }
+}
+
+#[test]
+fn the_real_time_warm_up_changes_no_number() {
+    // The same bank, arm, person and spring run free (no warm-up) and in real time
+    // (the world and the pipeline warmed in the spin before each deadline): every
+    // field of every sample is equal (f64 ==). 300 samples: 0.3 s of real time.
+    let person = || HumanProfile::parse("sine:20:6").unwrap();
+    let env = || ArmEnvironment::parse("spring:4000:1:0").unwrap();
+    let k0 = || diag(1.0, 1e-3, 0.8, 0.1);
+    let mk = || bank_pipeline(k0(), diag(0.99, 2e-3, 3.0, 0.2), [1.3, -0.6, 0.3], 0.02);
+    let (mut free, mut timed) = (mk(), mk());
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    run(&mut world(env(), person()), &mut free, 300, &mut a);
+    let mut io = Warmed {
+        io: world(env(), person()),
+        warms: 0,
+    };
+    let cfg = LoopConfig {
+        samples: 300,
+        realtime: true,
+        spin_ns: 400_000,
+        period_ns: 1_000_000,
+    };
+    b.reserve(300);
+    let st = run_arm_loop(
+        &mut io,
+        &mut timed,
+        &cfg,
+        Some(&mut b as &mut dyn RecordSink<ArmRecord>),
+        &AtomicBool::new(false),
+    );
+    assert_eq!(st.stats.samples, 300);
+    // a sample is warmed unless its sleep woke within 50 µs of the deadline
+    assert!(io.warms > 0, "never warmed");
+    assert!(a.iter().any(|r| r.sample.u[0].abs() > 1e-3), "exercised");
+    assert_eq!(a, b);
+    // the overruns, if the machine stalled, are logged one by one
+    let logged: u64 = st.stats.overrun_events.iter().map(|e| e.missed).sum();
+    assert_eq!(logged, st.stats.overruns);
+}
