@@ -233,6 +233,27 @@ def test_realtime_run_reports_statistics_and_the_baseline(rt_bin: Path, k_path: 
     assert out["baseline_sleep"]["drift_ms"] > 0
 
 
+def test_stall_probe_attributes_every_overrun(rt_bin: Path, k_path: Path) -> None:
+    """``--stall-probe``: each logged overrun gets exactly one class, the classes sum to
+    the run's overruns, and without ``--realtime`` the flag is refused by name."""
+    res = _run(
+        rt_bin, "run", "--controller", str(k_path), "--duration", "1", "--realtime",
+        "--spin-us", "100", "--json", "--stall-probe",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    p = out["stall_probe"]
+    assert p["nice"] == 19 and p["threshold_us"] == 200.0
+    o = p["overruns"]
+    assert o["total"] == out["overruns"]
+    classes = ("guest_stall", "vcpu_steal", "not_explained", "unobserved", "not_logged")
+    assert sum(o[c] for c in classes) == o["total"]
+    assert p["steal_samples"] > 0 and 0.0 <= p["watched_fraction"] <= 1.0
+    assert all(s["len_us"] > 200.0 for s in p["longest_stalls"])
+    bad = _run(rt_bin, "run", "--controller", str(k_path), "--duration", "1", "--stall-probe")
+    assert bad.returncode != 0 and "--stall-probe" in bad.stderr and "--realtime" in bad.stderr
+
+
 def test_sigint_stops_cleanly_and_flushes_the_log(
     rt_bin: Path, k_path: Path, tmp_path: Path
 ) -> None:
