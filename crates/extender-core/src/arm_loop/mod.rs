@@ -78,4 +78,6 @@ pub trait ArmIo {
     /// Real time only, before a deadline: touch what the next read and write use,
     /// changing nothing they return (a simulated plant evaluates its dynamics once).
     fn warm(&mut self) {}
+    /// Before a real-time run (allocation allowed): what [`warm`](Self::warm) needs.
+    fn prepare_warm(&mut self) {}
 }

@@ -4,7 +4,7 @@
 use super::log::ArmRecord;
 use super::pipeline::{ArmPipeline, ArmSample};
 use super::safety::Trip;
-use super::{ArmIo, ArmTruth};
+use super::{ArmFrame, ArmIo, ArmTruth};
 use crate::runtime::{drive, LoopBody, LoopConfig, RecordSink, RunStats};
 use crate::safety::{Fault, FaultCounts};
 use std::sync::atomic::AtomicBool;
@@ -26,6 +26,10 @@ pub(crate) struct ArmLoop<'a, 'l, P> {
     pipeline: &'a mut ArmPipeline,
     log: Option<&'a mut (dyn RecordSink<ArmRecord> + 'l)>,
     dt: f64,
+    /// Real time only: a copy of the pipeline the warm-up steps (see `warm`).
+    shadow: Option<ArmPipeline>,
+    /// The last frame read (the shadow's input).
+    last_frame: Option<ArmFrame>,
 }
 
 impl<P: ArmIo> LoopBody for ArmLoop<'_, '_, P> {
@@ -43,6 +47,9 @@ impl<P: ArmIo> LoopBody for ArmLoop<'_, '_, P> {
                 None
             }
         };
+        if frame.is_some() {
+            self.last_frame = frame;
+        }
         let seq = frame.map_or(self.pipeline.samples(), |f| f.seq);
         let truth = if self.log.is_some() {
             self.io.truth()
@@ -84,9 +91,18 @@ impl<P: ArmIo> LoopBody for ArmLoop<'_, '_, P> {
         self.pipeline.safety().latched().is_some()
     }
 
+    /// The real pipeline's data touched (state-neutral), and one whole sample of the
+    /// shadow pipeline on the last frame: after a sleep in which other processes ran
+    /// on the CPU the sample's code is cache-cold too, and only running it brings it
+    /// back (the data touch alone left the real-time p50 at 11-12 µs against 7 µs
+    /// with no sleep at all, docs/realtime.md). The shadow is the pipeline cloned
+    /// before the run and fed the real frames one sample late; its output goes nowhere.
     fn warm(&mut self) {
         self.io.warm();
         self.pipeline.warm();
+        if let (Some(sh), Some(f)) = (self.shadow.as_mut(), self.last_frame) {
+            std::hint::black_box(sh.step(Some(f)));
+        }
     }
 }
 
@@ -99,11 +115,17 @@ pub fn run_arm_loop<P: ArmIo>(
     log: Option<&mut dyn RecordSink<ArmRecord>>,
     stop: &AtomicBool,
 ) -> ArmRunStats {
+    if cfg.realtime {
+        io.prepare_warm();
+    }
+    let shadow = cfg.realtime.then(|| pipeline.clone());
     let mut body = ArmLoop {
         io,
         pipeline,
         log,
         dt: cfg.period_ns as f64 * 1e-9,
+        shadow,
+        last_frame: None,
     };
     let stats = drive(&mut body, cfg, stop);
     ArmRunStats {

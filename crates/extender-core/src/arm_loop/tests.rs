@@ -811,6 +811,9 @@ impl ArmIo for Warmed {
         self.warms += 1;
         self.io.warm();
     }
+    fn prepare_warm(&mut self) {
+        self.io.prepare_warm();
+    }
 }
 
 #[test]

@@ -476,6 +476,10 @@ pub struct ArmSimIo {
     dt: f64,
     seq: u64,
     tau_e: [f64; MAX_JOINTS],
+    /// The torques of the last write (the shadow's input), N m.
+    last_tau: [f64; MAX_JOINTS],
+    /// A copy of the world stepped in the warm-up (real time only, see `warm`).
+    shadow: Option<Box<ArmWorld>>,
 }
 
 impl ArmSimIo {
@@ -486,6 +490,8 @@ impl ArmSimIo {
             dt,
             seq: 0,
             tau_e: [0.0; MAX_JOINTS],
+            last_tau: [0.0; MAX_JOINTS],
+            shadow: None,
         }
     }
 
@@ -508,6 +514,8 @@ impl ArmIo for ArmSimIo {
     }
 
     fn write(&mut self, tau: &[f64], _seq: u64) -> Result<(), IoError> {
+        let k = tau.len().min(MAX_JOINTS);
+        self.last_tau[..k].copy_from_slice(&tau[..k]);
         self.world.step(tau, self.dt).map_err(|e| IoError::Socket {
             op: "step the simulated arm".into(),
             source: std::io::Error::other(e.to_string()),
@@ -520,8 +528,19 @@ impl ArmIo for ArmSimIo {
         Ok(())
     }
 
+    fn prepare_warm(&mut self) {
+        self.shadow = Some(Box::new(self.world.clone()));
+    }
+
+    /// The world's dynamics evaluated once (its data in cache), and a whole sample of
+    /// the shadow world stepped with the last torques: the step's code (16 dynamics
+    /// evaluations, the RK4 sums) runs once before the deadline, on the shadow's state,
+    /// never the world's.
     fn warm(&mut self) {
         self.world.warm();
+        if let Some(s) = self.shadow.as_mut() {
+            let _ = s.step(&self.last_tau[..self.world.n], self.dt);
+        }
     }
 
     fn truth(&self) -> Option<ArmTruth> {
