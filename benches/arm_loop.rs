@@ -6,7 +6,8 @@
 //! both on the planar dynamics and kinematics the arm loads with and on the general 3-D
 //! paths (`set_planar(false)`: the code before the planar path), and the one-joint
 //! loop's iteration (`benches/runtime.rs`'s) as the baseline, with the ratios printed
-//! at the end. The loop's own compute p99 comes from `extender-rt run
+//! at the end; and the real-time warm-up (`arm3_warm_up_in_the_spin`: spent in the
+//! spin before a deadline, not in the timed compute). The loop's own compute p99 comes from `extender-rt run
 //! --json` (`compute_us`); targets (issue 25): p99 < 20 µs.
 
 use criterion::{black_box, criterion_group, Criterion};
@@ -154,6 +155,19 @@ fn bench(c: &mut Criterion) {
     let (mut io, mut p) = arm_on(false);
     g.bench_function("arm3_iteration_general_path", |b| {
         b.iter(|| black_box(arm_iteration(&mut io, &mut p)))
+    });
+    // the real-time warm-up in the spin before each deadline (outside the timed
+    // compute): the data touch and one sample of the shadow world and pipeline
+    let (mut io, mut p) = arm();
+    io.prepare_warm();
+    let mut shadow = p.clone();
+    let frame = io.read().unwrap();
+    g.bench_function("arm3_warm_up_in_the_spin", |b| {
+        b.iter(|| {
+            io.warm();
+            p.warm();
+            black_box(shadow.step(black_box(frame)))
+        })
     });
     let (mut io1, mut p1) = one_joint();
     g.bench_function("one_joint_iteration_baseline", |b| {
