@@ -5,22 +5,24 @@
 use super::args::{auth_from, resolve, run_samples, RunArgs, SimArgs};
 use super::loop_setup::{baseline, open_log, start, start_probe};
 use super::run::udp_config;
-use super::summary::{json_summary, print_summary, Finished};
+use super::summary::{json_summary, print_summary, Finished, UdpReport};
 use extender_core::arm::kinematics::PlanarKinematics;
 use extender_core::arm::model_file;
 use extender_core::arm_loop::log::{ArmCsvLog, ArmRecord, ArmTally};
 use extender_core::arm_loop::safety::ArmSafetyConfig;
 use extender_core::arm_loop::schedule::{ControllerBank, DEFAULT_MARGIN, SWITCH_LOG};
 use extender_core::arm_loop::{
-    run_arm_loop, ArmEnvironment, ArmPipeline, ArmPipelineConfig, ArmSimIo, ArmWorld,
+    run_arm_loop, ArmEnvironment, ArmPipeline, ArmPipelineConfig, ArmRunStats, ArmSimIo, ArmWorld,
     ArmWorldConfig, Person,
 };
 use extender_core::estimator::EstimatorConfig;
 use extender_core::runtime::{LoopConfig, RecordSink};
 use extender_core::sim::HumanProfile;
+use extender_core::stall_probe::ProbeReport;
 use extender_core::udp::{Shape, UdpIo};
 use extender_core::Controller;
 use std::path::Path;
+use std::sync::atomic::AtomicBool;
 
 /// The arm's period, s (1 kHz).
 const DT: f64 = 1e-3;
@@ -96,23 +98,7 @@ pub(super) fn cmd_run_arm(a: &RunArgs, path: &Path) -> Result<(), String> {
     // the tally (and its borrow of the CSV log) ends here, before the log is flushed
     let ((st, probe), per_joint, cart, udp) = {
         let mut tally = ArmTally::new(csv.as_mut().map(|l| l as &mut dyn RecordSink<ArmRecord>));
-        let probe = start_probe(a)?;
-        let (st, udp) = match a.io.as_deref() {
-            None => {
-                let world = arm_world(&a.sim, &a.push, a.person.as_deref(), &mf, &kin)?;
-                let mut io = ArmSimIo::new(world, DT);
-                (
-                    run_arm_loop(&mut io, &mut pipeline, &lcfg, Some(&mut tally), stop),
-                    None,
-                )
-            }
-            Some(spec) => {
-                let mut io = connect_arm(a, spec, n)?;
-                let st = run_arm_loop(&mut io, &mut pipeline, &lcfg, Some(&mut tally), stop);
-                (st, Some((*io.stats(), io.failure().map(|f| f.to_string()))))
-            }
-        };
-        let probe = probe.and_then(|p| p.stop());
+        let (st, udp, probe) = run_on_plant(a, &mf, &kin, &mut pipeline, &lcfg, &mut tally, stop)?;
         let per_joint = joint_report(&tally, &names, &st.saturated);
         (
             (st, probe),
@@ -182,6 +168,41 @@ pub(super) fn cmd_run_arm(a: &RunArgs, path: &Path) -> Result<(), String> {
         );
     }
     Ok(())
+}
+
+/// Runs the loop on the simulated arm or over UDP (`--io`), with the stall probe
+/// (`--stall-probe`) watching just the loop: the statistics, the UDP client's report
+/// and the probe's.
+fn run_on_plant(
+    a: &RunArgs,
+    mf: &model_file::ArmModelFile,
+    kin: &PlanarKinematics,
+    pipeline: &mut ArmPipeline,
+    lcfg: &LoopConfig,
+    tally: &mut ArmTally<'_>,
+    stop: &'static AtomicBool,
+) -> Result<(ArmRunStats, Option<UdpReport>, Option<ProbeReport>), String> {
+    let log = Some(tally as &mut dyn RecordSink<ArmRecord>);
+    let (st, udp, probe) = match a.io.as_deref() {
+        None => {
+            let world = arm_world(&a.sim, &a.push, a.person.as_deref(), mf, kin)?;
+            let mut io = ArmSimIo::new(world, DT);
+            let probe = start_probe(a)?;
+            (
+                run_arm_loop(&mut io, pipeline, lcfg, log, stop),
+                None,
+                probe,
+            )
+        }
+        Some(spec) => {
+            let mut io = connect_arm(a, spec, mf.model.dof())?;
+            let probe = start_probe(a)?;
+            let st = run_arm_loop(&mut io, pipeline, lcfg, log, stop);
+            let udp = (*io.stats(), io.failure().map(|f| f.to_string()));
+            (st, Some(udp), probe)
+        }
+    };
+    Ok((st, udp, probe.and_then(|p| p.stop())))
 }
 
 /// The simulated arm, person and environment from the flags and the model file (the
