@@ -89,10 +89,14 @@ def test_a_short_realtime_run_reports_its_overruns(
     # Real time on the shared CI machine: the count is reported, never asserted.
     model = _model(tmp_path / "arm.json")
     p = _run(rt_bin, "--controller", str(arm_k), "--plant", f"arm:{model}", "--duration",
-             "0.2", "--realtime", "--json")  # fmt: skip
+             "0.2", "--realtime", "--json", "--stall-probe")  # fmt: skip
     assert p.returncode == 0, p.stderr
     s = json.loads(p.stdout)
     assert s["realtime"] is True and s["samples"] == 200 and s["overruns"] >= 0
+    # --stall-probe: every overrun has exactly one class (or is past the event log)
+    o = s["stall_probe"]["overruns"]
+    classes = ("guest_stall", "vcpu_steal", "not_explained", "unobserved", "not_logged")
+    assert o["total"] == s["overruns"] == sum(o[c] for c in classes)
 
 
 def test_a_controller_of_another_joint_count_is_refused(
