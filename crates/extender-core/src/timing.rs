@@ -127,8 +127,9 @@ impl PeriodicTimer {
         self.wait_warm(stop, &mut || {})
     }
 
-    /// [`wait`](Self::wait), calling `warm` once after the sleep, before the spin, when
-    /// at least [`WARM_MARGIN_NS`] are left to the deadline: the loop's own code and data
+    /// [`wait`](Self::wait), calling `warm` once in the spin, [`WARM_MARGIN_NS`] before
+    /// the deadline (as late as is safe, so that interrupts in the spin have little time
+    /// to evict what it brought in; skipped if the sleep woke later than that): the loop's own code and data
     /// are cache-cold after a sleep in which other processes ran on the CPU, and the
     /// first touch of them costs inside the timed window (the 3-joint loop's compute
     /// p50 was 13 µs in real time against 9 µs free-running, docs/realtime.md).
@@ -140,6 +141,10 @@ impl PeriodicTimer {
         }
         let mut now = now_ns();
         if now + WARM_MARGIN_NS < deadline {
+            // warm as late as it can safely be: less time for interrupts to evict it
+            while now + WARM_MARGIN_NS < deadline {
+                now = now_ns();
+            }
             warm();
             now = now_ns();
         }
