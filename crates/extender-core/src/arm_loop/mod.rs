@@ -75,4 +75,9 @@ pub trait ArmIo {
     fn truth(&self) -> Option<ArmTruth> {
         None
     }
+    /// Real time only, before a deadline: touch what the next read and write use,
+    /// changing nothing they return (a simulated plant evaluates its dynamics once).
+    fn warm(&mut self) {}
+    /// Before a real-time run (allocation allowed): what [`warm`](Self::warm) needs.
+    fn prepare_warm(&mut self) {}
 }

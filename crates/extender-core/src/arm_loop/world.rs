@@ -417,6 +417,15 @@ impl ArmWorld {
         Ok(())
     }
 
+    /// Evaluates the dynamics once at the current state into the first RK4 stage's
+    /// scratch (which the next [`step`](Self::step) overwrites before reading), so
+    /// that the model's code and data are in cache when a real-time sample steps the
+    /// world: the results of every later call are the same to the bit (a test).
+    pub fn warm(&mut self) {
+        let zero = [0.0; MAX_JOINTS];
+        let _ = self.derivative(0, 0, self.t, &zero[..self.n]);
+    }
+
     /// One sample of `dt` s with the joint torques `tau` (N m) held: `substeps` RK4
     /// steps. Fails on a wrong length, a non-finite torque or a pose where M(q) is
     /// not positive definite.
@@ -467,6 +476,10 @@ pub struct ArmSimIo {
     dt: f64,
     seq: u64,
     tau_e: [f64; MAX_JOINTS],
+    /// The torques of the last write (the shadow's input), N m.
+    last_tau: [f64; MAX_JOINTS],
+    /// A copy of the world stepped in the warm-up (real time only, see `warm`).
+    shadow: Option<Box<ArmWorld>>,
 }
 
 impl ArmSimIo {
@@ -477,6 +490,8 @@ impl ArmSimIo {
             dt,
             seq: 0,
             tau_e: [0.0; MAX_JOINTS],
+            last_tau: [0.0; MAX_JOINTS],
+            shadow: None,
         }
     }
 
@@ -499,6 +514,8 @@ impl ArmIo for ArmSimIo {
     }
 
     fn write(&mut self, tau: &[f64], _seq: u64) -> Result<(), IoError> {
+        let k = tau.len().min(MAX_JOINTS);
+        self.last_tau[..k].copy_from_slice(&tau[..k]);
         self.world.step(tau, self.dt).map_err(|e| IoError::Socket {
             op: "step the simulated arm".into(),
             source: std::io::Error::other(e.to_string()),
@@ -509,6 +526,21 @@ impl ArmIo for ArmSimIo {
         self.world.tau_e(&mut t[..n]);
         self.tau_e = t;
         Ok(())
+    }
+
+    fn prepare_warm(&mut self) {
+        self.shadow = Some(Box::new(self.world.clone()));
+    }
+
+    /// The world's dynamics evaluated once (its data in cache), and a whole sample of
+    /// the shadow world stepped with the last torques: the step's code (16 dynamics
+    /// evaluations, the RK4 sums) runs once before the deadline, on the shadow's state,
+    /// never the world's.
+    fn warm(&mut self) {
+        self.world.warm();
+        if let Some(s) = self.shadow.as_mut() {
+            let _ = s.step(&self.last_tau[..self.world.n], self.dt);
+        }
     }
 
     fn truth(&self) -> Option<ArmTruth> {
