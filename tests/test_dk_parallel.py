@@ -208,3 +208,43 @@ def test_speculation_hands_over_the_workers_continuation():
     with RUNNING[-1] as fc:
         fc.run()
         assert fc.finish(0) == [0, 1, 2]  # the failing continuation is not needed
+
+
+@needs_fork
+def test_early_polish_on_the_distillation_column_is_the_serial_run_to_the_bit(monkeypatch):
+    """S&P's distillation column (3 iterations, the three default starts): the chosen
+    chain (start 0.6) is a worker's, so its last iteration runs there while this process
+    polishes the chain's best iterate so far (iteration 2); that stays the best, so the
+    early polish is kept, made once. The result equals the serial run's to the bit,
+    the polished record included."""
+    from extender.robust import dk
+    from extender.robust.textbook import distillation_dk
+
+    branches, polishes = [], []
+    handed, pol = dk._handed_over, dk._polish_final_k_step
+
+    def spy_handed(*a, **k):
+        got, early = handed(*a, **k)
+        branches.append(early is not None and early[0][0] == got.state["best"])
+        return got, early
+
+    def spy_polish(*a, **k):
+        polishes.append(1)
+        return pol(*a, **k)
+
+    monkeypatch.setattr(dk, "_handed_over", spy_handed)
+    monkeypatch.setattr(dk, "_polish_final_k_step", spy_polish)
+    P, blk, ny, nu, w = distillation_dk()
+    kw = {"iterations": 3, "omega": w, "dscale_order": 4, "progress": False}
+    serial = musyn(P, blk, ny, nu, use_parallel=False, **kw)
+    assert polishes == [1]
+    par = musyn(P, blk, ny, nu, **kw)
+    assert branches == [True] and polishes == [1, 1]
+    _assert_same_run(serial, par)
+    assert par.history[par.best].polished and par.unpolished is not None
+    assert serial.unpolished is not None
+    assert (serial.unpolished.gamma, serial.unpolished.mu_upper_peak) == (
+        par.unpolished.gamma, par.unpolished.mu_upper_peak,
+    )  # fmt: skip
+    for a, b in zip(serial.upper, par.upper, strict=True):
+        assert np.array_equal(a, b)

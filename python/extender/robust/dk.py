@@ -211,7 +211,10 @@ own per-iteration overhead), plus the ``certify`` H∞ norms. Now (``benches/ben
   (:mod:`.dfit_slicot`, "Skipping the rounds").
 - *Start chains at once* (``use_parallel``, :mod:`.dk_parallel`): forked workers (no
   imports to pay) and this process share the chains; on 2 cores p325's start phase
-  (0.5 + 0.9 + 0.5 s of chains) takes about the longest pair's time.
+  (0.5 + 0.9 + 0.5 s of chains) takes about the longest pair's time. A worker goes on
+  with its chain to the end while the others finish, and this process polishes that
+  chain's best iterate meanwhile (kept if it stays the best): p325 in 1.9-2.1 s against
+  3.0-4.2 s serially, the same controller to the bit.
 
 ``design()`` takes 9-15 s (this VM's speed varies by ~1.5x; in both bench runs of this
 release 14.3 s, the D-step 26 % of it, against 42-44 s with ``"trf"`` fits). The fits are
@@ -734,7 +737,10 @@ def musyn(
         if pb.init is not None:
             fp = f"{fp}/init/{_ss_json(pb.init)}"
         chains.append(_Chain(pb, fp, _start_path(ckpt, i), c))
-    chosen, summary = _run_chains(chains, pb, opts.start_iterations, progress, opts.use_parallel)
+    chosen, summary, polished = _run_chains(
+        chains, pb, opts.start_iterations, progress, opts.use_parallel,
+        lambda ch: _polish_final_k_step(ch, pb, opts.final_gamma_tol),
+    )  # fmt: skip
     if chosen.best_K is None:
         raise RuntimeError("musyn finished without a controller")  # unreachable: total >= 1
     result = MusynResult(
@@ -750,7 +756,7 @@ def musyn(
         start=chosen.start,
         starts=summary,
     )
-    return _with_polish(result, _polish_final_k_step(chosen, pb, opts.final_gamma_tol), pb)
+    return _with_polish(result, polished, pb)
 
 
 class _Polished(NamedTuple):
@@ -879,12 +885,12 @@ def _problem(
 
 def _run_chains(
     chains: list[_Chain], pb: _Problem, start_iterations: int, progress: bool,
-    parallel: bool | None = None,
-) -> tuple[_Chain, list[tuple[float, float]]]:  # fmt: skip
+    parallel: bool | None, polish: Callable[[_Chain], _Polished | None],
+) -> tuple[_Chain, list[tuple[float, float]], _Polished | None]:  # fmt: skip
     """The start phase (every chain to ``start_iterations + 1`` iterations; in worker
     processes as ``parallel``, ``MusynOptions.use_parallel``, decides:
-    :func:`.dk_parallel.parallel_mode`), then the best chain to the end: the chain chosen,
-    and per start (scaling, its μ after the phase)."""
+    :func:`.dk_parallel.parallel_mode`), then the best chain to the end and ``polish``
+    of it: the chain chosen, per start (scaling, its μ after the phase), the polish."""
     probe = min(pb.total, start_iterations + 1) if len(chains) > 1 else pb.total
     from . import dk_parallel
 
@@ -911,11 +917,9 @@ def _run_chains(
                 _advance(ch, probe, bar, len(chains) > 1)
         pick = _chosen_chain([ch.rank(probe) for ch in chains])
         summary = [(ch.start, ch.rank(probe)[1]) for ch in chains]
+        early = None
         if forked is not None:
-            at_probe = len(chains[pick].history)
-            chains[pick] = forked.finish(pick)  # a worker's copy may have gone on
-            if bar is not None:
-                bar.update(len(chains[pick].history) - at_probe)
+            chains[pick], early = _handed_over(forked, pick, chains[pick], polish, bar)
         chosen = chains[pick]
         _advance(chosen, pb.total, bar, len(chains) > 1)
     finally:
@@ -923,7 +927,28 @@ def _run_chains(
             forked.close()
         if bar is not None:
             bar.close()
-    return chosen, summary
+    # the early polish stands only if the chain's best iterate is still the one it
+    # polished: the polish depends on nothing else (that iterate's record and its
+    # D-scaled plant, _polish_final_k_step), so it is then what polishing now would give
+    if early is not None and (chosen.state["best"], chosen.state.get("best_plant")) == early[0]:
+        return chosen, summary, early[1]
+    return chosen, summary, polish(chosen)
+
+
+def _handed_over(
+    forked: Any, pick: int, at_probe: _Chain, polish: Callable[[_Chain], _Polished | None],
+    bar: Any,
+) -> tuple[_Chain, tuple[tuple[Any, Any], _Polished | None] | None]:  # fmt: skip
+    """The chosen chain from the forked workers (a worker's copy may have gone on to the
+    end) and, when a worker is still stepping it on, the polish of its best iterate so
+    far, made here meanwhile, with that iterate's (index, D-scaled plant)."""
+    n0, early = len(at_probe.history), None
+    if forked.speculating(pick) and not at_probe.finished:
+        early = ((at_probe.state["best"], at_probe.state.get("best_plant")), polish(at_probe))
+    got = forked.finish(pick)
+    if bar is not None:
+        bar.update(len(got.history) - n0)
+    return got, early
 
 
 def _chosen_chain(ranks: Sequence[tuple[bool, float]]) -> int:

@@ -14,7 +14,11 @@ their state (the BLAS kernel chosen, the one-thread limit) included, so a worker
 as its parent does and starts in milliseconds. The calling process steps the first chain
 and then takes the next untaken one, as each worker does (a shared counter), so three
 chains on two cores take the time of the longest pair, not of one worker running two
-(on Skogestad & Postlethwaite's p325: 0.5 + 0.9 + 0.5 s of chains in ~1.0 s). A worker
+(on Skogestad & Postlethwaite's p325: 0.5 + 0.9 + 0.5 s of chains in ~1.0 s). Once no
+chain is left to take, a worker steps its last chain on to the end (speculation): if
+musyn chooses it, its continuation is done or under way, and meanwhile the calling
+process polishes that chain's best iterate so far, kept when it stays the best
+(:func:`extender.robust.dk._handed_over`). A worker
 that dies without sending its chain back (killed, out of memory) costs time, not the
 result: the chains it took are stepped again in the calling process, with a warning.
 A fork is only safe where no other thread of this process can hold a lock the child
@@ -305,7 +309,7 @@ class ForkedChains:
         self, chains: Sequence[C], upto: int, advance: Callable[..., None],
         then: int | None = None,
     ) -> None:  # fmt: skip
-        self.chains, self.upto, self.advance = list(chains), upto, advance
+        self.chains, self.upto, self.advance, self.then = list(chains), upto, advance, then
         ctx = multiprocessing.get_context("fork")
         n = len(self.chains)
         self.counter = ctx.Value("i", 1)  # chain 0 is this process's
@@ -351,6 +355,10 @@ class ForkedChains:
             self.close()
             raise
         return [self.done[i] for i in range(len(self.chains))]
+
+    def speculating(self, i: int) -> bool:
+        """Whether a worker is stepping chain ``i`` on to ``then`` (or has done so)."""
+        return self.then is not None and i in self.by_worker.values()
 
     def finish(self, i: int) -> Any:
         """Chain ``i`` as far as it has got: a worker's copy stepped on to ``then`` when
