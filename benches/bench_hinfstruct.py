@@ -48,7 +48,7 @@ import warnings
 import control
 import numpy as np
 
-from extender.robust import MusynResult, balred, hinfstruct, hinfsyn, mu_sweep, musyn
+from extender.robust import MusynResult, balred, dk_parallel, hinfstruct, hinfsyn, mu_sweep, musyn
 from extender.robust.systems import lft
 
 
@@ -152,6 +152,12 @@ def _dkpy_run(P: control.StateSpace, ny: int, nu: int, omega: np.ndarray, blk: n
     t_wall, t_cpu = time.perf_counter() - t0, time.process_time() - c0
     # workers alive at the end (loky keeps them for reuse); one that ended before is missed
     workers = sum(c - before.get(pid, 0.0) for pid, c in _children_cpu().items())
+    # then the pool is shut down, so this process is as before dkpy ran: loky's manager
+    # threads would otherwise stay, and musyn forks its workers only in a process with no
+    # other thread (robust.dk_parallel.parallel_mode), so a later musyn would run serially
+    from joblib.externals.loky import get_reusable_executor
+
+    get_reusable_executor().shutdown(wait=True)
     # dkpy's per-iteration record: μ with the exact (LMI) D and with its SB10YD fits
     per = [(round(float(np.max(i.mu_omega)), 4), round(float(np.max(i.mu_fit_omega)), 4))
            for i in iters]  # fmt: skip
@@ -190,10 +196,13 @@ def _compare_serial(
 def _compare(name: str, P: control.StateSpace, ny: int, nu: int, omega: np.ndarray,
              blk: np.ndarray, skip_dkpy: bool, parallel: bool = False
              ) -> control.StateSpace:  # fmt: skip
+    how = dk_parallel._fork_is_safe()
     r, t_m, c_m = _timed_musyn(P, blk, ny, nu, iterations=3, dscale_order=4, omega=omega)
     mu_m = _mu(P, r.K, blk, ny, nu, omega)
     print(
-        f"{name} musyn (defaults): mu {mu_m:.6f}, order {r.K.nstates}, {t_m:.2f} s wall, "
+        f"{name} musyn (defaults; start chains "
+        f"{'in forked workers' if how is None else f'serially: {how}'}): "
+        f"mu {mu_m:.6f}, order {r.K.nstates}, {t_m:.2f} s wall, "
         f"{c_m:.2f} s CPU; per iteration gamma / mu / mu with the fitted D: {_per(r)}; "
         f"{_polish(r)}"
     )
