@@ -527,6 +527,7 @@ def test_failed_k_step_keeps_the_best_controller(small, monkeypatch):
         musyn(small, BLK, 1, 1, iterations=1, **kw)
 
 
+@pytest.mark.slow  # a CLI design and analysis round trip: 55 s of CI's budget
 def test_analyze_uses_the_files_own_problem(tmp_path):
     """A controller designed with k_e real and mixed μ is analysed on its own problem
     (from the file's metadata) with mixed μ, without repeating --config/--mixed: the
