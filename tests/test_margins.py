@@ -321,6 +321,7 @@ def test_wcdiskmargin_mimo_diagonal_is_min_of_channels():
     assert wc.worst_perturbation["k"] == pytest.approx(3.0, rel=1e-9)
 
 
+@pytest.mark.slow  # 16 s of CI's 20-minute budget; run with -m slow
 def test_wcdiskmargin_discrete_and_skewed():
     # a ZOH-sampled k/(s(s + 1)) (dt = 0.1 s, k ∈ [1, 3]) and a skewed disk (σ = 0.5): the
     # bounds bracket the minimum over 11 samples of k (the margin falls with k, so the

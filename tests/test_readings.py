@@ -123,6 +123,7 @@ def tiny_study(tmp_path_factory):
     return out, args
 
 
+@pytest.mark.slow  # 18 s of CI's 20-minute budget; run with -m slow
 def test_the_study_runs_resumes_and_writes_its_table(tiny_study, capsys):
     out, args = tiny_study
     main(args)  # exit 1 only when a reading failed: checked on the rows below
