@@ -195,8 +195,8 @@ def parallel_mode(requested: bool | None, chains: Sequence[Any]) -> str | None:
     why_not = _fork_is_safe()
     if requested is None:
         try:
-            pickle.dumps(chains[1])
-        except (pickle.PicklingError, TypeError, AttributeError):
+            check_picklable(chains[1], "accept, score or structure")
+        except ValueError:
             return None
         return "fork" if why_not is None else None
     check_picklable(chains[1], "accept, score or structure")
